@@ -1,0 +1,32 @@
+"""Polycepta: multi-object tracking with learned, recursive per-object appearance states.
+
+Public names are imported lazily so that ``import polycepta`` (and the CLI's ``--help``) stay fast.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+__version__ = "0.1.0"
+
+_PUBLIC = {
+    "PolyceptaConfig": "polycepta.appearance.model",
+    "Polycepta": "polycepta.appearance.model",
+    "AppearanceStateBank": "polycepta.appearance.states",
+    "load_backbone": "polycepta.embedding.backbone",
+    "Tracker": "polycepta.tracking.tracker",
+    "TrackerConfig": "polycepta.tracking.config",
+    "BoxTable": "polycepta.structures",
+    "Sequence": "polycepta.structures",
+    "SequenceInfo": "polycepta.structures",
+    "PolyceptaError": "polycepta.structures",
+    "InputError": "polycepta.structures",
+}
+
+__all__ = [*sorted(_PUBLIC), "__version__"]
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'polycepta' has no attribute {name!r}")
