@@ -1,0 +1,108 @@
+"""Polycepta checkpoints: config + parameters + training metadata in one file, written
+atomically, loaded with clear errors. The package ships a default model in ``polycepta/models``.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+from dataclasses import fields
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.structures import PolyceptaError
+
+FORMAT = "polycepta-checkpoint"
+FORMAT_VERSION = 1
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "polycepta_mot_halfval.pt"
+
+
+class CheckpointError(PolyceptaError):
+    """A checkpoint that is missing, truncated, corrupt or of another kind."""
+
+
+def atomic_torch_save(obj: Any, path: str | Path) -> Path:
+    """torch.save to a temporary file in the same folder, then rename: a kill during the write
+    leaves the previous file intact."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            torch.save(obj, handle)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+    return path
+
+
+def save_checkpoint(
+    path: str | Path, model: torch.nn.Module, kind: str = "polycepta", **metadata: Any
+) -> Path:
+    """Write a model checkpoint; ``kind`` is "polycepta" or "reid"; metadata must be plain data."""
+    config = getattr(model, "config", None)
+    payload = {
+        "format": FORMAT,
+        "version": FORMAT_VERSION,
+        "kind": kind,
+        "config": config.to_dict() if hasattr(config, "to_dict") else None,
+        "state_dict": model.state_dict(),
+        "metadata": metadata,
+    }
+    return atomic_torch_save(payload, path)
+
+
+def read_checkpoint(path: str | Path, kind: str | None = None) -> dict:
+    """The raw payload of a checkpoint, checked; ``kind`` asserts which model it holds."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint not found")
+    data = path.read_bytes()
+    try:
+        payload = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for damaged zip archives
+        raise CheckpointError(
+            f"{path}: checkpoint is truncated or corrupt ({len(data)} bytes; {type(exc).__name__})"
+        ) from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a polycepta checkpoint")
+    if payload.get("version") != FORMAT_VERSION:
+        raise CheckpointError(
+            f"{path}: checkpoint format version {payload.get('version')}, "
+            f"this polycepta reads version {FORMAT_VERSION}"
+        )
+    if kind is not None and payload.get("kind") != kind:
+        raise CheckpointError(f"{path}: holds a {payload.get('kind')!r} model, expected {kind!r}")
+    return payload
+
+
+def config_from_dict(values: dict, path: str | Path = "<checkpoint>") -> PolyceptaConfig:
+    known = {f.name for f in fields(PolyceptaConfig)}
+    unknown = set(values) - known
+    if unknown:
+        raise CheckpointError(f"{path}: unknown config fields {sorted(unknown)}")
+    return PolyceptaConfig(**values)
+
+
+def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
+    """A Polycepta cell in eval mode and the checkpoint's metadata; ``None`` = the shipped model."""
+    path = Path(path) if path is not None else DEFAULT_MODEL
+    if not path.is_file() and path == DEFAULT_MODEL:
+        raise CheckpointError(
+            f"{path}: the default model is not in this installation; train one with "
+            "`polycepta train` and pass it with --model"
+        )
+    payload = read_checkpoint(path, kind="polycepta")
+    model = Polycepta(config_from_dict(payload["config"], path))
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise CheckpointError(f"{path}: parameters do not match its config ({first})") from None
+    return model.eval(), payload.get("metadata", {})

@@ -1,0 +1,102 @@
+"""Export of the Polycepta step for deployment (paper: Experimental Setup, a TorchScript model
+in a C++ tracker), and to ONNX with the appearance state as an explicit input and output.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from polycepta.appearance.model import Polycepta
+from polycepta.structures import PolyceptaError
+
+ONNX_OPSET = 17
+
+
+class _Step(nn.Module):
+    """forward(x (n, d_f), h (n, d_s)) -> (x_hat (n, d_f), h (n, d_s)): the step as a graph."""
+
+    def __init__(self, cell: Polycepta):
+        super().__init__()
+        self.cell = cell
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        return self.cell.step(x, h)
+
+
+def _atomic_path(path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    return Path(tmp)
+
+
+def script_step(model: Polycepta) -> torch.jit.ScriptModule:
+    """TorchScript of the step (eval mode); same outputs as eager."""
+    return torch.jit.script(_Step(model.eval()).eval())
+
+
+def export_torchscript(model: Polycepta, path: str | Path) -> Path:
+    """Write the scripted step to ``path`` atomically; returns the path."""
+    path = Path(path)
+    tmp = _atomic_path(path)
+    try:
+        script_step(model).save(str(tmp))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def _dft_twin(model: Polycepta) -> Polycepta:
+    """The same cell computing its spectra as matrix products (ONNX has no complex tensors)."""
+    twin = Polycepta(dataclasses.replace(model.config, spectral="dft"))
+    twin.load_state_dict(model.state_dict())
+    return twin.eval()
+
+
+def export_onnx(model: Polycepta, path: str | Path) -> Path:
+    """Write an ONNX graph with inputs (x (n, d_f), h (n, d_s)) and outputs (x_hat, h_new)."""
+    path = Path(path)
+    cfg = model.config
+    x = torch.randn(4, cfg.d_feature)
+    h = torch.zeros(4, cfg.d_state)
+    tmp = _atomic_path(path)
+    try:
+        torch.onnx.export(
+            _Step(_dft_twin(model)),
+            (x, h),
+            str(tmp),
+            input_names=["x", "h"],
+            output_names=["x_hat", "h_new"],
+            dynamic_axes={name: {0: "n"} for name in ("x", "h", "x_hat", "h_new")},
+            opset_version=ONNX_OPSET,
+            dynamo=False,
+        )
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+def check_onnx(model: Polycepta, path: str | Path, n: int = 7, seed: int = 0) -> float:
+    """Max absolute difference between onnxruntime and torch on random inputs."""
+    try:
+        import onnxruntime as ort
+    except ImportError as exc:
+        raise PolyceptaError("onnxruntime is not installed: pip install 'polycepta[onnx]'") from exc
+    gen = torch.Generator().manual_seed(seed)
+    cfg = model.config
+    x = torch.randn(n, cfg.d_feature, generator=gen)
+    h = torch.randn(n, cfg.d_state, generator=gen)
+    with torch.no_grad():
+        want = model.eval().step(x, h)
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    got = session.run(None, {"x": x.numpy(), "h": h.numpy()})
+    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))

@@ -1,0 +1,125 @@
+"""The per-track appearance state bank: the state H and the last estimate X_hat of every live
+track in one tensor, keyed by track id (paper: Integration into MOT Benchmarks; Polycepta is
+updated like the Kalman filter, with the matched pairs of each frame).
+
+Rows of removed tracks are recycled, so a stream that runs for hours keeps a bank whose size
+follows the number of live tracks, not the number of tracks ever seen.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from polycepta.appearance.model import Polycepta
+
+_INITIAL_CAPACITY = 64
+
+
+class AppearanceStateBank:
+    """Appearance states of live tracks. All methods take and return NumPy arrays.
+
+    ``add`` starts tracks at H_0 = 0 with no estimate; ``update`` advances the given tracks by
+    one Polycepta step with their new embeddings; ``predict`` reads their estimates. Updating or
+    removing some tracks never changes another track's state.
+    """
+
+    def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY):
+        self.model = model.eval()
+        cfg = model.config
+        self._states = torch.zeros(capacity, cfg.d_state)  # (capacity, d_s)
+        self._estimates = torch.zeros(capacity, cfg.d_feature)  # (capacity, d_f)
+        self._has_estimate = np.zeros(capacity, dtype=bool)
+        self._gate = np.full(capacity, np.nan)  # mean U of the last update, for diagnostics
+        self._row_of: dict[int, int] = {}
+        self._free: list[int] = list(range(capacity - 1, -1, -1))
+
+    def __len__(self) -> int:
+        return len(self._row_of)
+
+    def __contains__(self, track_id: int) -> bool:
+        return int(track_id) in self._row_of
+
+    @property
+    def capacity(self) -> int:
+        return self._states.shape[0]
+
+    def track_ids(self) -> np.ndarray:
+        """(m,) int64 ids of the tracks held, sorted."""
+        return np.array(sorted(self._row_of), dtype=np.int64)
+
+    def _rows(self, track_ids: np.ndarray) -> np.ndarray:
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        try:
+            return np.fromiter((self._row_of[i] for i in ids.tolist()), np.int64, len(ids))
+        except KeyError as exc:
+            raise KeyError(f"track {exc.args[0]} is not in the appearance state bank") from None
+
+    def _grow(self, needed: int) -> None:
+        old = self.capacity
+        new = max(2 * old, old + needed)
+        self._states = torch.cat(
+            [self._states, self._states.new_zeros(new - old, self._states.shape[1])]
+        )
+        self._estimates = torch.cat(
+            [self._estimates, self._estimates.new_zeros(new - old, self._estimates.shape[1])]
+        )
+        self._has_estimate = np.concatenate([self._has_estimate, np.zeros(new - old, bool)])
+        self._gate = np.concatenate([self._gate, np.full(new - old, np.nan)])
+        self._free.extend(range(new - 1, old - 1, -1))
+
+    def add(self, track_ids: np.ndarray) -> None:
+        """Start tracks (k,) at the zero state; an id already held is an error."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        if len(np.unique(ids)) != len(ids) or any(int(i) in self._row_of for i in ids):
+            raise ValueError("track ids to add must be new and unique")
+        if len(ids) > len(self._free):
+            self._grow(len(ids) - len(self._free))
+        rows = np.array([self._free.pop() for _ in range(len(ids))], dtype=np.int64)
+        self._row_of.update(zip(ids.tolist(), rows.tolist(), strict=True))
+        index = torch.from_numpy(rows)
+        self._states[index] = 0.0
+        self._estimates[index] = 0.0
+        self._has_estimate[rows] = False
+        self._gate[rows] = np.nan
+
+    def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None:
+        """One Polycepta step for tracks (k,) with their new embeddings (k, d_f)."""
+        rows = self._rows(track_ids)
+        if len(rows) == 0:
+            return
+        if len(np.unique(rows)) != len(rows):
+            raise ValueError("each track can be updated once per step")
+        index = torch.from_numpy(rows)
+        x = torch.as_tensor(np.asarray(embeddings, dtype=np.float32))  # (k, d_f)
+        with torch.inference_mode():
+            x_hat, h, u = self.model.step_with_gate(x, self._states[index])
+        self._states[index] = h
+        self._estimates[index] = x_hat
+        self._has_estimate[rows] = True
+        self._gate[rows] = u.mean(dim=-1).numpy()
+
+    def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Estimates of the next appearance: (x_hat (k, d_f) float32, has_estimate (k,) bool)."""
+        rows = self._rows(track_ids)
+        return self._estimates[torch.from_numpy(rows)].numpy(), self._has_estimate[rows].copy()
+
+    def states(self, track_ids: np.ndarray) -> np.ndarray:
+        """Appearance states H, (k, d_s) float32."""
+        return self._states[torch.from_numpy(self._rows(track_ids))].numpy()
+
+    def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray:
+        """Mean update gate U of each track's last update, (k,) float64 (NaN before one)."""
+        return self._gate[self._rows(track_ids)].copy()
+
+    def remove(self, track_ids: np.ndarray) -> None:
+        """Drop tracks (k,); ids not held are ignored (a removed track may already be gone)."""
+        for i in np.asarray(track_ids, dtype=np.int64).reshape(-1).tolist():
+            row = self._row_of.pop(i, None)
+            if row is not None:
+                self._free.append(row)
+                self._has_estimate[row] = False
+
+    def reset(self) -> None:
+        """Forget every track."""
+        self.__init__(self.model, capacity=_INITIAL_CAPACITY)

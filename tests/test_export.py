@@ -1,0 +1,46 @@
+"""TorchScript and ONNX exports of the step give the eager outputs."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from polycepta.appearance.export import check_onnx, export_onnx, export_torchscript, script_step
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
+
+
+def _trained_like(config=None) -> Polycepta:
+    torch.manual_seed(0)
+    model = Polycepta(config or PolyceptaConfig())
+    with torch.no_grad():
+        model.proj_x.weight.normal_(std=0.1)  # leave the identity start: test every path
+        model.d_skip.uniform_(0.5, 1.5)
+    return model.eval()
+
+
+@pytest.mark.parametrize("switches", [{}, {"use_vrr": False}, {"use_update_gate": False}])
+def test_scripted_step_equals_eager(switches):
+    model = _trained_like(PolyceptaConfig(**switches))
+    scripted = script_step(model)
+    x, h = torch.randn(9, 576), torch.randn(9, 24)
+    with torch.no_grad():
+        want = model.step(x, h)
+        got = scripted(x, h)
+    torch.testing.assert_close(got[0], want[0], atol=1e-6, rtol=0)
+    torch.testing.assert_close(got[1], want[1], atol=1e-6, rtol=0)
+
+
+def test_torchscript_file_round_trip(tmp_path):
+    model = _trained_like()
+    loaded = torch.jit.load(str(export_torchscript(model, tmp_path / "step.pt")))
+    x, h = torch.randn(3, 576), torch.randn(3, 24)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(x, h)[1], model.step(x, h)[1], atol=1e-6, rtol=0)
+
+
+def test_onnx_matches_torch(tmp_path):
+    pytest.importorskip("onnxruntime")
+    model = _trained_like()
+    path = export_onnx(model, tmp_path / "step.onnx")
+    assert check_onnx(model, path, n=1) < 1e-4
+    assert check_onnx(model, path, n=33) < 1e-4

@@ -1,0 +1,104 @@
+"""The appearance state bank: isolation of tracks under any sequence of operations."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.appearance.states import AppearanceStateBank
+
+CFG = PolyceptaConfig(d_feature=12, d_state=6, d_latent=2, identity_init=False)
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return Polycepta(CFG).eval()
+
+
+def _embedding(track_id: int, step: int) -> np.ndarray:
+    return (
+        np.random.default_rng(track_id * 1000 + step).normal(size=CFG.d_feature).astype(np.float32)
+    )
+
+
+operation = st.tuples(
+    st.sampled_from(["add", "update", "remove"]),
+    st.lists(st.integers(min_value=1, max_value=12), min_size=1, max_size=6, unique=True),
+)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(operation, min_size=1, max_size=25))
+def test_each_track_evolves_as_if_alone(model, operations):
+    bank = AppearanceStateBank(model, capacity=2)  # small: forces growth and row recycling
+    history: dict[int, list[np.ndarray]] = {}
+    for step, (kind, ids) in enumerate(operations):
+        if kind == "add":
+            ids = [i for i in ids if i not in history]
+            bank.add(np.array(ids))
+            history.update({i: [] for i in ids})
+        elif kind == "update":
+            ids = [i for i in ids if i in history]
+            embeddings = np.stack([_embedding(i, step) for i in ids]) if ids else np.zeros((0, 12))
+            bank.update(np.array(ids, dtype=np.int64), embeddings)
+            for i, e in zip(ids, embeddings, strict=True):
+                history[i].append(e)
+        else:
+            bank.remove(np.array(ids))
+            for i in ids:
+                history.pop(i, None)
+    assert len(bank) == len(history)
+    for track_id, seen in history.items():
+        h = torch.zeros(1, CFG.d_state)
+        x_hat = None
+        with torch.no_grad():
+            for e in seen:
+                x_hat, h = model.step(torch.from_numpy(e[None]), h)
+        ids = np.array([track_id])
+        np.testing.assert_allclose(bank.states(ids), h.numpy(), atol=1e-5)
+        estimate, has = bank.predict(ids)
+        assert has[0] == bool(seen)
+        if seen:
+            np.testing.assert_allclose(estimate, x_hat.numpy(), atol=1e-5)
+
+
+def test_unknown_and_duplicate_ids_are_refused(model):
+    bank = AppearanceStateBank(model)
+    bank.add(np.array([3]))
+    with pytest.raises(ValueError):
+        bank.add(np.array([3]))
+    with pytest.raises(KeyError, match="track 9"):
+        bank.predict(np.array([9]))
+    bank.remove(np.array([9]))  # removing a track that is gone is harmless
+
+
+def test_rows_are_recycled(model):
+    bank = AppearanceStateBank(model, capacity=4)
+    for start in range(0, 400, 4):
+        ids = np.arange(start, start + 4)
+        bank.add(ids)
+        bank.update(ids, np.ones((4, CFG.d_feature), np.float32))
+        bank.remove(ids)
+    assert bank.capacity == 4 and len(bank) == 0
+
+
+def test_reset_forgets_everything(model):
+    bank = AppearanceStateBank(model)
+    bank.add(np.array([1, 2]))
+    bank.reset()
+    assert len(bank) == 0 and 1 not in bank
+    bank.add(np.array([1]))
+    assert np.all(bank.states(np.array([1])) == 0)
+
+
+def test_gate_diagnostics(model):
+    bank = AppearanceStateBank(model)
+    bank.add(np.array([1]))
+    assert np.isnan(bank.last_update_gate(np.array([1]))[0])
+    bank.update(np.array([1]), np.ones((1, CFG.d_feature), np.float32))
+    assert 0.0 < bank.last_update_gate(np.array([1]))[0] < 1.0
