@@ -5,6 +5,7 @@ atomically, loaded with clear errors. The package ships a default model in ``pol
 from __future__ import annotations
 
 import io
+import json
 import os
 import tempfile
 from dataclasses import fields
@@ -42,11 +43,23 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
     return path
 
 
+def _plain(value: Any) -> Any:
+    if hasattr(value, "item"):  # NumPy / torch scalars
+        return value.item()
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, Path):
+        return str(value)
+    raise TypeError(f"checkpoint metadata cannot hold {type(value).__name__}")
+
+
 def save_checkpoint(
     path: str | Path, model: torch.nn.Module, kind: str = "polycepta", **metadata: Any
 ) -> Path:
     """Write a model checkpoint; ``kind`` is "polycepta" or "reid"; metadata must be plain data."""
     config = getattr(model, "config", None)
+    # Plain JSON-like data only, so that loading never needs to unpickle arbitrary objects.
+    metadata = json.loads(json.dumps(metadata, default=_plain))
     payload = {
         "format": FORMAT,
         "version": FORMAT_VERSION,
@@ -100,6 +113,21 @@ def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
         )
     payload = read_checkpoint(path, kind="polycepta")
     model = Polycepta(config_from_dict(payload["config"], path))
+    try:
+        model.load_state_dict(payload["state_dict"])
+    except RuntimeError as exc:
+        first = str(exc).splitlines()[0]
+        raise CheckpointError(f"{path}: parameters do not match its config ({first})") from None
+    return model.eval(), payload.get("metadata", {})
+
+
+def load_reid(path: str | Path):
+    """A trained ReID head (see :mod:`polycepta.appearance.reid`) and its metadata."""
+    from polycepta.appearance.reid import ReidConfig, ReidHead
+
+    path = Path(path)
+    payload = read_checkpoint(path, kind="reid")
+    model = ReidHead(ReidConfig(**payload["config"]))
     try:
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:

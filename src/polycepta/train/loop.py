@@ -1,0 +1,286 @@
+"""Training Polycepta as the paper does (Learning Strategy), with validation every epoch
+against the free baselines (the raw embedding and its moving average), keeping the best model.
+
+Appearance states live in one table with a row per training object. Each step reads the rows of
+the batch's objects, advances them one step and writes them back (out of place, so gradients
+flow through time); every ``window`` steps the loss is back-propagated and the table detached
+(truncated back-propagation through time). State-Erasure Learning zeroes the table at the start
+of every epoch.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from polycepta.appearance.checkpoint import atomic_torch_save, save_checkpoint
+from polycepta.appearance.model import Polycepta
+from polycepta.data.sequences import ObjectSequence
+from polycepta.eval.quality import ema_estimates, gap_quality, raw_estimates, recurrent_estimates
+from polycepta.structures import PolyceptaError
+from polycepta.train import distributed
+from polycepta.train.losses import LossBalancer, contrastive_loss, orthogonality_loss
+from polycepta.train.sampler import CopresentSampler, LockstepSampler
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train; defaults chosen on the training halves (see README, Training)."""
+
+    epochs: int = 5
+    sampler: str = "copresent"  # "copresent" (hard negatives) or "lockstep" (the paper's)
+    batch_size: int = 32  # objects per lock-step batch (co-present batches are whole frames)
+    window: int = 8  # truncated back-propagation through time, in steps
+    max_gap: int = 1  # targets up to this many appearances ahead (1 = next appearance)
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    grad_clip: float = 1.0
+    tau_f: float = 0.07  # temperature of the contrastive loss L_f
+    tau_h: float = 24.0  # temperature of L_orth; = d_s makes H H^T/tau_h cosine-like (H is LN)
+    use_orthogonality: bool = True
+    state_erasure: bool = True
+    validation_gaps: tuple[int, ...] = (1, 30)  # model selection: mean margin over these gaps
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.sampler not in ("copresent", "lockstep"):
+            raise PolyceptaError(f"unknown sampler {self.sampler!r}: copresent or lockstep")
+        if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
+            raise PolyceptaError("epochs >= 0, window >= 1 and max_gap >= 1 are required")
+
+
+@dataclass
+class EpochLog:
+    epoch: int
+    steps: int
+    loss_f: float
+    loss_orth: float
+    seconds: float
+    validation: dict = field(default_factory=dict)
+    score: float = float("nan")
+
+
+def validate(
+    model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...]
+) -> tuple[dict, float]:
+    """Mean similarity, margin and appearance-only switches per gap, and the selection score."""
+    model.eval()
+    estimates, _ = recurrent_estimates(model.step, objects, model.config.d_state)
+    report = {}
+    for gap in gaps:
+        q = gap_quality(objects, estimates, gap)
+        report[f"gap{gap}"] = {
+            "similarity": q.mean_similarity,
+            "margin": q.mean_margin,
+            "switches": q.switches,
+            "pairs": q.pairs,
+        }
+    score = float(np.nanmean([report[f"gap{g}"]["margin"] for g in gaps]))
+    return report, score
+
+
+def baseline_validation(objects: list[ObjectSequence], gaps: tuple[int, ...]) -> dict:
+    """The same figures for the raw embedding of frame t and its moving average."""
+    out = {}
+    for name, est in (("raw", raw_estimates(objects)), ("ema", ema_estimates(objects))):
+        out[name] = {}
+        for gap in gaps:
+            q = gap_quality(objects, est, gap)
+            out[name][f"gap{gap}"] = {
+                "similarity": q.mean_similarity,
+                "margin": q.mean_margin,
+                "switches": q.switches,
+                "pairs": q.pairs,
+            }
+    return out
+
+
+def _sampler(config: TrainConfig, objects: list[ObjectSequence]):
+    if config.sampler == "lockstep":
+        return LockstepSampler(objects, batch_size=config.batch_size, max_gap=config.max_gap)
+    return CopresentSampler(objects, max_gap=config.max_gap)
+
+
+def _seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+
+
+def train_polycepta(
+    model: Polycepta,
+    train_objects: list[ObjectSequence],
+    val_objects: list[ObjectSequence],
+    config: TrainConfig,
+    out: Path,
+    metadata: dict | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> list[EpochLog]:
+    """Train in place; writes ``out`` (best on validation), ``out.last.pt`` (to resume),
+    ``out.log.jsonl`` (one line per epoch) and ``out.loss.png``. Returns the epoch logs."""
+    out = Path(out)
+    last_path = out.with_suffix(".last.pt")
+    log_path = out.with_suffix(".log.jsonl")
+    world = distributed.World.current()
+    _seed_everything(config.seed)
+    sampler = _sampler(config, train_objects)
+    optimizer = torch.optim.AdamW(
+        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
+    )
+    ddp_model = world.wrap(model)
+    balancer = LossBalancer()
+    states = torch.zeros(len(sampler), model.config.d_state)
+    history: list[EpochLog] = []
+    step_losses: list[float] = []
+    best_score, start_epoch = -math.inf, 1
+
+    if resume and last_path.is_file():
+        saved = torch.load(last_path, map_location="cpu", weights_only=False)
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+        balancer = LossBalancer(**saved["balancer"])
+        states = saved["states"]
+        history = [EpochLog(**e) for e in saved["history"]]
+        step_losses = saved["step_losses"]
+        best_score = saved["best_score"]
+        start_epoch = saved["epoch"] + 1
+        torch.set_rng_state(saved["torch_rng"])
+    baselines = baseline_validation(val_objects, config.validation_gaps) if val_objects else {}
+
+    if start_epoch == 1:
+        # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
+        val, score = (
+            validate(model, val_objects, config.validation_gaps) if val_objects else ({}, 0.0)
+        )
+        history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score))
+        best_score = score
+        if world.is_main:
+            _save_best(out, model, config, metadata, history, baselines)
+            log_path.write_text(json.dumps(dataclasses.asdict(history[0])) + "\n")
+
+    for epoch in range(start_epoch, config.epochs + 1):
+        rng = np.random.default_rng([config.seed, epoch])
+        if config.state_erasure:
+            states = torch.zeros_like(states)  # State-Erasure Learning: H_0 = 0 every epoch
+        model.train()
+        started = time.perf_counter()
+        sums = np.zeros(2)
+        steps, window_loss, in_window = 0, 0.0, 0
+        bar = tqdm(
+            world.shard(sampler.epoch(rng)),
+            desc=f"epoch {epoch}/{config.epochs}",
+            unit="step",
+            disable=not (progress and world.is_main),
+            leave=False,
+        )
+        for batch, whole in bar:
+            local_idx = torch.from_numpy(batch.object_index)
+            x_hat, h = ddp_model(torch.from_numpy(batch.x), states[local_idx])
+            x_hat_all, h_all, target_all = world.gather(x_hat, h, torch.from_numpy(batch.target))
+            states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
+            loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f)
+            loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
+            window_loss = window_loss + balancer(loss_f, loss_o)
+            sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
+            steps += 1
+            in_window += 1
+            if in_window == config.window:
+                _optimise(model, optimizer, window_loss / in_window, config.grad_clip)
+                step_losses.append(window_loss.item() / in_window)
+                states = states.detach()
+                window_loss, in_window = 0.0, 0
+        if in_window:
+            _optimise(model, optimizer, window_loss / in_window, config.grad_clip)
+            step_losses.append(window_loss.item() / in_window)
+        states = states.detach()
+        if steps == 0:
+            raise PolyceptaError("an epoch produced no batch: too few co-present training objects")
+        val, score = (
+            validate(model, val_objects, config.validation_gaps) if val_objects else ({}, 0.0)
+        )
+        entry = EpochLog(
+            epoch,
+            steps,
+            sums[0] / steps,
+            sums[1] / steps,
+            time.perf_counter() - started,
+            val,
+            score,
+        )
+        history.append(entry)
+        if world.is_main:
+            if score > best_score or not val_objects:
+                best_score = score
+                _save_best(out, model, config, metadata, history, baselines)
+            with log_path.open("a") as handle:
+                handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
+            atomic_torch_save(
+                {
+                    "model": model.state_dict(),
+                    "optimizer": optimizer.state_dict(),
+                    "balancer": dataclasses.asdict(balancer),
+                    "states": states,
+                    "history": [dataclasses.asdict(e) for e in history],
+                    "step_losses": step_losses,
+                    "best_score": best_score,
+                    "epoch": epoch,
+                    "torch_rng": torch.get_rng_state(),
+                },
+                last_path,
+            )
+            _plot_losses(out.with_suffix(".loss.png"), step_losses, history)
+    return history
+
+
+def _optimise(model, optimizer, loss, grad_clip: float) -> None:
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    optimizer.step()
+
+
+def _save_best(out, model, config, metadata, history, baselines) -> None:
+    best = max(history, key=lambda e: e.score)
+    save_checkpoint(
+        out,
+        model,
+        kind="polycepta",
+        train_config=dataclasses.asdict(config),
+        best_epoch=best.epoch,
+        validation=best.validation,
+        baselines=baselines,
+        history=[dataclasses.asdict(e) for e in history],
+        **(metadata or {}),
+    )
+
+
+def _plot_losses(path: Path, step_losses: list[float], history: list[EpochLog]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.5))
+    ax_loss.plot(step_losses, lw=0.8)
+    ax_loss.set(xlabel="optimiser step", ylabel="balanced loss", title="training loss")
+    epochs = [e.epoch for e in history]
+    for key in history[-1].validation:
+        ax_val.plot(
+            epochs,
+            [e.validation.get(key, {}).get("margin", np.nan) for e in history],
+            marker="o",
+            label=f"margin {key}",
+        )
+    ax_val.set(xlabel="epoch", ylabel="mean margin D1 - D2", title="validation")
+    if history[-1].validation:
+        ax_val.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

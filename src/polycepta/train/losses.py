@@ -1,0 +1,45 @@
+"""The training objective (paper: Contrastive and Orthogonality-Guided Learning)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+
+def contrastive_loss(estimate: torch.Tensor, target: torch.Tensor, tau_f: float) -> torch.Tensor:
+    """L_f: cross-entropy over the (n, n) cosine similarities of estimates X_hat (n, d_f) and
+    true next appearances X (n, d_f), scaled by 1 / tau_f; the diagonal is the same object."""
+    logits = F.normalize(estimate, dim=-1) @ F.normalize(target, dim=-1).T / tau_f  # (n, n)
+    return F.cross_entropy(logits, torch.arange(len(logits), device=logits.device))
+
+
+def orthogonality_loss(states: torch.Tensor, tau_h: float) -> torch.Tensor:
+    """L_orth = (1/N) || (H H^T / tau_h) * (1 1^T - I) ||_F over appearance states H (N, d_s)."""
+    n = len(states)
+    similarity = states @ states.T / tau_h  # (N, N)
+    off_diagonal = similarity * (1.0 - torch.eye(n, device=states.device, dtype=states.dtype))
+    return torch.linalg.matrix_norm(off_diagonal, ord="fro") / n
+
+
+@dataclass
+class LossBalancer:
+    """L_total = L_f / (mu_f + eps) + L_orth / (mu_orth + eps), each mu an exponential moving
+    average of its loss (alpha = 0.99), so neither term needs a hand-tuned weight."""
+
+    alpha: float = 0.99
+    eps: float = 1e-8
+    mu_f: float | None = None
+    mu_orth: float | None = None
+
+    def _ema(self, mu: float | None, value: float) -> float:
+        return value if mu is None else self.alpha * mu + (1.0 - self.alpha) * value
+
+    def __call__(self, loss_f: torch.Tensor, loss_orth: torch.Tensor | None) -> torch.Tensor:
+        self.mu_f = self._ema(self.mu_f, float(loss_f.detach()))
+        total = loss_f / (self.mu_f + self.eps)
+        if loss_orth is not None:
+            self.mu_orth = self._ema(self.mu_orth, float(loss_orth.detach()))
+            total = total + loss_orth / (self.mu_orth + self.eps)
+        return total

@@ -1,0 +1,106 @@
+"""Training the frame-wise ReID baseline with L_f on consecutive appearances, for the same
+epochs and batches as Polycepta (paper: Qualitative Appearance-State Evolution)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from polycepta.appearance.checkpoint import save_checkpoint
+from polycepta.appearance.reid import ReidHead
+from polycepta.data.sequences import ObjectSequence
+from polycepta.eval.quality import gap_quality, raw_estimates
+from polycepta.train.loop import EpochLog, TrainConfig, _sampler, _seed_everything
+from polycepta.train.losses import contrastive_loss
+
+
+def reid_validation(
+    model: ReidHead, objects: list[ObjectSequence], gaps: tuple[int, ...]
+) -> tuple[dict, float]:
+    with torch.no_grad():
+        emb = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
+    report = {}
+    for gap in gaps:
+        q = gap_quality(objects, emb, gap, targets=emb)
+        report[f"gap{gap}"] = {
+            "similarity": q.mean_similarity,
+            "margin": q.mean_margin,
+            "switches": q.switches,
+            "pairs": q.pairs,
+        }
+    return report, float(np.nanmean([report[f"gap{g}"]["margin"] for g in gaps]))
+
+
+def train_reid(
+    model: ReidHead,
+    train_objects: list[ObjectSequence],
+    val_objects: list[ObjectSequence],
+    config: TrainConfig,
+    out: Path,
+    metadata: dict | None = None,
+    progress: bool = True,
+) -> list[EpochLog]:
+    """Train in place; writes the best-on-validation head to ``out`` and ``out.log.jsonl``."""
+    out = Path(out)
+    _seed_everything(config.seed)
+    sampler = _sampler(config, train_objects)
+    optimizer = torch.optim.AdamW(
+        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
+    )
+    val, score = reid_validation(model, val_objects, config.validation_gaps)
+    history = [EpochLog(0, 0, float("nan"), 0.0, 0.0, val, score)]
+    best = score
+    save_checkpoint(
+        out,
+        model,
+        kind="reid",
+        train_config=dataclasses.asdict(config),
+        best_epoch=0,
+        validation=val,
+        **(metadata or {}),
+    )
+    for epoch in range(1, config.epochs + 1):
+        rng = np.random.default_rng([config.seed, epoch])
+        model.train()
+        started, total, steps = time.perf_counter(), 0.0, 0
+        for batch in tqdm(
+            sampler.epoch(rng), desc=f"reid epoch {epoch}", disable=not progress, leave=False
+        ):
+            loss = contrastive_loss(
+                model(torch.from_numpy(batch.x)),
+                model(torch.from_numpy(batch.target)),
+                config.tau_f,
+            )
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+            optimizer.step()
+            total += loss.item()
+            steps += 1
+        val, score = reid_validation(model, val_objects, config.validation_gaps)
+        history.append(
+            EpochLog(
+                epoch, steps, total / max(steps, 1), 0.0, time.perf_counter() - started, val, score
+            )
+        )
+        if score > best:
+            best = score
+            save_checkpoint(
+                out,
+                model,
+                kind="reid",
+                train_config=dataclasses.asdict(config),
+                best_epoch=epoch,
+                validation=val,
+                **(metadata or {}),
+            )
+    out.with_suffix(".log.jsonl").write_text(
+        "".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in history)
+    )
+    return history
