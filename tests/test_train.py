@@ -54,8 +54,9 @@ def test_contrastive_loss_by_hand():
     tgt = torch.tensor([[1.0, 1.0], [0.0, 1.0]])
     c = 1 / math.sqrt(2)
     sims = np.array([[c, 0.0], [c, 1.0]]) / 0.5
-    want = -np.mean([sims[0, 0] - np.log(np.exp(sims[0]).sum()),
-                     sims[1, 1] - np.log(np.exp(sims[1]).sum())])
+    want = -np.mean(
+        [sims[0, 0] - np.log(np.exp(sims[0]).sum()), sims[1, 1] - np.log(np.exp(sims[1]).sum())]
+    )
     assert contrastive_loss(est, tgt, 0.5).item() == pytest.approx(want, rel=1e-6)
 
 
@@ -79,7 +80,11 @@ def _train(tmp_path, name, epochs=2, **kw):
     model = Polycepta(PolyceptaConfig(identity_init=False))
     config = TrainConfig(epochs=epochs, batch_size=8, **kw)
     hist = train_polycepta(
-        model, fake_objects(16, 20), fake_objects(8, 20, seed=9), config, tmp_path / name,
+        model,
+        fake_objects(16, 20),
+        fake_objects(8, 20, seed=9),
+        config,
+        tmp_path / name,
         progress=False,
     )
     return model, hist
@@ -120,8 +125,13 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path):
     torch.manual_seed(123)  # resuming must not depend on the process's state
     resumed = Polycepta(PolyceptaConfig(identity_init=False))
     train_polycepta(
-        resumed, fake_objects(16, 20), fake_objects(8, 20, seed=9),
-        TrainConfig(epochs=3, batch_size=8), tmp_path / "part.pt", resume=True, progress=False,
+        resumed,
+        fake_objects(16, 20),
+        fake_objects(8, 20, seed=9),
+        TrainConfig(epochs=3, batch_size=8),
+        tmp_path / "part.pt",
+        resume=True,
+        progress=False,
     )
     for pa, pb in zip(full.state_dict().values(), resumed.state_dict().values(), strict=True):
         torch.testing.assert_close(pa, pb)
@@ -148,9 +158,21 @@ def test_ddp_with_two_processes_equals_one(tmp_path, sampler):
     multi = tmp_path / "multi"
     multi.mkdir()
     subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
-         "--master_port", str(29500 + os.getpid() % 1000), str(worker), str(multi), sampler],
-        check=True, env=env, capture_output=True,
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node",
+            "2",
+            "--master_port",
+            str(29500 + os.getpid() % 1000),
+            str(worker),
+            str(multi),
+            sampler,
+        ],
+        check=True,
+        env=env,
+        capture_output=True,
     )
     a = torch.load(single / "final.pt")
     b = torch.load(multi / "final.pt")

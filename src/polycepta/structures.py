@@ -43,12 +43,13 @@ class SequenceInfo:
     height: int
     image_dir: Path | None = None
     image_ext: str = ".jpg"
+    image_start: int = 1  # number in the file name of frame 1: 1 in MOTChallenge, 0 in KITTI
 
     def image_path(self, frame: int) -> Path:
-        """Path of the image of a 1-based frame (MOTChallenge naming, 6 digits)."""
+        """Path of the image of a 1-based frame (6-digit names, numbered from image_start)."""
         if self.image_dir is None:
             raise PolyceptaError(f"sequence {self.name} has no image folder")
-        return self.image_dir / f"{frame:06d}{self.image_ext}"
+        return self.image_dir / f"{frame - 1 + self.image_start:06d}{self.image_ext}"
 
 
 @dataclass
