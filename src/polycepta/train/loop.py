@@ -47,10 +47,20 @@ class TrainConfig:
     tau_h: float = 24.0  # temperature of L_orth; = d_s makes H H^T/tau_h cosine-like (H is LN)
     use_orthogonality: bool = True
     state_erasure: bool = True
-    validation_gaps: tuple[int, ...] = (1, 30)  # model selection: mean margin over these gaps
+    validation_gaps: tuple[int, ...] = (1, 30)
+    # Model selection on validation: "switches" (fewest appearance-only identity switches summed
+    # over the gaps, ties broken by margin) or "margin" (mean D1 - D2 over the gaps). The mean
+    # margin can rise while switches rise too (easy pairs get easier, hard ones harder), and
+    # switches are what a tracker pays for.
+    select_by: str = "switches"
+    # Pull D towards 1 and W_proj towards 0 (the raw-embedding start): lambda * (||D - 1||^2 +
+    # ||W_proj||^2) / d_f. With ~100 identities the correction overfits without it.
+    identity_weight: float = 0.0
     seed: int = 0
 
     def __post_init__(self) -> None:
+        if self.select_by not in ("switches", "margin"):
+            raise PolyceptaError(f"unknown selection {self.select_by!r}: switches or margin")
         if self.sampler not in ("copresent", "lockstep"):
             raise PolyceptaError(f"unknown sampler {self.sampler!r}: copresent or lockstep")
         if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
@@ -68,8 +78,18 @@ class EpochLog:
     score: float = float("nan")
 
 
+def selection_score(report: dict, gaps: tuple[int, ...], select_by: str) -> float:
+    """Higher is better: minus the switches (plus the mean margin as a tie-break below one
+    switch), or the mean margin."""
+    margin = float(np.nanmean([report[f"gap{g}"]["margin"] for g in gaps]))
+    if select_by == "margin":
+        return margin
+    switches = sum(report[f"gap{g}"]["switches"] for g in gaps)
+    return -float(switches) + 0.5 * float(np.tanh(margin))
+
+
 def validate(
-    model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...]
+    model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...], select_by: str
 ) -> tuple[dict, float]:
     """Mean similarity, margin and appearance-only switches per gap, and the selection score."""
     model.eval()
@@ -83,8 +103,7 @@ def validate(
             "switches": q.switches,
             "pairs": q.pairs,
         }
-    score = float(np.nanmean([report[f"gap{g}"]["margin"] for g in gaps]))
-    return report, score
+    return report, selection_score(report, gaps, select_by)
 
 
 def baseline_validation(objects: list[ObjectSequence], gaps: tuple[int, ...]) -> dict:
@@ -157,7 +176,9 @@ def train_polycepta(
     if start_epoch == 1:
         # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
         val, score = (
-            validate(model, val_objects, config.validation_gaps) if val_objects else ({}, 0.0)
+            validate(model, val_objects, config.validation_gaps, config.select_by)
+            if val_objects
+            else ({}, 0.0)
         )
         history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score))
         best_score = score
@@ -188,6 +209,8 @@ def train_polycepta(
             loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f)
             loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
             window_loss = window_loss + balancer(loss_f, loss_o)
+            if config.identity_weight > 0:
+                window_loss = window_loss + config.identity_weight * _identity_penalty(model)
             sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
             steps += 1
             in_window += 1
@@ -203,7 +226,9 @@ def train_polycepta(
         if steps == 0:
             raise PolyceptaError("an epoch produced no batch: too few co-present training objects")
         val, score = (
-            validate(model, val_objects, config.validation_gaps) if val_objects else ({}, 0.0)
+            validate(model, val_objects, config.validation_gaps, config.select_by)
+            if val_objects
+            else ({}, 0.0)
         )
         entry = EpochLog(
             epoch,
@@ -237,6 +262,12 @@ def train_polycepta(
             )
             _plot_losses(out.with_suffix(".loss.png"), step_losses, history)
     return history
+
+
+def _identity_penalty(model: Polycepta) -> torch.Tensor:
+    """(||D - 1||^2 + ||W_proj||^2) / d_f: distance from the raw-embedding estimate."""
+    d_f = model.config.d_feature
+    return ((model.d_skip - 1).square().sum() + model.proj_x.weight.square().sum()) / d_f
 
 
 def _optimise(model, optimizer, loss, grad_clip: float) -> None:

@@ -16,12 +16,18 @@ from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.reid import ReidHead
 from polycepta.data.sequences import ObjectSequence
 from polycepta.eval.quality import gap_quality, raw_estimates
-from polycepta.train.loop import EpochLog, TrainConfig, _sampler, _seed_everything
+from polycepta.train.loop import (
+    EpochLog,
+    TrainConfig,
+    _sampler,
+    _seed_everything,
+    selection_score,
+)
 from polycepta.train.losses import contrastive_loss
 
 
 def reid_validation(
-    model: ReidHead, objects: list[ObjectSequence], gaps: tuple[int, ...]
+    model: ReidHead, objects: list[ObjectSequence], gaps: tuple[int, ...], select_by: str
 ) -> tuple[dict, float]:
     with torch.no_grad():
         emb = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
@@ -34,7 +40,7 @@ def reid_validation(
             "switches": q.switches,
             "pairs": q.pairs,
         }
-    return report, float(np.nanmean([report[f"gap{g}"]["margin"] for g in gaps]))
+    return report, selection_score(report, gaps, select_by)
 
 
 def train_reid(
@@ -53,7 +59,7 @@ def train_reid(
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay
     )
-    val, score = reid_validation(model, val_objects, config.validation_gaps)
+    val, score = reid_validation(model, val_objects, config.validation_gaps, config.select_by)
     history = [EpochLog(0, 0, float("nan"), 0.0, 0.0, val, score)]
     best = score
     save_checkpoint(
@@ -83,7 +89,7 @@ def train_reid(
             optimizer.step()
             total += loss.item()
             steps += 1
-        val, score = reid_validation(model, val_objects, config.validation_gaps)
+        val, score = reid_validation(model, val_objects, config.validation_gaps, config.select_by)
         history.append(
             EpochLog(
                 epoch, steps, total / max(steps, 1), 0.0, time.perf_counter() - started, val, score

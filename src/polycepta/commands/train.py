@@ -1,0 +1,168 @@
+"""`polycepta train`: train Polycepta (or the frame-wise ReID baseline) on sequences."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a Polycepta model (or the ReID baseline) on MOTChallenge sequences",
+        description=(
+            "Train on the ground-truth tracks of sequences (MOTChallenge folders or dataset "
+            "roots). Embeddings come from the frozen MobileNetV3-small backbone through the "
+            "embedding cache, so the backbone runs once per box. With the default half split "
+            "the second half of every sequence validates each epoch, against the raw embedding "
+            "and its moving average; the best epoch is kept. Beside OUT it writes OUT.log.jsonl "
+            "(one line per epoch), OUT.loss.png and OUT.last.pt (for --resume)."
+        ),
+    )
+    p.add_argument("data", nargs="+", type=Path, metavar="DATA", help="sequence folders or roots")
+    p.add_argument("--out", type=Path, default=Path("polycepta_model.pt"), help="checkpoint")
+    p.add_argument(
+        "--model",
+        choices=("polycepta", "reid"),
+        default="polycepta",
+        help="polycepta (default) or the frame-wise ReID baseline",
+    )
+    p.add_argument("--epochs", type=int, default=5)
+    p.add_argument(
+        "--sampler",
+        choices=("copresent", "lockstep"),
+        default="copresent",
+        help="batches of co-present objects (default) or the paper's lock-step "
+        "batches of objects from anywhere",
+    )
+    p.add_argument("--batch-size", type=int, default=32, help="objects per lock-step batch")
+    p.add_argument("--window", type=int, default=8, help="steps of back-propagation through time")
+    p.add_argument(
+        "--max-gap",
+        type=int,
+        default=1,
+        help="targets up to this many appearances ahead (1 = next appearance)",
+    )
+    p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--split",
+        choices=("half", "none"),
+        default="half",
+        help="half: validate on the second half of every sequence",
+    )
+    p.add_argument(
+        "--classes",
+        type=int,
+        nargs="*",
+        default=[1],
+        help="MOTChallenge classes to learn from (default 1, pedestrian; none = all)",
+    )
+    p.add_argument("--min-visibility", type=float, default=0.25)
+    p.add_argument("--no-erasure", action="store_true", help="ablation: keep states across epochs")
+    p.add_argument("--no-orth", action="store_true", help="ablation: no orthogonality loss")
+    p.add_argument("--no-vrr", action="store_true", help="ablation: no Visual Relational Reasoning")
+    p.add_argument("--no-gate", action="store_true", help="ablation: additive update, no U-gate")
+    p.add_argument(
+        "--correlation",
+        action="store_true",
+        help="VRR as a true circular cross-correlation (conjugate spectrum)",
+    )
+    p.add_argument("--weights", type=Path, help="backbone weights (.pt/.pth)")
+    p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto")
+    p.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), default=[256, 128])
+    p.add_argument("--cache-dir", type=Path, help="embedding cache folder")
+    p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
+    p.add_argument(
+        "--finetune-backbone",
+        action="store_true",
+        help="train the backbone end to end from crops (not available yet)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    import time
+
+    from polycepta.appearance.model import Polycepta, PolyceptaConfig
+    from polycepta.appearance.reid import ReidHead
+    from polycepta.data.sequences import ObjectFilter
+    from polycepta.embedding.crops import CropConfig
+    from polycepta.embedding.embedder import make_embedder
+    from polycepta.structures import PolyceptaError
+    from polycepta.train.dataset import DataConfig, load_training_data
+    from polycepta.train.loop import TrainConfig, train_polycepta
+    from polycepta.train.reid import train_reid
+
+    if args.finetune_backbone:
+        raise PolyceptaError(
+            "--finetune-backbone is not implemented yet: the backbone stays frozen and "
+            "embeddings come from the cache"
+        )
+    progress = not args.quiet
+    embedder = make_embedder(args.backend, args.weights, CropConfig(*args.crop), threads=2)
+    data_config = DataConfig(
+        split=args.split,
+        object_filter=ObjectFilter(
+            classes=tuple(args.classes) or None, min_visibility=args.min_visibility
+        ),
+        cache_dir=args.cache_dir,
+    )
+    data = load_training_data(args.data, embedder, data_config, progress=progress)
+    config = TrainConfig(
+        epochs=args.epochs,
+        sampler=args.sampler,
+        batch_size=args.batch_size,
+        window=args.window,
+        max_gap=args.max_gap,
+        lr=args.lr,
+        seed=args.seed,
+        use_orthogonality=not args.no_orth,
+        state_erasure=not args.no_erasure,
+    )
+    metadata = {
+        "backbone_fingerprint": embedder.fingerprint,
+        "crop": list(args.crop),
+        "split": args.split,
+        "classes": list(args.classes),
+        "min_visibility": args.min_visibility,
+        "sequences": data.sequences,
+        "train_objects": len(data.train),
+        "validation_objects": len(data.validation),
+    }
+    print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
+    started = time.perf_counter()
+    if args.model == "reid":
+        history = train_reid(
+            ReidHead(), data.train, data.validation, config, args.out, metadata, progress=progress
+        )
+    else:
+        model = Polycepta(
+            PolyceptaConfig(
+                use_vrr=not args.no_vrr,
+                use_update_gate=not args.no_gate,
+                vrr_correlation=args.correlation,
+            )
+        )
+        history = train_polycepta(
+            model,
+            data.train,
+            data.validation,
+            config,
+            args.out,
+            metadata,
+            resume=args.resume,
+            progress=progress,
+        )
+    best = max(history, key=lambda e: e.score)
+    print(
+        f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
+        f"best epoch {best.epoch} (validation score {best.score:.4f}); wrote {args.out}"
+    )
+    for key, v in best.validation.items():
+        print(
+            f"  {key}: similarity {v['similarity']:.4f}  margin {v['margin']:.4f}  "
+            f"switches {v['switches']}/{v['pairs']}"
+        )
+    return 0
