@@ -1,0 +1,174 @@
+"""Configuration of the ByteTrack-style tracker and of the paper's adaptive gated fusion.
+
+Every threshold the tracker uses is a field here. Without an appearance cue the defaults are
+ByteTrack's (Zhang et al., ECCV 2022, ``yolox/tracker/byte_tracker.py``) except that its
+duplicate removal is off (see ``duplicate_iou``); the tracker also Kalman-predicts tentative
+tracks (ByteTrack leaves them in place) and computes IoU without ByteTrack's +1 pixel.
+Score thresholds refer to detection scores in [0, 1].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from polycepta.structures import PolyceptaError
+
+# ``buffer_seconds * frame_rate`` is rounded to this many decimals before ``ceil`` so that
+# products such as 0.1 s * 30 fps = 3.0000000000000004 give 3 frames, not 4.
+_FRAME_COUNT_DECIMALS = 6
+
+OUTPUT_BOXES = ("kalman", "detection")
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    """The paper's adaptive gated fusion of trajectory cost and appearance similarity.
+
+    With C_k the trajectory cost (1 - IoU here) and M_p the cosine similarity:
+    ``C~_k = min(C_k, beta_k) / beta_k`` and ``C~_p = (1 - max(M_p, beta_p)) / (1 - beta_p)``,
+    fused as ``alpha * C~_k + (1 - alpha) * C~_p`` when both cues exist for a pair.
+
+    Attributes:
+        alpha: weight of the trajectory cost when both cues are available (paper's prior).
+        beta_p: appearance-similarity floor; similarities at or below it all cost 1.
+        beta_k: trajectory-cost ceiling; costs at or above it all count as 1. The default 1.0
+            leaves 1 - IoU (already in [0, 1]) unchanged, so that without appearance the
+            stage-1 cost is exactly ByteTrack's and ``match_thresh_high`` keeps its meaning.
+        motion_gate: forbid (cost +inf) pairs whose trajectory cost is >= beta_k whenever a
+            motion estimate exists. The paper's formula caps such a pair's trajectory term at 1,
+            so a strong appearance match alone could still pass the assignment threshold with no
+            overlap at all (alpha + (1 - alpha) * C~_p <= threshold); the gate keeps the formula
+            intact for every other pair and stops those jumps. Pairs that have only appearance
+            (no valid motion estimate) are never gated.
+    """
+
+    alpha: float = 0.5
+    beta_p: float = 0.5
+    beta_k: float = 1.0
+    motion_gate: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.alpha <= 1.0:
+            raise PolyceptaError(f"fusion alpha must be in [0, 1], got {self.alpha}")
+        if not -1.0 <= self.beta_p < 1.0:
+            raise PolyceptaError(f"fusion beta_p must be in [-1, 1), got {self.beta_p}")
+        if not self.beta_k > 0.0:
+            raise PolyceptaError(f"fusion beta_k must be > 0, got {self.beta_k}")
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Thresholds and life-cycle settings of :class:`polycepta.tracking.tracker.Tracker`.
+
+    Association stages (as ByteTrack): 1) detections with score > ``high_thresh`` against all
+    confirmed tracks (tracked and lost) with the fused cost; 2) detections with score in
+    (``low_thresh``, ``high_thresh``] against the still-unmatched tracked (not lost) tracks with
+    1 - IoU; 3) the remaining high detections against tentative tracks with 1 - IoU; 4) a new
+    track for each remaining high detection with score >= ``new_track_thresh``.
+
+    Attributes:
+        high_thresh: score above which a detection is "high" (ByteTrack ``track_thresh``).
+        low_thresh: score above which a detection joins stage 2; lower ones are dropped.
+        new_track_thresh: minimum score to start a track (ByteTrack ``det_thresh``,
+            track_thresh + 0.1).
+        match_thresh_high: stage-1 limit on the (fused, normalised) cost (ByteTrack 0.8).
+        match_thresh_low: stage-2 limit on 1 - IoU (ByteTrack 0.5).
+        match_thresh_unconfirmed: stage-3 limit on 1 - IoU (ByteTrack 0.7).
+        fuse_score: ByteTrack's ``fuse_score``: the motion cost of stages 1 and 3 becomes
+            1 - IoU * detection score, so that confident detections win ties.
+        min_hits: matched frames (the first one included) for a tentative track to be confirmed;
+            ByteTrack's rule is 2. A tentative track missed once is removed.
+        confirm_on_first_frame: tracks started in the first frame are confirmed at once
+            (ByteTrack), so that the first frame has output.
+        max_age: frames a lost track is kept (predicted by the Kalman filter) before removal;
+            None derives it from ``buffer_seconds``.
+        buffer_seconds: lost-track buffer in seconds, used when ``max_age`` is None:
+            ``ceil(buffer_seconds * frame_rate)`` frames (ByteTrack: 30 frames at 30 fps).
+        motion_valid_frames: a lost track's Kalman estimate counts as a valid motion cue
+            (gamma_k = 1) for this many frames after its last match; after that it can only be
+            matched by appearance. Tracks that are not lost always have a valid estimate.
+            None: always valid (plain ByteTrack).
+        duplicate_iou: a tracked and a lost track whose boxes overlap with IoU above this are
+            duplicates; the younger one is dropped (ByteTrack: 0.85, i.e. IoU distance < 0.15).
+            None (default) disables the check: on MOT16-09 and PETS09-S2L1 public detections,
+            motion only, ByteTrack's 0.85 cost 1.1 and 1.3 HOTA (it drops the visible one of
+            two crossing people when the occluded one's track is older).
+        std_weight_position: Kalman process/measurement noise of positions, relative to the box
+            height (ByteTrack/DeepSORT 1/20).
+        std_weight_velocity: Kalman process noise of velocities, relative to the box height
+            (ByteTrack/DeepSORT 1/160).
+        fusion: the paper's gated fusion used in stage 1.
+        min_crop_width: detections narrower than this (pixels) have no valid appearance.
+        min_crop_height: detections lower than this (pixels) have no valid appearance.
+        per_class: tracks only match detections of their own class.
+        output_box: "kalman" (Kalman-updated box, as ByteTrack) or "detection" (the matched
+            detection box).
+    """
+
+    high_thresh: float = 0.5
+    low_thresh: float = 0.1
+    new_track_thresh: float = 0.6
+    match_thresh_high: float = 0.8
+    match_thresh_low: float = 0.5
+    match_thresh_unconfirmed: float = 0.7
+    fuse_score: bool = True
+    min_hits: int = 2
+    confirm_on_first_frame: bool = True
+    max_age: int | None = None
+    buffer_seconds: float = 1.0
+    motion_valid_frames: int | None = None
+    duplicate_iou: float | None = None
+    std_weight_position: float = 1.0 / 20
+    std_weight_velocity: float = 1.0 / 160
+    fusion: FusionConfig = field(default_factory=FusionConfig)
+    min_crop_width: float = 8.0
+    min_crop_height: float = 16.0
+    per_class: bool = False
+    output_box: str = "kalman"
+
+    def __post_init__(self) -> None:
+        if self.low_thresh > self.high_thresh:
+            raise PolyceptaError(
+                f"low_thresh ({self.low_thresh}) must not exceed high_thresh ({self.high_thresh})"
+            )
+        if self.min_hits < 1:
+            raise PolyceptaError(f"min_hits must be >= 1, got {self.min_hits}")
+        if self.max_age is not None and self.max_age < 0:
+            raise PolyceptaError(f"max_age must be >= 0, got {self.max_age}")
+        if self.buffer_seconds < 0:
+            raise PolyceptaError(f"buffer_seconds must be >= 0, got {self.buffer_seconds}")
+        if self.output_box not in OUTPUT_BOXES:
+            raise PolyceptaError(
+                f"output_box must be one of {', '.join(OUTPUT_BOXES)}, got {self.output_box!r}"
+            )
+
+    def max_age_frames(self, frame_rate: float) -> int:
+        """Frames a lost track is kept: ``max_age`` or ``ceil(buffer_seconds * frame_rate)``."""
+        if self.max_age is not None:
+            return self.max_age
+        return math.ceil(round(self.buffer_seconds * frame_rate, _FRAME_COUNT_DECIMALS))
+
+
+REID_MODES = ("last", "ema")
+
+
+@dataclass(frozen=True)
+class ReidConfig:
+    """Settings of the ``reid`` appearance cue (a static-embedding baseline for Polycepta).
+
+    Attributes:
+        mode: "last" keeps each track's last matched embedding; "ema" keeps an exponential
+            moving average of its matched embeddings (BoT-SORT's smoothed feature).
+        momentum: EMA weight of the old feature: ``f <- momentum * f + (1 - momentum) * new``,
+            then L2-normalised (BoT-SORT uses 0.9).
+    """
+
+    mode: str = "ema"
+    momentum: float = 0.9
+
+    def __post_init__(self) -> None:
+        if self.mode not in REID_MODES:
+            raise PolyceptaError(f"reid mode must be one of {', '.join(REID_MODES)}: {self.mode!r}")
+        if not 0.0 <= self.momentum < 1.0:
+            raise PolyceptaError(f"reid momentum must be in [0, 1), got {self.momentum}")

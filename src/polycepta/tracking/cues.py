@@ -1,0 +1,282 @@
+"""Appearance cues the tracker can fuse with motion: ``none``, ``reid`` and ``polycepta``.
+
+A cue turns a frame's detections into embeddings once per frame (:meth:`observe`), tells the
+tracker what each track's appearance is expected to be (:meth:`track_appearance`), and is told
+the outcome of association (:meth:`on_matched`, :meth:`on_new`, :meth:`on_removed`), exactly
+as the Kalman filter is for motion. Shapes: n detections, m (or k) tracks, d = 576 (d_f).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from polycepta.structures import PolyceptaError
+from polycepta.tracking.config import ReidConfig
+
+EMBEDDING_DIM = 576  # d_f, MobileNetV3-small's pooled feature size
+_INITIAL_CAPACITY = 64  # rows of the reid store before it first grows (it doubles)
+_NORM_EPS = 1e-12
+
+CUE_NAMES = ("none", "reid", "polycepta")
+
+
+class Embedder(Protocol):
+    """image (H, W, 3) uint8 RGB, boxes (n, 4) x1y1x2y2 -> emb (n, d) float32, valid (n,) bool."""
+
+    def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+class AppearanceStateBankLike(Protocol):
+    """The part of :class:`polycepta.appearance.states.AppearanceStateBank` the cue uses."""
+
+    def add(self, track_ids: np.ndarray) -> None: ...
+    def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None: ...
+    def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def remove(self, track_ids: np.ndarray) -> None: ...
+    def reset(self) -> None: ...
+    def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
+    def __contains__(self, track_id: int) -> bool: ...
+
+
+class AppearanceCue(Protocol):
+    """What the tracker asks of an appearance cue."""
+
+    needs_image: bool
+
+    def observe(self, image: np.ndarray | None, det_boxes: np.ndarray):
+        """-> det embeddings (n, d) float32, valid (n,) bool."""
+
+    def track_appearance(self, track_ids: np.ndarray):
+        """-> expected track embeddings (m, d) float32, exists (m,) bool."""
+
+    def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
+    def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
+    def on_removed(self, track_ids: np.ndarray) -> None: ...
+    def reset(self) -> None: ...
+
+    def diagnostics(self, track_ids: np.ndarray) -> np.ndarray:
+        """-> (m,) float, mean update gate U of each track's last update, NaN when none."""
+
+
+def _ids(track_ids) -> np.ndarray:
+    return np.asarray(track_ids, dtype=np.int64).reshape(-1)
+
+
+def _valid_mask(valid, k: int) -> np.ndarray:
+    return np.ones(k, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).reshape(k)
+
+
+def _normalise(x: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(x, axis=1, keepdims=True)
+    return (x / np.maximum(norm, _NORM_EPS)).astype(np.float32)
+
+
+class NoAppearance:
+    """Motion only: no embeddings, every detection's appearance is unavailable."""
+
+    needs_image = False
+
+    def observe(self, image, det_boxes):
+        n = len(det_boxes)
+        return np.zeros((n, 0), np.float32), np.zeros(n, dtype=bool)
+
+    def track_appearance(self, track_ids):
+        m = len(track_ids)
+        return np.zeros((m, 0), np.float32), np.zeros(m, dtype=bool)
+
+    def on_matched(self, track_ids, det_emb, valid=None) -> None:
+        pass
+
+    def on_new(self, track_ids, det_emb, valid=None) -> None:
+        pass
+
+    def on_removed(self, track_ids) -> None:
+        pass
+
+    def reset(self) -> None:
+        pass
+
+    def diagnostics(self, track_ids):
+        return np.full(len(track_ids), np.nan)
+
+
+class _EmbedderCue:
+    """Shared part of the cues that embed detection crops."""
+
+    needs_image = True
+
+    def __init__(self, embedder: Embedder, dim: int = EMBEDDING_DIM):
+        self.embedder = embedder
+        self.dim = dim
+
+    def observe(self, image, det_boxes):
+        """image (H, W, 3) uint8 RGB, det_boxes (n, 4) -> emb (n, d) float32, valid (n,)."""
+        n = len(det_boxes)
+        if n == 0:
+            return np.zeros((0, self.dim), np.float32), np.zeros(0, dtype=bool)
+        if image is None:
+            raise PolyceptaError("this appearance cue needs the frame image; none was given")
+        emb, valid = self.embedder(image, np.asarray(det_boxes, dtype=np.float64))
+        emb = np.asarray(emb, dtype=np.float32).reshape(n, self.dim)
+        return emb, np.asarray(valid, dtype=bool).reshape(n)
+
+
+class ReidCue(_EmbedderCue):
+    """Static ReID-style appearance: a track expects its last (or EMA-smoothed) embedding.
+
+    Embeddings live in one (capacity, d) array; ``_row`` maps track id -> row, and rows of
+    removed tracks are reused.
+    """
+
+    def __init__(
+        self, embedder: Embedder, config: ReidConfig | None = None, dim: int = EMBEDDING_DIM
+    ):
+        super().__init__(embedder, dim)
+        self.config = config or ReidConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self._store = np.zeros((_INITIAL_CAPACITY, self.dim), np.float32)
+        self._has = np.zeros(_INITIAL_CAPACITY, dtype=bool)
+        self._row: dict[int, int] = {}
+        self._free: list[int] = list(range(_INITIAL_CAPACITY - 1, -1, -1))
+
+    def _grow(self) -> None:
+        old = len(self._store)
+        self._store = np.concatenate([self._store, np.zeros_like(self._store)])
+        self._has = np.concatenate([self._has, np.zeros(old, dtype=bool)])
+        self._free.extend(range(2 * old - 1, old - 1, -1))
+
+    def _rows(self, track_ids: np.ndarray, create: bool) -> np.ndarray:
+        """(k,) ids -> (k,) rows; unknown ids get a new row (create) or -1."""
+        rows = np.fromiter((self._row.get(int(i), -1) for i in track_ids), np.int64, len(track_ids))
+        if create:
+            for j in np.flatnonzero(rows < 0):
+                if not self._free:
+                    self._grow()
+                rows[j] = self._row[int(track_ids[j])] = self._free.pop()
+        return rows
+
+    def track_appearance(self, track_ids):
+        rows = self._rows(_ids(track_ids), create=False)
+        known = rows >= 0
+        emb = np.zeros((len(rows), self.dim), np.float32)
+        emb[known] = self._store[rows[known]]
+        exists = np.zeros(len(rows), dtype=bool)
+        exists[known] = self._has[rows[known]]
+        return emb, exists
+
+    def _write(self, track_ids, det_emb, valid) -> None:
+        ids = _ids(track_ids)
+        valid = _valid_mask(valid, len(ids))
+        rows = self._rows(ids, create=True)[valid]
+        if len(rows) == 0:
+            return
+        new = _normalise(np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)[valid])
+        if self.config.mode == "ema":
+            momentum = self.config.momentum
+            old = self._store[rows]
+            blended = _normalise(momentum * old + (1.0 - momentum) * new)
+            new = np.where(self._has[rows, None], blended, new)
+        self._store[rows] = new
+        self._has[rows] = True
+
+    def on_matched(self, track_ids, det_emb, valid=None) -> None:
+        self._write(track_ids, det_emb, valid)
+
+    def on_new(self, track_ids, det_emb, valid=None) -> None:
+        self._write(track_ids, det_emb, valid)
+
+    def on_removed(self, track_ids) -> None:
+        for i in _ids(track_ids):
+            row = self._row.pop(int(i), None)
+            if row is not None:
+                self._has[row] = False
+                self._free.append(row)
+
+    def diagnostics(self, track_ids):
+        return np.full(len(track_ids), np.nan)
+
+    def __len__(self) -> int:
+        return len(self._row)
+
+
+class PolyceptaCue(_EmbedderCue):
+    """Polycepta's recursive appearance states: a track expects the state bank's prediction.
+
+    New tracks get a zero state, then one update with their first valid embedding; matched
+    tracks are updated; lost tracks keep their state (and last prediction) until removed.
+    """
+
+    def __init__(self, embedder: Embedder, bank: AppearanceStateBankLike, dim: int = EMBEDDING_DIM):
+        super().__init__(embedder, dim)
+        self.bank = bank
+
+    def reset(self) -> None:
+        self.bank.reset()
+
+    def track_appearance(self, track_ids):
+        ids = _ids(track_ids)
+        if len(ids) == 0:
+            return np.zeros((0, self.dim), np.float32), np.zeros(0, dtype=bool)
+        x_hat, has_prediction = self.bank.predict(ids)
+        return np.asarray(x_hat, np.float32), np.asarray(has_prediction, dtype=bool)
+
+    def _update(self, ids: np.ndarray, det_emb, valid) -> None:
+        valid = _valid_mask(valid, len(ids))
+        if valid.any():
+            emb = np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)
+            self.bank.update(ids[valid], emb[valid])
+
+    def on_new(self, track_ids, det_emb, valid=None) -> None:
+        ids = _ids(track_ids)
+        if len(ids):
+            self.bank.add(ids)
+            self._update(ids, det_emb, valid)
+
+    def on_matched(self, track_ids, det_emb, valid=None) -> None:
+        ids = _ids(track_ids)
+        missing = np.array([int(i) not in self.bank for i in ids], dtype=bool)
+        if missing.any():
+            self.bank.add(ids[missing])
+        self._update(ids, det_emb, valid)
+
+    def on_removed(self, track_ids) -> None:
+        ids = _ids(track_ids)
+        present = np.array([int(i) in self.bank for i in ids], dtype=bool)
+        if present.any():
+            self.bank.remove(ids[present])
+
+    def diagnostics(self, track_ids):
+        ids = _ids(track_ids)
+        gate = np.full(len(ids), np.nan)
+        present = np.array([int(i) in self.bank for i in ids], dtype=bool)
+        if present.any():
+            gate[present] = self.bank.last_update_gate(ids[present])
+        return gate
+
+
+def make_cue(
+    name: str,
+    embedder: Embedder | None = None,
+    bank: AppearanceStateBankLike | None = None,
+    reid: ReidConfig | None = None,
+    dim: int = EMBEDDING_DIM,
+) -> AppearanceCue:
+    """The cue called ``name`` ("none", "reid" or "polycepta").
+
+    ``reid`` and ``polycepta`` need an embedder; ``polycepta`` also needs a state bank.
+    """
+    if name == "none":
+        return NoAppearance()
+    if name not in CUE_NAMES:
+        raise PolyceptaError(f"unknown appearance cue {name!r}; choose one of {CUE_NAMES}")
+    if embedder is None:
+        raise PolyceptaError(f"the {name!r} appearance cue needs an embedder")
+    if name == "reid":
+        return ReidCue(embedder, reid, dim)
+    if bank is None:
+        raise PolyceptaError("the 'polycepta' appearance cue needs an appearance-state bank")
+    return PolyceptaCue(embedder, bank, dim)

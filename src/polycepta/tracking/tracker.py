@@ -1,0 +1,541 @@
+"""ByteTrack-style online tracker with the paper's gated appearance fusion in its first stage.
+
+Tracks live in parallel arrays (Kalman means and covariances, ids, life-cycle states, ...), so
+prediction, cost matrices and Kalman updates run once per frame over all tracks at once.
+
+Life cycle: a new track is *tentative*; it becomes *tracked* (confirmed) after ``min_hits``
+matched frames, or at once in the tracker's first frame; a tentative track missed once is
+removed. A tracked track that is not matched becomes *lost*: it keeps being predicted and can be
+re-found in stage 1 for ``max_age`` frames, then is removed. Ids start at 1 for each tracker
+instance (and after :meth:`Tracker.reset`) and are never reused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence
+from polycepta.tracking.assignment import linear_assignment
+from polycepta.tracking.config import TrackerConfig
+from polycepta.tracking.cost import (
+    FORBIDDEN,
+    appearance_similarity,
+    fuse_costs,
+    iou_matrix,
+    motion_cost,
+)
+from polycepta.tracking.cues import AppearanceCue, NoAppearance
+from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
+
+TENTATIVE, TRACKED, LOST = 0, 1, 2
+
+# Stages of association, as recorded in Association.stage.
+STAGE_HIGH, STAGE_LOW, STAGE_UNCONFIRMED = 1, 2, 3
+
+# Output columns of Tracker.update (the class column only when the input has one).
+COL_BOX = slice(0, 4)
+COL_TRACK_ID = 4
+COL_SCORE = 5
+COL_CLASS = 6  # only in (k, 8) output
+
+_VELOCITY_H = 7  # index of the height velocity in the Kalman state
+
+
+@dataclass
+class Association:
+    """The matches made by one :meth:`Tracker.update` call (k rows, one per match).
+
+    Attributes:
+        track_id: (k,) int64.
+        det_index: (k,) int64, row of the matched detection in that call's input.
+        stage: (k,) int64, 1 high-score fused, 2 low-score IoU, 3 unconfirmed IoU.
+        motion_cost: (k,) the trajectory cost C_k of the pair (1 - IoU, times score with
+            ``fuse_score`` in stages 1 and 3).
+        appearance_sim: (k,) cosine similarity M_p, NaN where the appearance cue was unavailable.
+        fused_cost: (k,) the cost the assignment used.
+        appearance_updated: (k,) bool, the track's appearance was updated with this detection.
+    """
+
+    track_id: np.ndarray
+    det_index: np.ndarray
+    stage: np.ndarray
+    motion_cost: np.ndarray
+    appearance_sim: np.ndarray
+    fused_cost: np.ndarray
+    appearance_updated: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Association:
+        i, f = np.zeros(0, np.int64), np.zeros(0)
+        return cls(i, i, i, f, f, f, np.zeros(0, dtype=bool))
+
+
+def _stage_records(stage, track_ids, det_idx, matches, motion, sim, fused, updated):
+    """Association columns of one stage's k matches; matches (k, 2) index its matrices."""
+    r, c = matches[:, 0], matches[:, 1]
+    return (
+        track_ids,
+        det_idx,
+        np.full(len(r), stage, np.int64),
+        motion[r, c],
+        np.full(len(r), np.nan) if sim is None else sim[r, c],
+        fused[r, c],
+        updated,
+    )
+
+
+class Tracker:
+    """Online multi-object tracker (ByteTrack's two-stage association, Kalman motion).
+
+    Args:
+        config: thresholds and life-cycle settings.
+        appearance: an appearance cue (see :mod:`polycepta.tracking.cues`); None: motion only.
+        frame_rate: frames per second, to turn ``config.buffer_seconds`` into frames.
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig | None = None,
+        appearance: AppearanceCue | None = None,
+        frame_rate: float = 30.0,
+    ):
+        self.config = config or TrackerConfig()
+        self.appearance = appearance if appearance is not None else NoAppearance()
+        self.kalman = KalmanFilter(self.config.std_weight_position, self.config.std_weight_velocity)
+        self.reset(frame_rate)
+
+    def reset(self, frame_rate: float | None = None) -> None:
+        """Forget every track (and the appearance cue's states); ids start again at 1."""
+        if frame_rate is not None:
+            self.frame_rate = float(frame_rate)
+        self.max_age = self.config.max_age_frames(self.frame_rate)
+        self.frame_count = 0
+        self._next_id = 1
+        self._mean = np.zeros((0, 8))
+        self._cov = np.zeros((0, 8, 8))
+        self._id = np.zeros(0, np.int64)
+        self._state = np.zeros(0, np.int64)
+        self._hits = np.zeros(0, np.int64)
+        self._start = np.zeros(0, np.int64)  # frame the track started
+        self._last = np.zeros(0, np.int64)  # frame of its last match
+        self._score = np.zeros(0)  # score of its last matched detection
+        self._cls = np.zeros(0, np.int64)
+        self._det = np.zeros(0, np.int64)  # detection matched this frame, -1 if none
+        self.last_association = Association.empty()
+        self.appearance.reset()
+
+    def __len__(self) -> int:
+        """Number of tracks kept (tentative, tracked and lost)."""
+        return len(self._id)
+
+    @property
+    def track_ids(self) -> np.ndarray:
+        """(m,) ids of all kept tracks."""
+        return self._id.copy()
+
+    @property
+    def track_states(self) -> np.ndarray:
+        """(m,) TENTATIVE / TRACKED / LOST of all kept tracks."""
+        return self._state.copy()
+
+    def _parse(self, detections) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        dets = np.asarray(detections, dtype=np.float64)
+        if dets.size == 0:
+            dets = dets.reshape(0, dets.shape[1] if dets.ndim == 2 else 5)
+        if dets.ndim != 2 or dets.shape[1] not in (5, 6):
+            raise ValueError(f"detections must be (n, 5) or (n, 6), got shape {dets.shape}")
+        has_cls = dets.shape[1] == 6
+        cls = dets[:, 5].astype(np.int64) if has_cls else np.full(len(dets), -1, np.int64)
+        return dets[:, :4], dets[:, 4], cls, has_cls
+
+    def _class_mask(self, cost: np.ndarray, track_idx: np.ndarray, det_idx: np.ndarray, cls):
+        if self.config.per_class and cost.size:
+            cost[self._cls[track_idx, None] != cls[None, det_idx]] = FORBIDDEN
+        return cost
+
+    def _score_weights(self, scores: np.ndarray) -> np.ndarray | None:
+        return scores if self.config.fuse_score else None
+
+    def _match_fused(self, track_boxes, boxes, scores, cls, high, det_emb, det_valid, now):
+        """Stage 1: confirmed (tracked + lost) tracks vs high-score detections, fused cost.
+
+        Returns track rows (k,), positions in ``high`` (k,), unmatched track rows,
+        unmatched positions in ``high``, and the stage's Association columns.
+        """
+        cfg = self.config
+        pool = np.flatnonzero(self._state != TENTATIVE)
+        cost_k = motion_cost(track_boxes[pool], boxes[high], self._score_weights(scores[high]))
+        if cfg.motion_valid_frames is None:
+            motion_valid = np.ones(len(pool), dtype=bool)
+        else:
+            recent = now - self._last[pool] <= cfg.motion_valid_frames
+            motion_valid = (self._state[pool] != LOST) | recent
+        sim = None
+        track_exists = np.zeros(len(pool), dtype=bool)
+        if len(pool) and det_valid.any():
+            track_emb, track_exists = self.appearance.track_appearance(self._id[pool])
+            if track_exists.any():
+                sim = appearance_similarity(track_emb, det_emb)
+        fused = fuse_costs(
+            cost_k,
+            np.zeros_like(cost_k) if sim is None else sim,
+            motion_valid,
+            det_valid,
+            track_exists,
+            cfg.fusion,
+        )
+        fused = self._class_mask(fused, pool, high, cls)
+        matches, u_pool, u_high = linear_assignment(fused, cfg.match_thresh_high)
+        if sim is not None:
+            sim = np.where(track_exists[:, None] & det_valid[None, :], sim, np.nan)
+        tracks, pos = pool[matches[:, 0]], matches[:, 1]
+        record = _stage_records(
+            STAGE_HIGH, self._id[tracks], high[pos], matches, cost_k, sim, fused, det_valid[pos]
+        )
+        return tracks, pos, pool[u_pool], u_high, record
+
+    def _match_iou(
+        self, stage, tracks, det_idx, track_boxes, boxes, scores, cls, threshold, appearance_updated
+    ):
+        """Stages 2 and 3: ``tracks`` (rows) vs detections ``det_idx`` with 1 - IoU.
+
+        scores: (len(det_idx),) for ByteTrack's score fusion, or None. appearance_updated:
+        (len(det_idx),) bool. Returns matched track rows (k,), matched positions in ``det_idx``
+        (k,), unmatched track rows, unmatched positions, and the stage's Association columns.
+        """
+        cost = motion_cost(track_boxes[tracks], boxes[det_idx], scores)
+        cost = self._class_mask(cost, tracks, det_idx, cls)
+        matches, u_tracks, u_dets = linear_assignment(cost, threshold)
+        rows, pos = tracks[matches[:, 0]], matches[:, 1]
+        record = _stage_records(
+            stage, self._id[rows], det_idx[pos], matches, cost, None, cost, appearance_updated[pos]
+        )
+        return rows, pos, tracks[u_tracks], u_dets, record
+
+    def update(self, detections: np.ndarray, frame: np.ndarray | None = None) -> np.ndarray:
+        """Advance one frame.
+
+        Args:
+            detections: (n, 5) x1, y1, x2, y2, score or (n, 6) with a class column; boxes with
+                non-positive width or height are ignored.
+            frame: (H, W, 3) uint8 RGB image, needed only when the appearance cue embeds crops.
+
+        Returns:
+            (k, 7) ``x1, y1, x2, y2, track_id, score, det_index`` or, when the input has a class
+            column, (k, 8) ``x1, y1, x2, y2, track_id, score, class, det_index``: one row per
+            confirmed track matched in this frame, sorted by track id. The box is the
+            Kalman-updated box or the detection (``config.output_box``), the score is the
+            matched detection's, det_index its row in ``detections``.
+        """
+        cfg = self.config
+        boxes, scores, cls, has_cls = self._parse(detections)
+        self.frame_count += 1
+        now = self.frame_count
+        usable = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+
+        if len(self._id):
+            # ByteTrack: a lost track's height velocity is zeroed so its box does not keep
+            # growing or shrinking while unobserved.
+            self._mean[self._state == LOST, _VELOCITY_H] = 0.0
+            self._mean, self._cov = self.kalman.predict(self._mean, self._cov)
+        track_boxes = xyah_to_xyxy(self._mean)
+
+        high = np.flatnonzero(usable & (scores > cfg.high_thresh))
+        low = np.flatnonzero(usable & (scores > cfg.low_thresh) & (scores <= cfg.high_thresh))
+        # Only high-score detections are embedded: low-score ones are mostly occluded, and
+        # ByteTrack-family trackers with ReID (BoT-SORT) do not update features from them.
+        det_emb, det_valid = self.appearance.observe(
+            frame if self.appearance.needs_image else None, boxes[high]
+        )
+        size = boxes[high, 2:] - boxes[high, :2]
+        det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
+        det_valid &= size[:, 1] >= cfg.min_crop_height
+
+        t1, pos1, rest, high_left, rec1 = self._match_fused(
+            track_boxes, boxes, scores, cls, high, det_emb, det_valid, now
+        )
+        t2, pos2, now_lost, _, rec2 = self._match_iou(
+            STAGE_LOW,
+            rest[self._state[rest] == TRACKED],
+            low,
+            track_boxes,
+            boxes,
+            None,
+            cls,
+            cfg.match_thresh_low,
+            np.zeros(len(low), dtype=bool),
+        )
+        left = high[high_left]
+        t3, pos3, unconfirmed_missed, u_left, rec3 = self._match_iou(
+            STAGE_UNCONFIRMED,
+            np.flatnonzero(self._state == TENTATIVE),
+            left,
+            track_boxes,
+            boxes,
+            self._score_weights(scores[left]),
+            cls,
+            cfg.match_thresh_unconfirmed,
+            det_valid[high_left],
+        )
+        pos3 = high_left[pos3]  # positions in `high`
+
+        # Kalman update and bookkeeping of every match at once.
+        matched = np.concatenate([t1, t2, t3])
+        matched_det = np.concatenate([high[pos1], low[pos2], high[pos3]])
+        self._det = np.full(len(self._id), -1, np.int64)
+        if len(matched):
+            self._mean[matched], self._cov[matched] = self.kalman.update(
+                self._mean[matched], self._cov[matched], xyxy_to_xyah(boxes[matched_det])
+            )
+            self._hits[matched] += 1
+            self._last[matched] = now
+            self._score[matched] = scores[matched_det]
+            self._det[matched] = matched_det
+        self._state[np.concatenate([t1, t2])] = TRACKED
+        self._state[t3[self._hits[t3] >= cfg.min_hits]] = TRACKED
+        self._state[now_lost] = LOST
+        removed = np.zeros(len(self._id), dtype=bool)
+        removed[unconfirmed_missed] = True
+
+        appearance_pos = np.concatenate([pos1, pos3])
+        self.appearance.on_matched(
+            self._id[np.concatenate([t1, t3])], det_emb[appearance_pos], det_valid[appearance_pos]
+        )
+
+        # Stage 4: new tracks from the high-score detections nobody took.
+        new_pos = high_left[u_left]
+        new_pos = new_pos[scores[high[new_pos]] >= cfg.new_track_thresh]
+        n_old = len(self._id)
+        self._start_tracks(boxes, scores, cls, high[new_pos], now)
+        self.appearance.on_new(self._id[n_old:], det_emb[new_pos], det_valid[new_pos])
+        removed = np.concatenate([removed, np.zeros(len(new_pos), dtype=bool)])
+
+        removed |= (self._state == LOST) & (now - self._last > self.max_age)
+        removed |= self._duplicates()
+        self._drop(removed)
+
+        self.last_association = Association(
+            *(np.concatenate(cols) for cols in zip(rec1, rec2, rec3, strict=True))
+        )
+        return self._output(boxes, has_cls, now)
+
+    def _start_tracks(self, boxes, scores, cls, det_idx: np.ndarray, now: int) -> None:
+        k = len(det_idx)
+        if k == 0:
+            return
+        mean, cov = self.kalman.initiate(xyxy_to_xyah(boxes[det_idx]))
+        confirmed = self.config.min_hits <= 1 or (now == 1 and self.config.confirm_on_first_frame)
+        ids = np.arange(self._next_id, self._next_id + k, dtype=np.int64)
+        self._next_id += k
+        self._mean = np.concatenate([self._mean, mean])
+        self._cov = np.concatenate([self._cov, cov])
+        self._id = np.concatenate([self._id, ids])
+        self._state = np.concatenate([self._state, np.full(k, TRACKED if confirmed else TENTATIVE)])
+        self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
+        self._start = np.concatenate([self._start, np.full(k, now, np.int64)])
+        self._last = np.concatenate([self._last, np.full(k, now, np.int64)])
+        self._score = np.concatenate([self._score, scores[det_idx]])
+        self._cls = np.concatenate([self._cls, cls[det_idx]])
+        self._det = np.concatenate([self._det, det_idx])
+
+    def _duplicates(self) -> np.ndarray:
+        """(m,) bool: ByteTrack's duplicate removal between lost and not-lost tracks.
+
+        Of a (not lost, lost) pair overlapping with IoU > ``duplicate_iou``, the one that was
+        followed for fewer frames (start to last match) goes; ties drop the not-lost one.
+        """
+        dup = np.zeros(len(self._id), dtype=bool)
+        thr = self.config.duplicate_iou
+        lost = np.flatnonzero(self._state == LOST)
+        active = np.flatnonzero(self._state != LOST)
+        if thr is None or len(lost) == 0 or len(active) == 0:
+            return dup
+        boxes = xyah_to_xyxy(self._mean)
+        pa, pl = np.nonzero(iou_matrix(boxes[active], boxes[lost]) > thr)
+        if len(pa) == 0:
+            return dup
+        span = self._last - self._start
+        a, b = active[pa], lost[pl]
+        active_older = span[a] > span[b]
+        dup[b[active_older]] = True
+        dup[a[~active_older]] = True
+        return dup
+
+    def _drop(self, removed: np.ndarray) -> None:
+        if not removed.any():
+            return
+        self.appearance.on_removed(self._id[removed])
+        keep = ~removed
+        for name in (
+            "_mean",
+            "_cov",
+            "_id",
+            "_state",
+            "_hits",
+            "_start",
+            "_last",
+            "_score",
+            "_cls",
+            "_det",
+        ):
+            setattr(self, name, getattr(self, name)[keep])
+
+    def _output(self, boxes: np.ndarray, has_cls: bool, now: int) -> np.ndarray:
+        shown = np.flatnonzero((self._state == TRACKED) & (self._last == now))
+        shown = shown[np.argsort(self._id[shown], kind="stable")]
+        det = self._det[shown]
+        if self.config.output_box == "detection":
+            out_boxes = boxes[det]
+        else:
+            out_boxes = xyah_to_xyxy(self._mean[shown])
+        cols = [out_boxes, self._id[shown, None], self._score[shown, None]]
+        if has_cls:
+            cols.append(self._cls[shown, None])
+        cols.append(det[:, None])
+        return np.concatenate(cols, axis=1).astype(np.float64)
+
+
+# --------------------------------------------------------------------------------------------
+# Whole sequences and diagnostics
+
+
+DIAGNOSTIC_COLUMNS = (
+    "frame",
+    "track_id",
+    "det_index",
+    "stage",
+    "motion_cost",
+    "appearance_sim",
+    "fused_cost",
+    "mean_gate",
+)
+
+
+class MatchDiagnostics:
+    """Collects one row per match over a sequence (see :data:`DIAGNOSTIC_COLUMNS`).
+
+    ``mean_gate`` is the appearance cue's mean update gate U of the update made with that very
+    match (NaN when the match did not update the appearance, or the cue has no gate).
+    """
+
+    def __init__(self) -> None:
+        self._rows: list[np.ndarray] = []
+
+    def add(self, frame: int, association: Association, mean_gate: np.ndarray) -> None:
+        """mean_gate: (k,) per match of ``association``."""
+        k = len(association.track_id)
+        gate = np.where(association.appearance_updated, mean_gate, np.nan)
+        self._rows.append(
+            np.column_stack(
+                [
+                    np.full(k, frame),
+                    association.track_id,
+                    association.det_index,
+                    association.stage,
+                    association.motion_cost,
+                    association.appearance_sim,
+                    association.fused_cost,
+                    gate,
+                ]
+            )
+        )
+
+    def table(self) -> np.ndarray:
+        """(N, 8) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
+        if not self._rows:
+            return np.zeros((0, len(DIAGNOSTIC_COLUMNS)))
+        return np.concatenate(self._rows)
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self._rows)
+
+
+def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> None:
+    """Write the collected matches as CSV with a header row (NaN written as ``nan``)."""
+    fmt = ["%d"] * 4 + ["%.6g"] * 4
+    np.savetxt(
+        path,
+        diagnostics.table(),
+        delimiter=",",
+        fmt=fmt,
+        header=",".join(DIAGNOSTIC_COLUMNS),
+        comments="",
+    )
+
+
+def _image_reader():
+    try:
+        from polycepta.io.frames import read_image
+    except ImportError:
+        read_image = None
+    if read_image is not None:
+        return read_image
+
+    import cv2
+
+    def read(path: Path) -> np.ndarray:
+        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if image is None:
+            raise InputError(path, "cannot read image")
+        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+    return read
+
+
+def track_sequence(
+    sequence: Sequence,
+    tracker: Tracker,
+    frames=None,
+    progress: bool = True,
+    diagnostics: MatchDiagnostics | None = None,
+) -> BoxTable:
+    """Run ``tracker`` over a sequence's detections, frame by frame, from a fresh state.
+
+    The tracker is reset with the sequence's frame rate first. Images are read only when the
+    tracker's appearance cue needs them. Detections are passed with their class column.
+
+    Args:
+        sequence: with ``det`` set.
+        tracker: any configured tracker (its previous state is discarded).
+        frames: iterable of 1-based frames, in order; default every frame of the sequence.
+        progress: show a tqdm progress bar.
+        diagnostics: when given, one row per match is added to it.
+
+    Returns:
+        The tracker output as a BoxTable (score = matched detection score, visibility 1).
+    """
+    from tqdm import tqdm
+
+    info = sequence.info
+    if sequence.det is None:
+        raise PolyceptaError(f"sequence {info.name} has no detections to track")
+    det = sequence.det
+    tracker.reset(frame_rate=info.frame_rate)
+    frames = range(1, info.length + 1) if frames is None else frames
+    read = _image_reader() if tracker.appearance.needs_image else None
+    chunks: list[np.ndarray] = []
+    out_frames: list[np.ndarray] = []
+    for frame in tqdm(frames, desc=info.name, unit="frame", disable=not progress):
+        rows = det.rows_at(frame)
+        dets = np.column_stack([det.box[rows], det.score[rows], det.cls[rows]])
+        image = read(info.image_path(frame)) if read is not None and len(rows) else None
+        out = tracker.update(dets, image)
+        if diagnostics is not None:
+            assoc = tracker.last_association
+            diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))
+        chunks.append(out)
+        out_frames.append(np.full(len(out), frame, np.int64))
+    if not chunks or not sum(len(c) for c in chunks):
+        return BoxTable.empty()
+    out = np.concatenate(chunks)
+    return BoxTable(
+        frame=np.concatenate(out_frames),
+        track_id=out[:, COL_TRACK_ID].astype(np.int64),
+        box=out[:, COL_BOX],
+        score=out[:, COL_SCORE],
+        cls=out[:, COL_CLASS].astype(np.int64),
+        visibility=np.ones(len(out)),
+    )
