@@ -123,11 +123,11 @@ def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
 
 def load_reid(path: str | Path):
     """A trained ReID head (see :mod:`polycepta.appearance.reid`) and its metadata."""
-    from polycepta.appearance.reid import ReidConfig, ReidHead
+    from polycepta.appearance.reid import ReidHeadConfig, ReidHead
 
     path = Path(path)
     payload = read_checkpoint(path, kind="reid")
-    model = ReidHead(ReidConfig(**payload["config"]))
+    model = ReidHead(ReidHeadConfig(**payload["config"]))
     try:
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:

@@ -14,7 +14,7 @@ from torch import nn
 
 
 @dataclass(frozen=True)
-class ReidConfig:
+class ReidHeadConfig:
     d_feature: int = 576
 
     def to_dict(self) -> dict:
@@ -24,9 +24,9 @@ class ReidConfig:
 class ReidHead(nn.Module):
     """x (n, d_f) -> ReID embedding (n, d_f)."""
 
-    def __init__(self, config: ReidConfig | None = None):
+    def __init__(self, config: ReidHeadConfig | None = None):
         super().__init__()
-        self.config = config or ReidConfig()
+        self.config = config or ReidHeadConfig()
         d = self.config.d_feature
         self.proj = nn.Linear(d, d)
         with torch.no_grad():  # start at the raw embedding, as Polycepta does

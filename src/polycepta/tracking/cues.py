@@ -105,18 +105,21 @@ class NoAppearance:
 class _EmbedderCue:
     """Shared part of the cues that embed detection crops."""
 
-    needs_image = True
-
     def __init__(self, embedder: Embedder, dim: int = EMBEDDING_DIM):
         self.embedder = embedder
         self.dim = dim
+
+    @property
+    def needs_image(self) -> bool:
+        # A precomputed embedder (cached embeddings of every detection) needs no pixels.
+        return getattr(self.embedder, "needs_image", True)
 
     def observe(self, image, det_boxes):
         """image (H, W, 3) uint8 RGB, det_boxes (n, 4) -> emb (n, d) float32, valid (n,)."""
         n = len(det_boxes)
         if n == 0:
             return np.zeros((0, self.dim), np.float32), np.zeros(0, dtype=bool)
-        if image is None:
+        if image is None and self.needs_image:
             raise PolyceptaError("this appearance cue needs the frame image; none was given")
         emb, valid = self.embedder(image, np.asarray(det_boxes, dtype=np.float64))
         emb = np.asarray(emb, dtype=np.float32).reshape(n, self.dim)

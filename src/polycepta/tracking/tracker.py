@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence
+from polycepta.structures import BoxTable, PolyceptaError, Sequence
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import (
@@ -466,31 +466,13 @@ def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> No
     )
 
 
-def _image_reader():
-    try:
-        from polycepta.io.frames import read_image
-    except ImportError:
-        read_image = None
-    if read_image is not None:
-        return read_image
-
-    import cv2
-
-    def read(path: Path) -> np.ndarray:
-        image = cv2.imread(str(path), cv2.IMREAD_COLOR)
-        if image is None:
-            raise InputError(path, "cannot read image")
-        return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
-
-    return read
-
-
 def track_sequence(
     sequence: Sequence,
     tracker: Tracker,
     frames=None,
     progress: bool = True,
     diagnostics: MatchDiagnostics | None = None,
+    frame_source=None,
 ) -> BoxTable:
     """Run ``tracker`` over a sequence's detections, frame by frame, from a fresh state.
 
@@ -503,26 +485,39 @@ def track_sequence(
         frames: iterable of 1-based frames, in order; default every frame of the sequence.
         progress: show a tqdm progress bar.
         diagnostics: when given, one row per match is added to it.
+        frame_source: iterable of (frame, image (H, W, 3) uint8 RGB), e.g. a
+            :class:`~polycepta.io.frames.VideoSource`; default: the sequence's image folder,
+            read only when needed.
 
     Returns:
         The tracker output as a BoxTable (score = matched detection score, visibility 1).
     """
     from tqdm import tqdm
 
+    from polycepta.io.frames import read_image
+
     info = sequence.info
     if sequence.det is None:
         raise PolyceptaError(f"sequence {info.name} has no detections to track")
     det = sequence.det
     tracker.reset(frame_rate=info.frame_rate)
-    frames = range(1, info.length + 1) if frames is None else frames
-    read = _image_reader() if tracker.appearance.needs_image else None
+    needs_image = tracker.appearance.needs_image
+    if frame_source is not None:
+        pairs = iter(frame_source)
+    else:
+        numbers = range(1, info.length + 1) if frames is None else frames
+        pairs = ((f, None) for f in numbers)
     chunks: list[np.ndarray] = []
     out_frames: list[np.ndarray] = []
-    for frame in tqdm(frames, desc=info.name, unit="frame", disable=not progress):
+    total = info.length if frames is None else None
+    for frame, image in tqdm(
+        pairs, desc=info.name, unit="frame", disable=not progress, total=total
+    ):
         rows = det.rows_at(frame)
         dets = np.column_stack([det.box[rows], det.score[rows], det.cls[rows]])
-        image = read(info.image_path(frame)) if read is not None and len(rows) else None
-        out = tracker.update(dets, image)
+        if image is None and needs_image and len(rows):
+            image = read_image(info.image_path(frame))
+        out = tracker.update(dets, image if needs_image else None)
         if diagnostics is not None:
             assoc = tracker.last_association
             diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))

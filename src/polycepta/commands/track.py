@@ -1,0 +1,237 @@
+"""`polycepta track`: run the tracker over sequences, a dataset or a video."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
+
+
+def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
+    """Options shared by `track`, `demo` and `bench`."""
+    p.add_argument(
+        "--cue",
+        choices=("polycepta", "reid", "none"),
+        default="polycepta",
+        help="appearance cue fused with motion (default polycepta)",
+    )
+    p.add_argument(
+        "--reid-mode",
+        choices=("ema", "last"),
+        default="ema",
+        help="reid cue: moving average of a track's embeddings, or its last one",
+    )
+    p.add_argument(
+        "--model",
+        type=Path,
+        help="Polycepta checkpoint (default: the model shipped with the package)",
+    )
+    p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
+    p.add_argument(
+        "--weights",
+        type=Path,
+        help="MobileNetV3-small weights (.pt/.pth); default "
+        "$POLYCEPTA_BACKBONE_WEIGHTS or the user cache folder",
+    )
+    p.add_argument(
+        "--backend",
+        choices=("auto", "torch", "onnx"),
+        default="auto",
+        help="backbone runtime (auto: onnxruntime when installed)",
+    )
+    p.add_argument(
+        "--tracker-config",
+        type=Path,
+        help="JSON file of TrackerConfig fields overriding the defaults",
+    )
+    p.add_argument(
+        "--min-score",
+        type=float,
+        help="drop detections whose raw score is below this (default: auto rule)",
+    )
+    p.add_argument(
+        "--score-map",
+        choices=("auto", "identity", "logistic"),
+        default="auto",
+        help="map raw detection scores to [0, 1] (auto: identity when they already "
+        "lie in [0, 1], else a cut at 0 and a logistic)",
+    )
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "track",
+        help="track one sequence, every sequence of a dataset, or a video with detections",
+        description=(
+            "Tracking-by-detection with a Kalman filter and the paper's adaptive gated fusion of "
+            "motion (1 - IoU) and appearance. Writes MOTChallenge result files "
+            "(frame,id,left,top,width,height,score,-1,-1,-1). SOURCE is a sequence folder, a "
+            "dataset root (every folder with a seqinfo.ini below it) or a video file (then "
+            "--det is required)."
+        ),
+    )
+    p.add_argument("source", type=Path, metavar="SEQ_OR_DATASET")
+    p.add_argument(
+        "--det", type=Path, help="detections file (default: each sequence's det/det.txt)"
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results"),
+        help="result folder (<SEQ>.txt each), or a .txt file for one sequence",
+    )
+    p.add_argument(
+        "--render",
+        type=Path,
+        help="also draw the tracks: a folder of frames, or a .mp4/.gif file "
+        "(for a dataset: a folder, one video per sequence)",
+    )
+    p.add_argument(
+        "--diagnostics",
+        type=Path,
+        help="CSV of every match: motion cost, appearance similarity, fused cost, "
+        "mean update gate U",
+    )
+    add_common_tracking_args(p)
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=run)
+
+
+def tracker_config_from(args: argparse.Namespace):
+    """TrackerConfig defaults, overridden by --tracker-config."""
+    import dataclasses
+    import json
+
+    from polycepta.structures import InputError
+    from polycepta.tracking.config import FusionConfig, TrackerConfig
+
+    if args.tracker_config is None:
+        return TrackerConfig()
+    try:
+        values = json.loads(Path(args.tracker_config).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise InputError(
+            args.tracker_config, f"not a JSON object of TrackerConfig fields ({exc})"
+        ) from None
+    known = {f.name for f in dataclasses.fields(TrackerConfig)}
+    unknown = set(values) - known
+    if unknown:
+        raise InputError(args.tracker_config, f"unknown TrackerConfig fields {sorted(unknown)}")
+    if isinstance(values.get("fusion"), dict):
+        values["fusion"] = FusionConfig(**values["fusion"])
+    return TrackerConfig(**values)
+
+
+def appearance_options_from(args: argparse.Namespace):
+    from polycepta.tracking.build import AppearanceOptions
+
+    return AppearanceOptions(
+        cue=args.cue,
+        model=args.model,
+        reid_mode=args.reid_mode,
+        reid_model=args.reid_model,
+        weights=args.weights,
+        backend=args.backend,
+    )
+
+
+def score_rule_from(args: argparse.Namespace):
+    from polycepta.io.mot import ScoreRule
+
+    if args.score_map == "auto" and args.min_score is None:
+        return "auto"
+    transform = "identity" if args.score_map == "auto" else args.score_map
+    return ScoreRule(min_score=args.min_score, transform=transform)
+
+
+def _load_video_sequence(args):
+    from polycepta.io.frames import VideoSource
+    from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
+    from polycepta.structures import PolyceptaError, Sequence, SequenceInfo
+
+    if args.det is None:
+        raise PolyceptaError(f"{args.source}: a video needs --det with its detections")
+    video = VideoSource(args.source)
+    info = SequenceInfo(
+        name=args.source.stem,
+        frame_rate=video.frame_rate or 30.0,
+        length=len(video),
+        width=video.width,
+        height=video.height,
+    )
+    det = read_detections(args.det, info)
+    rule = score_rule_from(args)
+    rule = auto_score_rule(det.score) if rule == "auto" else rule
+    return Sequence(info=info, root=args.source.parent, det=apply_score_rule(det, rule)), video
+
+
+def run(args: argparse.Namespace) -> int:
+    from polycepta.io.mot import find_sequences, load_sequence, write_results
+    from polycepta.structures import PolyceptaError
+    from polycepta.tracking.build import build_embedder, build_tracker
+    from polycepta.tracking.tracker import MatchDiagnostics, track_sequence, write_diagnostics_csv
+
+    config = tracker_config_from(args)
+    options = appearance_options_from(args)
+    embedder = build_embedder(options) if options.cue != "none" else None
+    progress = not args.quiet
+
+    jobs = []  # (sequence, frame source or None)
+    if args.source.is_file() and args.source.suffix.lower() in VIDEO_SUFFIXES:
+        jobs.append(_load_video_sequence(args))
+    else:
+        folders = find_sequences(args.source)
+        if args.det is not None and len(folders) > 1:
+            raise PolyceptaError(
+                "--det names one detections file: give one sequence, not a dataset"
+            )
+        for folder in folders:
+            seq = load_sequence(
+                folder, with_gt=False, with_det=args.det is None, score_rule=score_rule_from(args)
+            )
+            if args.det is not None:
+                from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
+
+                det = read_detections(args.det, seq.info)
+                rule = score_rule_from(args)
+                rule = auto_score_rule(det.score) if rule == "auto" else rule
+                seq.det = apply_score_rule(det, rule)
+            jobs.append((seq, None))
+
+    single_file = args.out.suffix == ".txt"
+    if single_file and len(jobs) > 1:
+        raise PolyceptaError(f"--out {args.out} is a file, but there are {len(jobs)} sequences")
+    diagnostics = MatchDiagnostics() if args.diagnostics else None
+    for seq, frame_source in jobs:
+        tracker = build_tracker(config, options, seq.info.frame_rate, embedder=embedder)
+        results = track_sequence(
+            seq, tracker, progress=progress, diagnostics=diagnostics, frame_source=frame_source
+        )
+        out = args.out if single_file else args.out / f"{seq.info.name}.txt"
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_results(out, results)
+        print(
+            f"{seq.info.name}: {len(results)} boxes, {len(set(results.track_id.tolist()))} "
+            f"tracks -> {out}"
+        )
+        if args.render is not None:
+            from polycepta.io.render import RenderConfig, render_sequence
+
+            target = args.render
+            if len(jobs) > 1 or target.suffix == "":
+                target = args.render / (f"{seq.info.name}.mp4" if len(jobs) > 1 else "")
+            source = frame_source if frame_source is not None else seq.info
+            render_sequence(
+                results,
+                source,
+                target,
+                RenderConfig(),
+                progress=progress,
+                label=f"polycepta ({args.cue})",
+            )
+            print(f"  rendered -> {target}")
+    if diagnostics is not None:
+        write_diagnostics_csv(args.diagnostics, diagnostics)
+        print(f"diagnostics: {len(diagnostics)} matches -> {args.diagnostics}")
+    return 0

@@ -1,0 +1,119 @@
+"""Assembling a tracker and its appearance cue from a few named options.
+
+Entry points (CLI, demo, benchmarks) describe what they want in :class:`AppearanceOptions`;
+this module loads the backbone, the Polycepta model or the ReID head, and wires the cue.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from polycepta.appearance.checkpoint import load_polycepta, load_reid
+from polycepta.appearance.states import AppearanceStateBank
+from polycepta.embedding.cache import EmbeddingTable
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.embedder import Embedder, make_embedder
+from polycepta.structures import PolyceptaError
+from polycepta.tracking.config import ReidConfig, TrackerConfig
+from polycepta.tracking.cues import make_cue
+from polycepta.tracking.tracker import Tracker
+
+
+@dataclass(frozen=True)
+class AppearanceOptions:
+    """Which appearance cue the tracker fuses with motion.
+
+    cue: "polycepta" (the default model shipped with the package unless ``model`` names one),
+        "reid" (frame-wise embeddings: ``reid_mode`` last or ema; the raw backbone unless
+        ``reid_model`` names a trained ReID head) or "none" (motion only).
+    """
+
+    cue: str = "polycepta"
+    model: Path | None = None
+    reid_mode: str = "ema"
+    reid_model: Path | None = None
+    weights: Path | None = None
+    backend: str = "auto"
+    crop: CropConfig = field(default_factory=CropConfig)
+    threads: int | None = 2
+    random_backbone: bool = False  # demo fallback when no weights are found
+
+
+class HeadEmbedder:
+    """An embedder followed by a trained ReID head: (n, 576) -> (n, 576)."""
+
+    def __init__(self, embedder: Embedder, head: torch.nn.Module):
+        self.inner, self.head = embedder, head.eval()
+        self.dim, self.crop = embedder.dim, embedder.crop
+        self.fingerprint = f"{embedder.fingerprint}+reid"
+        self.needs_image = getattr(embedder, "needs_image", True)
+
+    def __call__(self, image, boxes):
+        emb, valid = self.inner(image, boxes)
+        with torch.inference_mode():
+            return self.head(torch.from_numpy(emb)).numpy(), valid
+
+
+class PrecomputedEmbedder:
+    """Embeddings of a sequence's detections computed beforehand (the embedding cache):
+    boxes are looked up by their exact coordinates, so parameter sweeps never re-run the
+    backbone. Only valid for the detections of the sequence the table was built from."""
+
+    needs_image = False
+
+    def __init__(self, table: EmbeddingTable, crop: CropConfig, fingerprint: str):
+        self.dim = table.embedding.shape[1]
+        self.crop, self.fingerprint = crop, fingerprint
+        self._rows = {box.tobytes(): i for i, box in enumerate(np.asarray(table.box, np.float64))}
+        self._table = table
+
+    def __call__(self, image, boxes):
+        boxes = np.asarray(boxes, dtype=np.float64)
+        try:
+            rows = np.fromiter((self._rows[b.tobytes()] for b in boxes), np.int64, len(boxes))
+        except KeyError:
+            raise PolyceptaError("a box is not among the precomputed detections") from None
+        return self._table.embedding[rows], self._table.valid[rows]
+
+
+def build_embedder(options: AppearanceOptions) -> Embedder:
+    return make_embedder(
+        options.backend,
+        options.weights,
+        options.crop,
+        threads=options.threads,
+        random_init=options.random_backbone,
+    )
+
+
+def build_tracker(
+    config: TrackerConfig,
+    options: AppearanceOptions,
+    frame_rate: float = 30.0,
+    embedder: Embedder | None = None,
+) -> Tracker:
+    """A tracker with the cue ``options`` asks for; ``embedder`` overrides the backbone."""
+    if options.cue == "none":
+        return Tracker(config, make_cue("none"), frame_rate=frame_rate)
+    embedder = embedder or build_embedder(options)
+    if options.cue == "reid":
+        if options.reid_model is not None:
+            head, _ = load_reid(options.reid_model)
+            embedder = HeadEmbedder(embedder, head)
+        cue = make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode))
+    elif options.cue == "polycepta":
+        model, meta = load_polycepta(options.model)
+        expected = meta.get("backbone_fingerprint")
+        if expected and expected != embedder.fingerprint and not options.random_backbone:
+            raise PolyceptaError(
+                f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "
+                f"embedder uses {embedder.fingerprint[:12]}: pass the matching --weights"
+            )
+        cue = make_cue("polycepta", embedder, bank=AppearanceStateBank(model))
+    else:
+        raise PolyceptaError(f"unknown cue {options.cue!r}: polycepta, reid or none")
+    return Tracker(config, cue, frame_rate=frame_rate)
