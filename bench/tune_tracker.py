@@ -1,0 +1,127 @@
+"""Choose tracker and fusion defaults on the *training* halves of the shared sequences.
+
+    python bench/tune_tracker.py --data ../shared/data --grid GRID.json [--split train]
+
+Every sequence with images is cut into its first half (train, where defaults are chosen) and
+second half (validation, reported only). Detection embeddings are computed once per half
+through the embedding cache, so a sweep only re-runs the tracker. Each grid point is a dict of
+TrackerConfig / FusionConfig fields plus "cue" (none, reid-last, reid-ema, polycepta) and
+optionally "model"; the table prints combined HOTA / IDF1 / IDSW per point over the halves.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from polycepta.data.sequences import half_split
+from polycepta.data.split import write_frame_window
+from polycepta.embedding.cache import build_cache
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.embedder import make_embedder
+from polycepta.eval.metrics import evaluate
+from polycepta.io.mot import find_sequences, load_sequence, read_seqinfo, write_results
+from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
+from polycepta.tracking.config import FusionConfig, TrackerConfig
+from polycepta.tracking.tracker import track_sequence
+
+FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)}
+
+
+def halves(data: Path, out: Path, part: str) -> list[Path]:
+    folders = []
+    for folder in find_sequences(data):
+        info = read_seqinfo(folder / "seqinfo.ini")
+        if info.image_dir is None or not info.image_dir.is_dir():
+            continue
+        first, second = half_split(info.length)
+        window = first if part == "train" else second
+        folders.append(write_frame_window(folder, *window, out / part))
+    return folders
+
+
+def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
+    point = dict(point)
+    cue = point.pop("cue", "none")
+    model = point.pop("model", None)
+    fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
+    config = TrackerConfig(**point, fusion=FusionConfig(**fusion))
+    name, _, mode = cue.partition("-")
+    return config, AppearanceOptions(
+        cue=name, reid_mode=mode or "ema", model=Path(model) if model else None
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--data",
+        type=Path,
+        default=Path(
+            os.environ.get(
+                "POLYCEPTA_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"
+            )
+        ),
+    )
+    parser.add_argument("--grid", type=Path, required=True)
+    parser.add_argument("--split", choices=("train", "val"), default="train")
+    parser.add_argument("--weights", type=Path, required=True)
+    parser.add_argument("--cache-dir", type=Path, default=None)
+    parser.add_argument("--halves-dir", type=Path, default=Path(tempfile.gettempdir()) / "halves")
+    parser.add_argument("--json", type=Path, help="write the table as JSON lines")
+    args = parser.parse_args()
+
+    embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
+    sequences = []
+    for folder in halves(args.data, args.halves_dir, args.split):
+        seq = load_sequence(folder, with_gt=False)
+        cached = build_cache(seq, embedder, args.cache_dir, include_det=True, progress=False)
+        sequences.append(
+            (folder, seq, PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint))
+        )
+    grid = json.loads(args.grid.read_text())
+    print(f"{len(sequences)} {args.split} halves; {len(grid)} grid points")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for index, point in enumerate(grid):
+            config, options = config_of(point)
+            result_dir = Path(tmp) / f"p{index}"
+            for _folder, seq, pre in sequences:
+                tracker = build_tracker(config, options, seq.info.frame_rate, embedder=pre)
+                write_results(
+                    result_dir / f"{seq.info.name}.txt",
+                    track_sequence(seq, tracker, progress=False),
+                )
+            res = evaluate([f for f, _, _ in sequences], {"p": result_dir})
+            per = {
+                s: (res.get("p", s, "HOTA"), res.get("p", s, "IDSW"))
+                for s in res.sequences
+                if s != "COMBINED"
+            }
+            c = res.combined("p")
+            row = {
+                "point": point,
+                "HOTA": c["HOTA"],
+                "IDF1": c["IDF1"],
+                "MOTA": c["MOTA"],
+                "IDSW": c["IDSW"],
+                "per_sequence": per,
+            }
+            rows.append(row)
+            main_seqs = {k: v for k, v in per.items() if k in ("MOT16-09", "PETS09-S2L1")}
+            print(
+                f"{json.dumps(point):70s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f} "
+                f"MOTA {c['MOTA']:5.1f} IDSW {c['IDSW']:4d}  "
+                + " ".join(f"{k}:{h:.1f}/{i}" for k, (h, i) in main_seqs.items()),
+                flush=True,
+            )
+    if args.json:
+        args.json.write_text("".join(json.dumps(r) + "\n" for r in rows))
+
+
+if __name__ == "__main__":
+    main()

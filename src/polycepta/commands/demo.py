@@ -1,0 +1,47 @@
+"""`polycepta demo`: the whole pipeline on built-in data, end to end."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="self-contained end-to-end run: synthetic data, training, tracking, evaluation",
+        description=(
+            "Makes a synthetic training sequence and a test sequence (objects of distinct "
+            "appearance crossing each other), trains a Polycepta model on the first, tracks the "
+            "second with every appearance cue (none, reid-last, reid-ema, polycepta), scores "
+            "them with TrackEval, and writes metrics.csv, metrics.png and tracks.gif. With "
+            "--data SEQ it trains on the first half of a real sequence and tracks the second. "
+            "Nothing is downloaded; without backbone weights it runs with a random backbone "
+            "and says how to get the real one."
+        ),
+    )
+    p.add_argument("--data", type=Path, help="a real MOTChallenge sequence folder instead")
+    p.add_argument("--out", type=Path, default=Path("polycepta-demo"), help="output folder")
+    p.add_argument("--weights", type=Path, help="MobileNetV3-small weights (.pt/.pth)")
+    p.add_argument("--epochs", type=int, default=5)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-render", action="store_true", help="skip the GIF")
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from polycepta.demo import DemoConfig, run_demo
+
+    run_demo(
+        DemoConfig(
+            out=args.out,
+            data=args.data,
+            weights=args.weights,
+            epochs=args.epochs,
+            seed=args.seed,
+            render=not args.no_render,
+            progress=not args.quiet,
+        )
+    )
+    return 0

@@ -1,0 +1,192 @@
+"""The built-in end-to-end job behind `polycepta demo`: data -> training -> tracking with each
+cue -> TrackEval -> a table, a plot and a rendered video. No downloads, no arguments needed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+from polycepta.appearance.model import Polycepta
+from polycepta.data.sequences import ObjectFilter, half_split
+from polycepta.data.split import write_frame_window
+from polycepta.data.synthetic import crossing_scenario, write_sequence
+from polycepta.embedding.cache import build_cache
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.embedder import make_embedder
+from polycepta.embedding.weights import resolve_weights
+from polycepta.eval.metrics import evaluate
+from polycepta.eval.report import format_table, write_csv
+from polycepta.io.mot import load_sequence, read_seqinfo, write_results
+from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
+from polycepta.tracking.config import TrackerConfig
+from polycepta.tracking.tracker import track_sequence
+from polycepta.train.dataset import DataConfig, load_training_data
+from polycepta.train.loop import TrainConfig, train_polycepta
+
+# Cues compared by the demo: (result-set name, cue, reid mode).
+CUES = (
+    ("none", "none", "ema"),
+    ("reid-last", "reid", "last"),
+    ("reid-ema", "reid", "ema"),
+    ("polycepta", "polycepta", "ema"),
+)
+WEIGHTS_HINT = (
+    "put torchvision's MobileNetV3-small ImageNet weights (mobilenet_v3_small-047dcff4.pth, "
+    "or the features-only file) in ~/.cache/polycepta/, or pass --weights FILE, or set "
+    "$POLYCEPTA_BACKBONE_WEIGHTS"
+)
+
+
+@dataclass(frozen=True)
+class DemoConfig:
+    out: Path = Path("polycepta-demo")
+    data: Path | None = None  # a real sequence: train on its first half, track its second
+    weights: Path | None = None
+    epochs: int = 5
+    seed: int = 0
+    render: bool = True
+    progress: bool = True
+
+
+def _log(message: str) -> None:
+    print(message, flush=True)
+
+
+def _prepare_data(config: DemoConfig) -> tuple[Path, Path]:
+    """(training sequence folder, test sequence folder)."""
+    data_dir = config.out / "data"
+    if config.data is None:
+        train = write_sequence(
+            data_dir,
+            dataclasses.replace(crossing_scenario(config.seed + 1), name="SYN-TRAIN", n_frames=200),
+            overwrite=True,
+        )
+        test = write_sequence(
+            data_dir,
+            dataclasses.replace(crossing_scenario(config.seed + 2), name="SYN-TEST"),
+            overwrite=True,
+        )
+        return train, test
+    info = read_seqinfo(Path(config.data) / "seqinfo.ini")
+    first, second = half_split(info.length)
+    return (
+        write_frame_window(config.data, *first, data_dir / "train"),
+        write_frame_window(config.data, *second, data_dir / "test"),
+    )
+
+
+def _embedder(config: DemoConfig):
+    if resolve_weights(config.weights) is not None:
+        return make_embedder("auto", config.weights, CropConfig(), threads=2), True
+    else:
+        warnings.warn(
+            "backbone weights not found: the demo runs with a randomly initialised "
+            f"MobileNetV3-small, so appearance cues are much weaker than real ones. To fix: "
+            f"{WEIGHTS_HINT}",
+            stacklevel=2,
+        )
+        return make_embedder("auto", None, CropConfig(), threads=2, random_init=True), False
+
+
+def run_demo(config: DemoConfig) -> dict:
+    started = time.perf_counter()
+    config.out.mkdir(parents=True, exist_ok=True)
+    _log(f"[1/5] data -> {config.out / 'data'}")
+    train_folder, test_folder = _prepare_data(config)
+    embedder, real_weights = _embedder(config)
+    cache_dir = config.out / "cache"
+
+    _log(f"[2/5] training Polycepta for {config.epochs} epochs on {train_folder.name}")
+    data = load_training_data(
+        [train_folder],
+        embedder,
+        DataConfig(split="half", object_filter=ObjectFilter(classes=None), cache_dir=cache_dir),
+        progress=config.progress,
+    )
+    model_path = config.out / "model.pt"
+    t0 = time.perf_counter()
+    history = train_polycepta(
+        Polycepta(),
+        data.train,
+        data.validation,
+        TrainConfig(epochs=config.epochs, seed=config.seed),
+        model_path,
+        metadata={"backbone_fingerprint": embedder.fingerprint, "demo": True},
+        progress=config.progress,
+    )
+    train_seconds = time.perf_counter() - t0
+    best = max(history, key=lambda e: e.score)
+    _log(f"      {len(data.train)} objects, {train_seconds:.1f} s, best epoch {best.epoch}")
+
+    _log(f"[3/5] tracking {test_folder.name} with each appearance cue")
+    test = load_sequence(test_folder, with_gt=False)
+    cached = build_cache(test, embedder, cache_dir, include_det=True, progress=config.progress)
+    precomputed = PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
+    result_dirs, tables = {}, {}
+    for name, cue, mode in CUES:
+        options = AppearanceOptions(
+            cue=cue, reid_mode=mode, model=model_path, random_backbone=not real_weights
+        )
+        tracker = build_tracker(
+            TrackerConfig(), options, test.info.frame_rate, embedder=precomputed
+        )
+        tables[name] = track_sequence(test, tracker, progress=False)
+        result_dirs[name] = config.out / "results" / name
+        write_results(result_dirs[name] / f"{test.info.name}.txt", tables[name])
+
+    _log("[4/5] evaluating with TrackEval")
+    result = evaluate([test_folder], result_dirs)
+    table = format_table(result)
+    write_csv(result, config.out / "metrics.csv")
+    _plot(result, config.out / "metrics.png")
+    _log(table)
+
+    if config.render:
+        _log("[5/5] rendering")
+        from polycepta.io.render import RenderConfig, render_comparison
+
+        render_comparison(
+            {"motion only": tables["none"], "polycepta": tables["polycepta"]},
+            test.info,
+            config.out / "tracks.gif",
+            RenderConfig(max_width=480),
+            progress=config.progress,
+        )
+    summary = {
+        "seconds": time.perf_counter() - started,
+        "train_seconds": train_seconds,
+        "real_weights": real_weights,
+        "metrics": {n: result.combined(n) for n in result_dirs},
+    }
+    (config.out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    _log(
+        f"done in {summary['seconds']:.0f} s: {config.out}/metrics.csv, metrics.png"
+        + (", tracks.gif" if config.render else "")
+    )
+    if not real_weights:
+        _log(f"note: random backbone weights were used; {WEIGHTS_HINT}")
+    return summary
+
+
+def _plot(result, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(result.result_sets)
+    fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
+    for ax, metric in zip(axes, ("HOTA", "IDF1", "IDSW"), strict=True):
+        values = [result.combined(n)[metric] for n in names]
+        bars = ax.bar(names, values, color=["#888", "#6a9fd4", "#3a6fb0", "#d4553a"][: len(names)])
+        ax.bar_label(bars, fmt="%.1f" if metric != "IDSW" else "%d", fontsize=8)
+        ax.set_title(metric + (" (lower is better)" if metric == "IDSW" else ""))
+        ax.tick_params(axis="x", rotation=20, labelsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
