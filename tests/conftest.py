@@ -31,3 +31,17 @@ def synthetic_sequence(tmp_path_factory) -> Path:
 
     config = SyntheticConfig(name="SYN-TEST", n_frames=30, width=320, height=240, seed=7)
     return write_sequence(tmp_path_factory.mktemp("synthetic"), config)
+
+
+def weights_path() -> Path:
+    """The MobileNetV3-small weights of ``../shared/weights`` (may not exist)."""
+    return data_root().parent / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt"
+
+
+@pytest.fixture(scope="session")
+def shared_weights() -> Path:
+    """The real backbone weights; skips the test when they are not there."""
+    path = weights_path()
+    if not path.is_file():
+        pytest.skip(f"backbone weights not found at {path}")
+    return path

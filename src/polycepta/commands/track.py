@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
@@ -103,24 +104,31 @@ def tracker_config_from(args: argparse.Namespace):
     import dataclasses
     import json
 
-    from polycepta.structures import InputError
+    from polycepta.structures import InputError, PolyceptaError
     from polycepta.tracking.config import FusionConfig, TrackerConfig
 
     if args.tracker_config is None:
         return TrackerConfig()
     try:
         values = json.loads(Path(args.tracker_config).read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(
             args.tracker_config, f"not a JSON object of TrackerConfig fields ({exc})"
         ) from None
+    if not isinstance(values, dict) or not isinstance(values.get("fusion", {}), dict):
+        raise InputError(
+            args.tracker_config, "not a JSON object of TrackerConfig fields (fusion: an object)"
+        )
     known = {f.name for f in dataclasses.fields(TrackerConfig)}
     unknown = set(values) - known
     if unknown:
         raise InputError(args.tracker_config, f"unknown TrackerConfig fields {sorted(unknown)}")
-    if isinstance(values.get("fusion"), dict):
-        values["fusion"] = FusionConfig(**values["fusion"])
-    return TrackerConfig(**values)
+    try:
+        if "fusion" in values:
+            values["fusion"] = FusionConfig(**values["fusion"])
+        return TrackerConfig(**values)
+    except (TypeError, ValueError, PolyceptaError) as exc:  # unknown fusion field, wrong type
+        raise InputError(args.tracker_config, f"bad TrackerConfig value: {exc}") from None
 
 
 def appearance_options_from(args: argparse.Namespace):
@@ -166,9 +174,21 @@ def _load_video_sequence(args):
     return Sequence(info=info, root=args.source.parent, det=apply_score_rule(det, rule)), video
 
 
+@contextlib.contextmanager
+def _writing(path: Path):
+    """Turn an OSError while writing ``path`` (its folder is a file, no permission, disk
+    full) into a one-line error."""
+    from polycepta.structures import PolyceptaError
+
+    try:
+        yield
+    except OSError as exc:
+        raise PolyceptaError(f"cannot write {path}: {exc.strerror or exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from polycepta.io.mot import find_sequences, load_sequence, write_results
-    from polycepta.structures import PolyceptaError
+    from polycepta.structures import InputError, PolyceptaError
     from polycepta.tracking.build import build_embedder, build_tracker
     from polycepta.tracking.tracker import MatchDiagnostics, track_sequence, write_diagnostics_csv
 
@@ -208,9 +228,12 @@ def run(args: argparse.Namespace) -> int:
         results = track_sequence(
             seq, tracker, progress=progress, diagnostics=diagnostics, frame_source=frame_source
         )
-        out = args.out if single_file else args.out / f"{seq.info.name}.txt"
-        out.parent.mkdir(parents=True, exist_ok=True)
-        write_results(out, results)
+        # Named after the folder, as TrackEval (and `polycepta eval`) look results up.
+        name = seq.root.name if frame_source is None else seq.info.name
+        out = args.out if single_file else args.out / f"{name}.txt"
+        with _writing(out):
+            out.parent.mkdir(parents=True, exist_ok=True)
+            write_results(out, results)
         print(
             f"{seq.info.name}: {len(results)} boxes, {len(set(results.track_id.tolist()))} "
             f"tracks -> {out}"
@@ -220,18 +243,22 @@ def run(args: argparse.Namespace) -> int:
 
             target = args.render
             if len(jobs) > 1 or target.suffix == "":
-                target = args.render / (f"{seq.info.name}.mp4" if len(jobs) > 1 else "")
+                target = args.render / (f"{name}.mp4" if len(jobs) > 1 else "")
             source = frame_source if frame_source is not None else seq.info
-            render_sequence(
-                results,
-                source,
-                target,
-                RenderConfig(),
-                progress=progress,
-                label=f"polycepta ({args.cue})",
-            )
+            if frame_source is None and seq.info.image_dir is None:
+                raise InputError(seq.root, "no image folder (imDir of seqinfo.ini) to render")
+            with _writing(target):
+                render_sequence(
+                    results,
+                    source,
+                    target,
+                    RenderConfig(),
+                    progress=progress,
+                    label=f"polycepta ({args.cue})",
+                )
             print(f"  rendered -> {target}")
     if diagnostics is not None:
-        write_diagnostics_csv(args.diagnostics, diagnostics)
+        with _writing(args.diagnostics):
+            write_diagnostics_csv(args.diagnostics, diagnostics)
         print(f"diagnostics: {len(diagnostics)} matches -> {args.diagnostics}")
     return 0

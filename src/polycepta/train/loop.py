@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from polycepta.appearance.checkpoint import atomic_torch_save, save_checkpoint
+from polycepta.appearance.checkpoint import CheckpointError, atomic_torch_save, save_checkpoint
 from polycepta.appearance.model import Polycepta
 from polycepta.data.sequences import ObjectSequence
 from polycepta.eval.quality import ema_estimates, gap_quality, raw_estimates, recurrent_estimates
@@ -56,6 +56,8 @@ class TrainConfig:
     # Pull D towards 1 and W_proj towards 0 (the raw-embedding start): lambda * (||D - 1||^2 +
     # ||W_proj||^2) / d_f. With ~100 identities the correction overfits without it.
     identity_weight: float = 0.0
+    symmetric_loss: bool = False  # L_f over rows and columns (see losses.contrastive_loss)
+    train_skip: bool = True  # learn D; False keeps D = 1 so only the state path corrects X_t
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -150,8 +152,11 @@ def train_polycepta(
     world = distributed.World.current()
     _seed_everything(config.seed)
     sampler = _sampler(config, train_objects)
+    model.d_skip.requires_grad_(config.train_skip)
     optimizer = torch.optim.AdamW(
-        model.parameters(), lr=config.lr, weight_decay=config.weight_decay
+        [p for p in model.parameters() if p.requires_grad],
+        lr=config.lr,
+        weight_decay=config.weight_decay,
     )
     ddp_model = world.wrap(model)
     balancer = LossBalancer()
@@ -161,9 +166,7 @@ def train_polycepta(
     best_score, start_epoch = -math.inf, 1
 
     if resume and last_path.is_file():
-        saved = torch.load(last_path, map_location="cpu", weights_only=False)
-        model.load_state_dict(saved["model"])
-        optimizer.load_state_dict(saved["optimizer"])
+        saved = _read_resume_state(last_path, model, optimizer, states.shape)
         balancer = LossBalancer(**saved["balancer"])
         states = saved["states"]
         history = [EpochLog(**e) for e in saved["history"]]
@@ -171,6 +174,10 @@ def train_polycepta(
         best_score = saved["best_score"]
         start_epoch = saved["epoch"] + 1
         torch.set_rng_state(saved["torch_rng"])
+        if world.is_main:
+            # A kill after an epoch's log line but before its checkpoint would repeat that epoch
+            # in the log: rewrite it from the checkpoint, whose history is the truth.
+            log_path.write_text("".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in history))
     baselines = baseline_validation(val_objects, config.validation_gaps) if val_objects else {}
 
     if start_epoch == 1:
@@ -206,7 +213,7 @@ def train_polycepta(
             x_hat, h = ddp_model(torch.from_numpy(batch.x), states[local_idx])
             x_hat_all, h_all, target_all = world.gather(x_hat, h, torch.from_numpy(batch.target))
             states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
-            loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f)
+            loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
             loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
             window_loss = window_loss + balancer(loss_f, loss_o)
             if config.identity_weight > 0:
@@ -262,6 +269,46 @@ def train_polycepta(
             )
             _plot_losses(out.with_suffix(".loss.png"), step_losses, history)
     return history
+
+
+_RESUME_KEYS = (
+    "model",
+    "optimizer",
+    "balancer",
+    "states",
+    "history",
+    "step_losses",
+    "best_score",
+    "epoch",
+    "torch_rng",
+)
+
+
+def _read_resume_state(path: Path, model: Polycepta, optimizer, states_shape) -> dict:
+    """Load ``OUT.last.pt`` into ``model`` and ``optimizer`` and return its other contents;
+    a damaged file, or one saved for another model or other data, is a CheckpointError."""
+    try:
+        saved = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as exc:  # torch raises several types for damaged zip archives and pickles
+        raise CheckpointError(
+            f"{path}: resume checkpoint is truncated or corrupt ({path.stat().st_size} bytes; "
+            f"{type(exc).__name__}); delete it to train from the start"
+        ) from None
+    missing = [k for k in _RESUME_KEYS if not isinstance(saved, dict) or k not in saved]
+    if missing:
+        raise CheckpointError(f"{path}: not a training state (missing {', '.join(missing)})")
+    if tuple(saved["states"].shape) != tuple(states_shape):
+        raise CheckpointError(
+            f"{path}: saved for {saved['states'].shape[0]} training objects, not "
+            f"{states_shape[0]}: other training data"
+        )
+    try:
+        model.load_state_dict(saved["model"])
+        optimizer.load_state_dict(saved["optimizer"])
+    except (RuntimeError, ValueError, KeyError) as exc:
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise CheckpointError(f"{path}: does not match this model ({first})") from None
+    return saved
 
 
 def _identity_penalty(model: Polycepta) -> torch.Tensor:

@@ -8,11 +8,21 @@ import torch
 import torch.nn.functional as F
 
 
-def contrastive_loss(estimate: torch.Tensor, target: torch.Tensor, tau_f: float) -> torch.Tensor:
+def contrastive_loss(
+    estimate: torch.Tensor, target: torch.Tensor, tau_f: float, symmetric: bool = False
+) -> torch.Tensor:
     """L_f: cross-entropy over the (n, n) cosine similarities of estimates X_hat (n, d_f) and
-    true next appearances X (n, d_f), scaled by 1 / tau_f; the diagonal is the same object."""
+    true next appearances X (n, d_f), scaled by 1 / tau_f; the diagonal is the same object.
+
+    ``symmetric`` also adds the cross-entropy over columns (each true appearance against all
+    estimates), which is how appearance-only association picks a track for a detection.
+    """
     logits = F.normalize(estimate, dim=-1) @ F.normalize(target, dim=-1).T / tau_f  # (n, n)
-    return F.cross_entropy(logits, torch.arange(len(logits), device=logits.device))
+    labels = torch.arange(len(logits), device=logits.device)
+    loss = F.cross_entropy(logits, labels)
+    if symmetric:
+        loss = 0.5 * (loss + F.cross_entropy(logits.T, labels))
+    return loss
 
 
 def orthogonality_loss(states: torch.Tensor, tau_h: float) -> torch.Tensor:
