@@ -24,7 +24,15 @@ from polycepta.embedding.cache import build_cache
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import make_embedder
 from polycepta.eval.metrics import evaluate
-from polycepta.io.mot import find_sequences, load_sequence, read_seqinfo, write_results
+from polycepta.io.mot import (
+    ScoreRule,
+    apply_score_rule,
+    auto_score_rule,
+    find_sequences,
+    load_sequence,
+    read_seqinfo,
+    write_results,
+)
 from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
 from polycepta.tracking.config import FusionConfig, TrackerConfig
 from polycepta.tracking.tracker import track_sequence
@@ -46,6 +54,7 @@ def halves(data: Path, out: Path, part: str) -> list[Path]:
 
 def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     point = dict(point)
+    point.pop("score_rule", None)
     cue = point.pop("cue", "none")
     model = point.pop("model", None)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
@@ -78,7 +87,8 @@ def main() -> None:
     embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
     sequences = []
     for folder in halves(args.data, args.halves_dir, args.split):
-        seq = load_sequence(folder, with_gt=False)
+        # Raw scores: each grid point applies its own score rule ("score_rule", default auto).
+        seq = load_sequence(folder, with_gt=False, score_rule=None)
         cached = build_cache(seq, embedder, args.cache_dir, include_det=True, progress=False)
         sequences.append(
             (folder, seq, PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint))
@@ -90,7 +100,10 @@ def main() -> None:
         for index, point in enumerate(grid):
             config, options = config_of(point)
             result_dir = Path(tmp) / f"p{index}"
-            for _folder, seq, pre in sequences:
+            for _folder, raw, pre in sequences:
+                rule = point.get("score_rule", "auto")
+                rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)
+                seq = dataclasses.replace(raw, det=apply_score_rule(raw.det, rule))
                 tracker = build_tracker(config, options, seq.info.frame_rate, embedder=pre)
                 write_results(
                     result_dir / f"{seq.info.name}.txt",

@@ -96,17 +96,18 @@ def test_real_mot16_values(shared_data):
 
 
 def test_real_auto_score_rule_matches_peer_baselines(shared_data):
-    """peers.md: MOT16-09 keeps 3866 of 5976 DPM detections (raw >= 0, logistic); PETS09
-    keeps all 2560 with scores unchanged."""
+    """MOT16-09 keeps all 5976 DPM detections through the logistic (peers.md cut at raw 0,
+    keeping 3866: the rows above 0.5 after the map); PETS09 keeps all 2560 unchanged."""
     mot16 = shared_data / "MOT16/train/MOT16-09"
     pets = shared_data / "MOT15/train-first500/PETS09-S2L1"
     if not (mot16.is_dir() and pets.is_dir()):
         pytest.skip("MOT16-09 or PETS09-S2L1 not present")
     seq = load_sequence(mot16)
-    assert len(seq.det) == 3866
-    assert seq.det.score.min() >= 0.5 and seq.det.score.max() <= 1.0
+    assert len(seq.det) == 5976
+    assert int((seq.det.score >= 0.5).sum()) == 3866
+    assert seq.det.score.min() > 0.0 and seq.det.score.max() <= 1.0
     raw = read_detections(mot16 / "det" / "det.txt")
-    assert auto_score_rule(raw.score) == ScoreRule(min_score=0.0, transform="logistic")
+    assert auto_score_rule(raw.score) == ScoreRule(min_score=None, transform="logistic")
     seq = load_sequence(pets)
     np.testing.assert_array_equal(seq.det.score, read_detections(pets / "det/det.txt").score)
 
@@ -300,8 +301,8 @@ def test_detections_errors(tmp_path):
 def test_auto_score_rule():
     assert auto_score_rule(np.array([0.0, 0.3, 1.0])) == ScoreRule(None, "identity")
     assert auto_score_rule(np.zeros(0)) == ScoreRule(None, "identity")
-    assert auto_score_rule(np.array([-0.4, 0.3, 2.0])) == ScoreRule(0.0, "logistic")
-    assert auto_score_rule(np.array([0.2, 1.5])) == ScoreRule(0.0, "logistic")
+    assert auto_score_rule(np.array([-0.4, 0.3, 2.0])) == ScoreRule(None, "logistic")
+    assert auto_score_rule(np.array([0.2, 1.5])) == ScoreRule(None, "logistic")
     assert ScoreRule.auto(np.array([0.5])) == ScoreRule(None, "identity")
 
 

@@ -169,14 +169,19 @@ class ScoreRule:
         transform: "identity" keeps the raw score (it must already lie in [0, 1]); "logistic"
             maps it through 1 / (1 + exp(-s)), which is monotone and sends the DPM decision
             boundary (raw 0) to 0.5.
+        scale: the logistic takes raw / scale. Detectors whose margins run far past a few
+            units (ACF reaches ~127) saturate at 1 with scale 1 and lose their ranking.
     """
 
     min_score: float | None = None
     transform: Literal["identity", "logistic"] = "identity"
+    scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.transform not in ("identity", "logistic"):
             raise ValueError(f"unknown score transform {self.transform!r}")
+        if not self.scale > 0:
+            raise ValueError(f"score scale must be > 0, got {self.scale}")
 
     @classmethod
     def auto(cls, scores: np.ndarray) -> ScoreRule:
@@ -186,8 +191,11 @@ class ScoreRule:
     def describe(self) -> str:
         """One line for reports, e.g. ``raw score >= 0; score -> 1/(1+exp(-score))``."""
         cut = "no score cut" if self.min_score is None else f"raw score >= {self.min_score:g}"
+        divided = "score" if self.scale == 1.0 else f"score/{self.scale:g}"
         mapping = (
-            "scores unchanged" if self.transform == "identity" else "score -> 1/(1+exp(-score))"
+            "scores unchanged"
+            if self.transform == "identity"
+            else f"score -> 1/(1+exp(-{divided}))"
         )
         return f"{cut}; {mapping}"
 
@@ -196,14 +204,17 @@ def auto_score_rule(scores: np.ndarray) -> ScoreRule:
     """The rule for a detection file's raw scores (N,).
 
     Scores already in [0, 1] (e.g. Faster R-CNN) are kept as they are. Otherwise they are raw
-    detector margins (DPM, ACF): keep those >= 0, the detector's own decision boundary, and
-    squash with the logistic. This is the rule the peer baselines in
-    ``shared/benchmarks/peers.md`` used on MOT16 DPM detections.
+    detector margins (DPM, ACF): every row is kept and squashed with the logistic, which
+    sends the detector's decision boundary (raw 0) to 0.5, so the tracker's two-stage
+    association sees the rows below the boundary as its low-score detections. Measured with
+    motion only on the training halves of the shared sequences (bench/tune_tracker.py):
+    keeping every row gave HOTA 39.6 / IDF1 51.2 against 39.2 / 50.7 for the peers' rule
+    (``ScoreRule(min_score=0, transform="logistic")``, see ``shared/benchmarks/peers.md``).
     """
     scores = np.asarray(scores, dtype=np.float64)
     if scores.size == 0 or (scores.min() >= 0.0 and scores.max() <= 1.0):
         return ScoreRule(min_score=None, transform="identity")
-    return ScoreRule(min_score=0.0, transform="logistic")
+    return ScoreRule(min_score=None, transform="logistic")
 
 
 def apply_score_rule(table: BoxTable, rule: ScoreRule) -> BoxTable:
@@ -211,7 +222,8 @@ def apply_score_rule(table: BoxTable, rule: ScoreRule) -> BoxTable:
     if rule.min_score is not None:
         table = table.select(table.score >= rule.min_score)
     if rule.transform == "logistic":
-        table = replace(table, score=1.0 / (1.0 + np.exp(-table.score)), _frame_index=None)
+        logistic = 1.0 / (1.0 + np.exp(-table.score / rule.scale))
+        table = replace(table, score=logistic, _frame_index=None)
     return table
 
 
@@ -274,7 +286,14 @@ def _boxes(path: Path, rows: Rows, min_size: float | None) -> np.ndarray:
         lambda i: f"box width and height must be {rule}, got {size[i, 0]:g} x {size[i, 1]:g}",
     )
     box = xywh.copy()
-    box[:, 2:] += box[:, :2]
+    with np.errstate(over="ignore"):  # reported as an InputError just below
+        box[:, 2:] += box[:, :2]
+    first_bad_row(
+        path,
+        rows.lines,
+        ~np.isfinite(box).all(axis=1),
+        "box right or bottom edge (left + width, top + height) overflows float64",
+    )
     return box
 
 

@@ -102,6 +102,8 @@ class TrackerConfig:
         min_crop_width: detections narrower than this (pixels) have no valid appearance.
         min_crop_height: detections lower than this (pixels) have no valid appearance.
         per_class: tracks only match detections of their own class.
+        appearance_lost_only: use appearance (gamma_p = 1) only for lost tracks, whose motion
+            estimate has drifted; tracked tracks are associated by motion alone.
         output_box: "kalman" (Kalman-updated box, as ByteTrack) or "detection" (the matched
             detection box).
     """
@@ -125,6 +127,7 @@ class TrackerConfig:
     min_crop_width: float = 8.0
     min_crop_height: float = 16.0
     per_class: bool = False
+    appearance_lost_only: bool = False
     output_box: str = "kalman"
 
     def __post_init__(self) -> None:

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.structures import BoxTable, PolyceptaError, Sequence
+from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence, SequenceInfo
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import (
@@ -177,6 +177,8 @@ class Tracker:
         track_exists = np.zeros(len(pool), dtype=bool)
         if len(pool) and det_valid.any():
             track_emb, track_exists = self.appearance.track_appearance(self._id[pool])
+            if cfg.appearance_lost_only:
+                track_exists = track_exists & (self._state[pool] == LOST)
             if track_exists.any():
                 sim = appearance_similarity(track_emb, det_emb)
         fused = fuse_costs(
@@ -220,7 +222,8 @@ class Tracker:
 
         Args:
             detections: (n, 5) x1, y1, x2, y2, score or (n, 6) with a class column; boxes with
-                non-positive width or height are ignored.
+                non-positive width or height, and rows with a NaN or infinite box or score, are
+                ignored.
             frame: (H, W, 3) uint8 RGB image, needed only when the appearance cue embeds crops.
 
         Returns:
@@ -235,6 +238,8 @@ class Tracker:
         self.frame_count += 1
         now = self.frame_count
         usable = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
+        # A NaN or infinite box or score would poison the Kalman state and the cost matrices.
+        usable &= np.isfinite(boxes).all(axis=1) & np.isfinite(scores)
 
         if len(self._id):
             # ByteTrack: a lost track's height velocity is zeroed so its box does not keep
@@ -466,6 +471,22 @@ def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> No
     )
 
 
+def _read_frame(info: SequenceInfo, frame: int) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB image of a 1-based frame, which must have the size seqinfo.ini
+    gives: boxes are clipped to that size, so an image of another size is another sequence."""
+    from polycepta.io.frames import read_image
+
+    path = info.image_path(frame)
+    image = read_image(path)
+    if image.shape[:2] != (info.height, info.width):
+        raise InputError(
+            path,
+            f"image is {image.shape[1]}x{image.shape[0]}, seqinfo.ini says "
+            f"{info.width}x{info.height}",
+        )
+    return image
+
+
 def track_sequence(
     sequence: Sequence,
     tracker: Tracker,
@@ -494,14 +515,17 @@ def track_sequence(
     """
     from tqdm import tqdm
 
-    from polycepta.io.frames import read_image
-
     info = sequence.info
     if sequence.det is None:
         raise PolyceptaError(f"sequence {info.name} has no detections to track")
     det = sequence.det
     tracker.reset(frame_rate=info.frame_rate)
     needs_image = tracker.appearance.needs_image
+    if needs_image and frame_source is None and info.image_dir is None:
+        raise InputError(
+            sequence.root,
+            "no image folder (imDir of seqinfo.ini), and the appearance cue needs the frames",
+        )
     if frame_source is not None:
         pairs = iter(frame_source)
     else:
@@ -516,7 +540,7 @@ def track_sequence(
         rows = det.rows_at(frame)
         dets = np.column_stack([det.box[rows], det.score[rows], det.cls[rows]])
         if image is None and needs_image and len(rows):
-            image = read_image(info.image_path(frame))
+            image = _read_frame(info, frame)
         out = tracker.update(dets, image if needs_image else None)
         if diagnostics is not None:
             assoc = tracker.last_association

@@ -1,0 +1,118 @@
+"""Train the default model shipped in ``src/polycepta/models/`` and write its model card.
+
+    python bench/make_default_model.py [--data ../shared/data] [--weights FILE] [--epochs 5]
+
+Half-val protocol: every sequence's first half of frames trains, its second half validates;
+the best epoch on validation (fewest appearance-only switches at gaps 1 and 30) is kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.embedder import make_embedder
+from polycepta.train.dataset import DataConfig, load_training_data
+from polycepta.train.loop import TrainConfig, train_polycepta
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _row(name: str, v: dict) -> str:
+    return (
+        f"| {name} | {v['similarity']:.4f} | {v['margin']:.4f} | {v['switches']} / {v['pairs']} |"
+    )
+
+
+def model_card(path: Path, seconds: float) -> str:
+    meta = read_checkpoint(path)["metadata"]
+    lines = [
+        "# Model card: polycepta_mot_halfval.pt",
+        "",
+        "The Polycepta cell (paper defaults: d_f 576, d_s 24, d_l 6, VRR and U-gate on) trained "
+        "with `bench/make_default_model.py` on the ground-truth pedestrian tracks of the shared "
+        "MOTChallenge sequences (MOT16-09, the 30-frame MOT16 cuts, PETS09-S2L1 first 500 "
+        "frames, TUD-Campus, TUD-Stadtmitte; ADL-Rundle-6 is MOT16-09's footage and has no "
+        "images here, so it is skipped).",
+        "",
+        f"- Split: half-val: frames 1..L/2 of every sequence train, L/2+1..L validate. "
+        f"{meta['train_objects']} training objects, {meta['validation_objects']} validation "
+        "objects (pedestrians, visibility >= 0.25, consider = 1).",
+        f"- Training: {json.dumps(meta['train_config'])}",
+        f"- Best epoch on validation: {meta['best_epoch']} (epoch 0 is the untrained, "
+        "identity-initialised cell, whose estimate is the raw embedding).",
+        f"- Backbone: MobileNetV3-small ImageNet (torchvision IMAGENET1K_V1 features), crops "
+        f"{meta['crop'][0]}x{meta['crop'][1]}, parameter fingerprint "
+        f"`{meta['backbone_fingerprint'][:16]}`; tracking refuses other backbone weights.",
+        f"- Training time: {seconds:.0f} s on 2 CPU cores (embeddings from the cache).",
+        "",
+        "Validation (held-out second halves): mean cosine similarity of the estimate with the "
+        "true appearance k frames later, mean margin D1 - D2 (similarity to the true object "
+        "minus the best similarity to another co-present object) and appearance-only identity "
+        "switches.",
+        "",
+    ]
+    for gap in ("gap1", "gap30"):
+        lines += [
+            f"**k = {gap[3:]}**",
+            "",
+            "| estimate | similarity | margin | switches / pairs |",
+            "| --- | --- | --- | --- |",
+            _row("Polycepta (this model)", meta["validation"][gap]),
+            _row("MobileNetV3 raw, frame t", meta["baselines"]["raw"][gap]),
+            _row("MobileNetV3 EMA (0.9)", meta["baselines"]["ema"][gap]),
+            "",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument(
+        "--weights",
+        type=Path,
+        default=REPO.parent / "shared" / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt",
+    )
+    parser.add_argument("--cache-dir", type=Path)
+    parser.add_argument("--epochs", type=int, default=5)
+    parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
+    args = parser.parse_args()
+    torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
+    embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
+    data = load_training_data([args.data], embedder, DataConfig(cache_dir=args.cache_dir))
+    config = TrainConfig(epochs=args.epochs, lr=1e-4, symmetric_loss=True)
+    metadata = {
+        "backbone_fingerprint": embedder.fingerprint,
+        "crop": [256, 128],
+        "split": "half",
+        "classes": [1],
+        "min_visibility": 0.25,
+        "sequences": data.sequences,
+        "train_objects": len(data.train),
+        "validation_objects": len(data.validation),
+    }
+    started = time.perf_counter()
+    train_polycepta(
+        Polycepta(PolyceptaConfig()), data.train, data.validation, config, args.out, metadata
+    )
+    seconds = time.perf_counter() - started
+    args.out.with_suffix(".last.pt").unlink(missing_ok=True)  # only the model ships
+    for suffix in (".log.jsonl", ".loss.png"):  # the training log and curve go to docs/
+        side = args.out.with_suffix(suffix)
+        if side.exists():
+            side.replace(REPO / "docs" / f"default_model{suffix}")
+    card = args.out.with_name("MODEL_CARD.md")
+    card.write_text(model_card(args.out, seconds))
+    print(card.read_text())
+
+
+if __name__ == "__main__":
+    main()
