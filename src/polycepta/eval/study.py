@@ -1,0 +1,303 @@
+"""The appearance-quality study (paper: Quantitative Appearance-State Evolution, Table I, and
+the learning ablations), on held-out objects.
+
+Every trained row is trained by the project's own trainers (``train_polycepta``,
+``train_reid``) on the same training objects, with the same TrainConfig (epochs, seed,
+optimiser, sampler) except the one field a learning ablation changes, from the same seeded
+initialisation; then all rows are evaluated on the same validation objects.
+
+Model selection: the trainers validate every epoch on the validation objects and keep the
+best epoch (mean margin over ``TrainConfig.validation_gaps``), which is how the shipped model
+is made; ``select="best"`` evaluates that epoch and reports it next to the row. Epoch 0 is the
+identity initialisation, X_hat = X_t: a row whose best epoch is 0 *is* the raw embedding, and
+says so. Selecting on the objects the table is computed on favours the trained rows a little;
+``select="last"`` evaluates the last epoch instead and removes that bias.
+
+Layout: rows in :mod:`.study_rows`, statistics in :mod:`.study_metrics`, the cross-category
+experiment in :mod:`.study_cross`, tables in :mod:`.study_report`, figures in
+:mod:`.study_plots`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from polycepta.appearance.checkpoint import load_polycepta, load_reid
+from polycepta.appearance.model import Polycepta
+from polycepta.appearance.reid import ReidHead
+from polycepta.data.sequences import ObjectSequence
+from polycepta.eval.quality import (
+    ema_estimates,
+    gap_quality,
+    raw_estimates,
+    recurrent_estimates,
+)
+from polycepta.eval.study_metrics import (
+    CopresentPairs,
+    GapMetrics,
+    LifetimeCurve,
+    SimilarityStats,
+    Windows,
+    copresent_pairs,
+    lifetime_curve,
+    pair_similarity,
+    summarize_gap,
+    window_quality,
+)
+from polycepta.eval.study_rows import DEFAULT_ROWS, EMA, POLYCEPTA, RAW, REID, RowSpec, select_rows
+from polycepta.structures import PolyceptaError
+from polycepta.train.loop import TrainConfig, train_polycepta
+from polycepta.train.reid import train_reid
+
+SELECTIONS = ("best", "last")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What the study computes.
+
+    gaps: frames between the estimate and the appearance it is compared with (1 = next frame;
+        15 and 30 = after half a second and a second at 30 fps, as when a track was lost).
+    windows: the start/end windows of P50 and P10 (see :class:`Windows`).
+    rows: row keys or groups (:data:`~polycepta.eval.study_rows.ROW_GROUPS`).
+    train: the one TrainConfig of every trained row (the learning ablations change one field).
+    select: "best" (the trainers' best epoch on validation) or "last" epoch; see module doc.
+    curve_gap, curve_bin, curve_min_pairs: the lifetime figure's gap, bin width in frames, and
+        the fewest pairs a bin needs to be drawn (percentiles of a handful of pairs are noise).
+    similarity_at: the shared frame of the "at frame" co-present similarity (paper: 10th).
+    """
+
+    gaps: tuple[int, ...] = (1, 15, 30)
+    windows: Windows = field(default_factory=Windows)
+    rows: tuple[str, ...] = DEFAULT_ROWS
+    train: TrainConfig = field(default_factory=TrainConfig)
+    select: str = "best"
+    curve_gap: int = 1
+    curve_bin: int = 5
+    curve_min_pairs: int = 5
+    similarity_at: int = 10
+
+    def __post_init__(self) -> None:
+        if not self.gaps or min(self.gaps) < 1:
+            raise PolyceptaError("study gaps must be positive frame counts")
+        if self.select not in SELECTIONS:
+            raise PolyceptaError(f"select must be one of {SELECTIONS}, got {self.select!r}")
+        select_rows(self.rows)  # fails early on an unknown row name
+
+
+@dataclass(frozen=True)
+class Trainers:
+    """The training functions (the project's; tests substitute recording fakes)."""
+
+    polycepta: Callable = train_polycepta
+    reid: Callable = train_reid
+
+
+@dataclass
+class Estimates:
+    """One method's outputs over the evaluated objects, in flat order.
+
+    estimates: (E, d) estimate of the future appearance made at each appearance.
+    targets: (E, d) true appearances in the same space; None = the raw embeddings.
+    states: (E, d_s) appearance states (Polycepta rows), else None.
+    """
+
+    estimates: np.ndarray
+    targets: np.ndarray | None = None
+    states: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class TrainInfo:
+    """Where a row's model came from. source: "trained" or "loaded <path>"."""
+
+    source: str
+    best_epoch: int | None
+    evaluated_epoch: int | None
+    epochs: int | None
+    seconds: float
+    checkpoint: str | None
+
+
+@dataclass
+class RowResult:
+    """One method evaluated: Table I figures per gap, the lifetime curve, co-present cosines
+    ("estimate" for every row, "state" for Polycepta rows)."""
+
+    key: str
+    label: str
+    gaps: dict[int, GapMetrics]
+    curve: LifetimeCurve
+    similarity: dict[str, SimilarityStats]
+    train: TrainInfo | None = None
+
+    @property
+    def epoch_note(self) -> str:
+        """ "-" (free), "3/5", "0/5 = raw" (selection kept the identity init), "loaded"."""
+        info = self.train
+        if info is None:
+            return "-"
+        if info.source != "trained":
+            return "loaded"
+        note = f"{info.evaluated_epoch}/{info.epochs}"
+        return f"{note} = raw" if info.evaluated_epoch == 0 else note
+
+
+@dataclass
+class StudyResult:
+    config: StudyConfig
+    rows: list[RowResult]
+    train_objects: int
+    validation_objects: int
+    seconds: float
+    models: dict[str, torch.nn.Module] = field(default_factory=dict, repr=False)
+
+
+def method_estimates(
+    spec: RowSpec, model: torch.nn.Module | None, objects: list[ObjectSequence]
+) -> Estimates:
+    """Run a row's method over ``objects`` (a Polycepta cell frame by frame from H_0 = 0)."""
+    if spec.kind == RAW:
+        return Estimates(raw_estimates(objects))
+    if spec.kind == EMA:
+        return Estimates(ema_estimates(objects))
+    if spec.kind == REID:
+        with torch.no_grad():
+            embedded = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
+        return Estimates(embedded, targets=embedded)  # ReID compares its own embeddings
+    model.eval()
+    estimates, states = recurrent_estimates(model.step, objects, model.config.d_state)
+    return Estimates(estimates, states=states)
+
+
+def evaluate_estimates(
+    spec: RowSpec,
+    objects: list[ObjectSequence],
+    outputs: Estimates,
+    config: StudyConfig,
+    pairs: CopresentPairs | None = None,
+) -> RowResult:
+    """Table I figures, the lifetime curve and co-present cosines of one method's outputs."""
+    gaps = {}
+    for gap in sorted(set(config.gaps) | {config.curve_gap}):
+        windowed, n_window = window_quality(
+            objects, outputs.estimates, gap, config.windows, outputs.targets
+        )
+        if gap == config.curve_gap:
+            curve = lifetime_curve(
+                windowed.similarity, windowed.lifetime, config.curve_bin, config.curve_min_pairs
+            )
+        if gap in config.gaps:
+            overall = gap_quality(objects, outputs.estimates, gap, outputs.targets)
+            gaps[gap] = summarize_gap(overall, windowed, config.windows, n_window)
+    pairs = copresent_pairs(objects) if pairs is None else pairs
+    similarity = {"estimate": pair_similarity(outputs.estimates, pairs, config.similarity_at)}
+    if outputs.states is not None:
+        similarity["state"] = pair_similarity(outputs.states, pairs, config.similarity_at)
+    return RowResult(spec.key, spec.label, gaps, curve, similarity)
+
+
+def train_row(
+    spec: RowSpec,
+    train: list[ObjectSequence],
+    validation: list[ObjectSequence],
+    config: StudyConfig,
+    checkpoint: Path,
+    trainers: Trainers | None = None,
+    progress: bool = True,
+) -> tuple[torch.nn.Module, TrainInfo]:
+    """Train a row's model from the study's seeded initialisation; returns the selected model
+    (see ``StudyConfig.select``) in eval mode and where it came from."""
+    trainers = trainers or Trainers()
+    train_config = replace(config.train, **spec.train_changes)
+    metadata = {"study_row": spec.key, "train_objects": len(train)}
+    torch.manual_seed(train_config.seed)  # the same initial parameters for every row
+    started = time.perf_counter()
+    if spec.kind == POLYCEPTA:
+        model = Polycepta(spec.model)
+        history = trainers.polycepta(
+            model, train, validation, train_config, checkpoint, metadata, progress=progress
+        )
+    elif spec.kind == REID:
+        model = ReidHead()
+        history = trainers.reid(
+            model, train, validation, train_config, checkpoint, metadata, progress=progress
+        )
+    else:
+        raise ValueError(f"row {spec.key!r} is not trained")
+    seconds = time.perf_counter() - started
+    best = max(history, key=lambda e: e.score).epoch
+    evaluated = history[-1].epoch
+    if config.select == "best":
+        load = load_polycepta if spec.kind == POLYCEPTA else load_reid
+        model, saved = load(checkpoint)
+        evaluated = best = int(saved.get("best_epoch", best))
+    info = TrainInfo("trained", best, evaluated, train_config.epochs, seconds, str(checkpoint))
+    return model.eval(), info
+
+
+def load_row_model(spec: RowSpec, path: Path) -> tuple[torch.nn.Module, TrainInfo]:
+    """A row's model from a checkpoint (``--model`` / ``--reid``)."""
+    model, saved = load_polycepta(path) if spec.kind == POLYCEPTA else load_reid(path)
+    best = saved.get("best_epoch")
+    epochs = (saved.get("train_config") or {}).get("epochs")
+    return model, TrainInfo(f"loaded {path}", best, best, epochs, 0.0, str(path))
+
+
+def run_study(
+    train: list[ObjectSequence],
+    validation: list[ObjectSequence],
+    config: StudyConfig,
+    workdir: Path,
+    *,
+    preloaded: dict[str, Path] | None = None,
+    trainers: Trainers | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> StudyResult:
+    """Train (or load) and evaluate every selected row; checkpoints go to ``workdir``.
+
+    train, validation: objects of the training and the held-out parts (e.g. the two halves).
+    preloaded: row key -> checkpoint to evaluate instead of training that row.
+    """
+    if not validation:
+        raise PolyceptaError("the study needs held-out objects: none in the validation halves")
+    say = log or (lambda _message: None)
+    started = time.perf_counter()
+    preloaded = preloaded or {}
+    pairs = copresent_pairs(validation)
+    rows, models = [], {}
+    specs = select_rows(config.rows)
+    for number, spec in enumerate(specs, 1):
+        model, info = None, None
+        if spec.key in preloaded:
+            model, info = load_row_model(spec, preloaded[spec.key])
+            say(f"[{number}/{len(specs)}] {spec.label}: loaded {preloaded[spec.key]}")
+        elif spec.trained:
+            say(f"[{number}/{len(specs)}] {spec.label}: training {config.train.epochs} epochs")
+            model, info = train_row(
+                spec,
+                train,
+                validation,
+                config,
+                Path(workdir) / f"{spec.key}.pt",
+                trainers,
+                progress,
+            )
+            say(f"    {info.seconds:.0f} s, evaluating epoch {info.evaluated_epoch}")
+        row = evaluate_estimates(
+            spec, validation, method_estimates(spec, model, validation), config, pairs
+        )
+        row.train = info
+        rows.append(row)
+        if model is not None:
+            models[spec.key] = model
+    return StudyResult(
+        config, rows, len(train), len(validation), time.perf_counter() - started, models
+    )
