@@ -147,10 +147,23 @@ def train_polycepta(
     """Train in place; writes ``out`` (best on validation), ``out.last.pt`` (to resume),
     ``out.log.jsonl`` (one line per epoch) and ``out.loss.png``. Returns the epoch logs."""
     out = Path(out)
-    last_path = out.with_suffix(".last.pt")
-    log_path = out.with_suffix(".log.jsonl")
     world = distributed.World.current()
     _seed_everything(config.seed)
+    # The cell is a few dozen small operators per step: one intra-op thread is ~15x faster
+    # than two on a 2-core machine (thread hand-off costs more than the arithmetic).
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return _train(
+            model, train_objects, val_objects, config, out, metadata, resume, progress, world
+        )
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _train(model, train_objects, val_objects, config, out, metadata, resume, progress, world):
+    last_path = out.with_suffix(".last.pt")
+    log_path = out.with_suffix(".log.jsonl")
     sampler = _sampler(config, train_objects)
     model.d_skip.requires_grad_(config.train_skip)
     optimizer = torch.optim.AdamW(
