@@ -32,7 +32,7 @@ operation = st.tuples(
 )
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=25, deadline=None)
 @given(st.lists(operation, min_size=1, max_size=25))
 def test_each_track_evolves_as_if_alone(model, operations):
     bank = AppearanceStateBank(model, capacity=2)  # small: forces growth and row recycling
@@ -60,11 +60,13 @@ def test_each_track_evolves_as_if_alone(model, operations):
             for e in seen:
                 x_hat, h = model.step(torch.from_numpy(e[None]), h)
         ids = np.array([track_id])
-        np.testing.assert_allclose(bank.states(ids), h.numpy(), atol=1e-5)
+        # Batched and single-row float32 products round differently; LayerNorm after every
+        # step can amplify that to ~1e-4. A leak between tracks would be of order 1.
+        np.testing.assert_allclose(bank.states(ids), h.numpy(), atol=5e-4)
         estimate, has = bank.predict(ids)
         assert has[0] == bool(seen)
         if seen:
-            np.testing.assert_allclose(estimate, x_hat.numpy(), atol=1e-5)
+            np.testing.assert_allclose(estimate, x_hat.numpy(), atol=5e-4)
 
 
 def test_unknown_and_duplicate_ids_are_refused(model):

@@ -492,7 +492,10 @@ def test_track_sequence_reads_images_for_cues(tmp_path):
     sequence = _tiny_sequence(3)
     for f in range(1, 4):
         cv2.imwrite(str(tmp_path / f"{f:06d}.png"), np.full((48, 64, 3), 40 * f, np.uint8))
-    sequence.info = replace(sequence.info, image_dir=tmp_path, image_ext=".png")
+    # The images must have the size seqinfo.ini states (track_sequence checks it).
+    sequence.info = replace(
+        sequence.info, image_dir=tmp_path, image_ext=".png", width=64, height=48
+    )
     seen = []
 
     class RecordingEmbedder(SwapEmbedder):

@@ -11,12 +11,11 @@ import csv
 import io
 import json
 import math
-import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
 from polycepta.eval.metrics import COMBINED, EvalResult
+from polycepta.io.mot import write_text_atomic
 
 # The terminal table's columns (those the result has): the headline numbers of peers.md and
 # the paper's tables. CSV and JSON hold every column.
@@ -130,20 +129,8 @@ def write_json(result: EvalResult, path: Path | str) -> None:
 
 
 def write_atomic(path: Path | str, text: str) -> None:
-    """UTF-8 ``text`` to ``path`` via a temporary file in the same folder and ``os.replace``.
-
-    UTF-8 rather than io.mot's ASCII writer: result-set names come from folder names.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "w", encoding="utf-8", newline="") as out:
-            out.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    """UTF-8 ``text`` to ``path`` atomically (see :func:`polycepta.io.mot.write_text_atomic`)."""
+    write_text_atomic(path, text, encoding="utf-8")
 
 
 def _plain(value: float | int) -> float | int | None:

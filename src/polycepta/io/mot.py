@@ -406,14 +406,15 @@ def read_results(path: str | Path, info: SequenceInfo | None = None) -> BoxTable
 # --------------------------------------------------------------------------- writers
 
 
-def write_text_atomic(path: str | Path, text: str) -> None:
+def write_text_atomic(path: str | Path, text: str, encoding: str = "ascii") -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and os.replace,
-    so a reader never sees half a file; creates missing parent folders."""
+    so a reader never sees half a file; creates missing parent folders. Tracking files are
+    ASCII; reports pass ``encoding="utf-8"`` (result-set names come from folder names)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(handle, "w", encoding="ascii", newline="\n") as out:
+        with os.fdopen(handle, "w", encoding=encoding, newline="\n") as out:
             out.write(text)
         os.replace(tmp, path)
     except BaseException:
