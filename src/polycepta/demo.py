@@ -14,7 +14,7 @@ from pathlib import Path
 from polycepta.appearance.model import Polycepta
 from polycepta.data.sequences import ObjectFilter, half_split
 from polycepta.data.split import write_frame_window
-from polycepta.data.synthetic import crossing_scenario, write_sequence
+from polycepta.data.synthetic import SyntheticConfig, crossing_scenario, write_sequence
 from polycepta.embedding.cache import build_cache
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import make_embedder
@@ -57,19 +57,29 @@ def _log(message: str) -> None:
     print(message, flush=True)
 
 
+def demo_scenario(seed: int, name: str, n_frames: int) -> SyntheticConfig:
+    """Pairs of clearly different objects crossing, with clean detections that are mostly
+    missed at the meeting point: motion alone must guess who is who, appearance can tell
+    (the scenario of the crossing test in tests/test_cli_track.py)."""
+    return dataclasses.replace(
+        crossing_scenario(seed),
+        name=name,
+        n_frames=n_frames,
+        fp_rate=0.0,
+        det_noise_std=0.02,
+        miss_rate=0.02,
+    )
+
+
 def _prepare_data(config: DemoConfig) -> tuple[Path, Path]:
     """(training sequence folder, test sequence folder)."""
     data_dir = config.out / "data"
     if config.data is None:
         train = write_sequence(
-            data_dir,
-            dataclasses.replace(crossing_scenario(config.seed + 1), name="SYN-TRAIN", n_frames=200),
-            overwrite=True,
+            data_dir, demo_scenario(config.seed + 1, "SYN-TRAIN", 200), overwrite=True
         )
         test = write_sequence(
-            data_dir,
-            dataclasses.replace(crossing_scenario(config.seed + 2), name="SYN-TEST"),
-            overwrite=True,
+            data_dir, demo_scenario(config.seed + 2, "SYN-TEST", 300), overwrite=True
         )
         return train, test
     info = read_seqinfo(Path(config.data) / "seqinfo.ini")
