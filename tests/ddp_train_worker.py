@@ -6,10 +6,9 @@ from pathlib import Path
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from helpers.objects import fake_objects  # noqa: E402
-
-from polycepta.appearance.model import Polycepta, PolyceptaConfig  # noqa: E402
-from polycepta.train.loop import TrainConfig, train_polycepta  # noqa: E402
+from helpers.objects import fake_objects
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.train.loop import TrainConfig, train_polycepta
 
 if __name__ == "__main__":
     out = Path(sys.argv[1])

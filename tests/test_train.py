@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from helpers.objects import fake_objects
 
+from helpers.objects import fake_objects
 from polycepta.appearance.checkpoint import CheckpointError, load_polycepta, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.train.loop import TrainConfig, train_polycepta
@@ -91,13 +91,13 @@ def _train(tmp_path, name, epochs=2, **kw):
 
 
 def test_training_lowers_the_loss_and_writes_artifacts(tmp_path):
-    model, hist = _train(tmp_path, "m.pt", epochs=3, sampler="lockstep")
+    _model, hist = _train(tmp_path, "m.pt", epochs=3, sampler="lockstep")
     assert hist[-1].loss_f < hist[1].loss_f
     for suffix in (".pt", ".last.pt", ".log.jsonl", ".loss.png"):
         assert (tmp_path / f"m{suffix}").is_file()
     lines = (tmp_path / "m.log.jsonl").read_text().splitlines()
     assert [json.loads(x)["epoch"] for x in lines] == [0, 1, 2, 3]
-    loaded, meta = load_polycepta(tmp_path / "m.pt")
+    _loaded, meta = load_polycepta(tmp_path / "m.pt")
     best = max(hist, key=lambda e: e.score)
     assert meta["best_epoch"] == best.epoch
     assert set(meta["baselines"]) == {"raw", "ema"}

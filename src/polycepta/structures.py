@@ -125,7 +125,8 @@ class BoxTable:
         if self._frame_index is None:
             order = np.argsort(self.frame, kind="stable")
             frames, starts = np.unique(self.frame[order], return_index=True)
-            bounds = [*starts[1:], len(order)]
+            # An empty table has no frame: no start, and no end either.
+            bounds = [*starts[1:], len(order)] if len(order) else []
             self._frame_index = {
                 int(f): order[s:e] for f, s, e in zip(frames, starts, bounds, strict=True)
             }

@@ -7,7 +7,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import tempfile
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import torch
 
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.io.files import temp_beside
 from polycepta.structures import PolyceptaError
 
 FORMAT = "polycepta-checkpoint"
@@ -30,17 +30,12 @@ def atomic_torch_save(obj: Any, path: str | Path) -> Path:
     """torch.save to a temporary file in the same folder, then rename: a kill during the write
     leaves the previous file intact."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = temp_beside(path)
     try:
-        with os.fdopen(fd, "wb") as handle:
+        with open(tmp, "wb") as handle:
             torch.save(obj, handle)
             handle.flush()
             os.fsync(handle.fileno())
-        # mkstemp creates 0600; give the file the permissions a plain open() would.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         Path(tmp).unlink(missing_ok=True)
@@ -127,7 +122,7 @@ def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
 
 def load_reid(path: str | Path):
     """A trained ReID head (see :mod:`polycepta.appearance.reid`) and its metadata."""
-    from polycepta.appearance.reid import ReidHeadConfig, ReidHead
+    from polycepta.appearance.reid import ReidHead, ReidHeadConfig
 
     path = Path(path)
     payload = read_checkpoint(path, kind="reid")

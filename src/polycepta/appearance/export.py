@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +13,7 @@ import torch
 from torch import nn
 
 from polycepta.appearance.model import Polycepta
+from polycepta.io.files import temp_beside
 from polycepta.structures import PolyceptaError
 
 ONNX_OPSET = 17
@@ -31,10 +31,7 @@ class _Step(nn.Module):
 
 
 def _atomic_path(path: Path) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    return Path(tmp)
+    return temp_beside(path)
 
 
 def script_step(model: Polycepta) -> torch.jit.ScriptModule:

@@ -26,6 +26,7 @@ class AppearanceStateBank:
 
     def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY):
         self.model = model.eval()
+        self._initial_capacity = capacity
         cfg = model.config
         self._states = torch.zeros(capacity, cfg.d_state)  # (capacity, d_s)
         self._estimates = torch.zeros(capacity, cfg.d_feature)  # (capacity, d_f)
@@ -122,4 +123,4 @@ class AppearanceStateBank:
 
     def reset(self) -> None:
         """Forget every track."""
-        self.__init__(self.model, capacity=_INITIAL_CAPACITY)
+        self.__init__(self.model, capacity=self._initial_capacity)

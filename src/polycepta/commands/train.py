@@ -85,6 +85,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import time
 
+    import torch
+
     from polycepta.appearance.model import Polycepta, PolyceptaConfig
     from polycepta.appearance.reid import ReidHead
     from polycepta.data.sequences import ObjectFilter
@@ -133,6 +135,9 @@ def run(args: argparse.Namespace) -> int:
     }
     print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
     started = time.perf_counter()
+    # Initial parameters are drawn from torch's global generator: seed it here, so that --seed
+    # alone decides the run (two runs in one process used to start from different weights).
+    torch.manual_seed(args.seed)
     if args.model == "reid":
         history = train_reid(
             ReidHead(), data.train, data.validation, config, args.out, metadata, progress=progress

@@ -139,6 +139,9 @@ class OnnxEmbedder:
         import onnxruntime as ort  # optional dependency
 
         options = ort.SessionOptions()
+        # onnxruntime's threads spin after each call by default, stealing the cores from the
+        # torch work (Polycepta step, tracker) that follows in the same frame.
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
         if threads is not None:
             options.intra_op_num_threads = threads
             options.inter_op_num_threads = 1

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -35,6 +34,7 @@ from typing import Literal
 
 import numpy as np
 
+from polycepta.io.files import temp_beside
 from polycepta.io.rows import (
     NUMBER,
     Rows,
@@ -411,10 +411,9 @@ def write_text_atomic(path: str | Path, text: str, encoding: str = "ascii") -> N
     so a reader never sees half a file; creates missing parent folders. Tracking files are
     ASCII; reports pass ``encoding="utf-8"`` (result-set names come from folder names)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    tmp = temp_beside(path)
     try:
-        with os.fdopen(handle, "w", encoding=encoding, newline="\n") as out:
+        with open(tmp, "w", encoding=encoding, newline="\n") as out:
             out.write(text)
         os.replace(tmp, path)
     except BaseException:

@@ -37,6 +37,7 @@ import numpy as np
 from PIL import Image
 from tqdm import tqdm
 
+from polycepta.io.files import temp_beside
 from polycepta.io.frames import FrameSource, ImageFolderSource, open_frames
 from polycepta.structures import BoxTable, PolyceptaError, SequenceInfo
 
@@ -480,10 +481,7 @@ class _Sink(Protocol):
 
 
 def _temporary_name(out: Path, suffix: str) -> Path:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    handle, name = tempfile.mkstemp(dir=out.parent, prefix=f".{out.stem}.", suffix=suffix)
-    os.close(handle)
-    return Path(name)
+    return temp_beside(out, suffix)
 
 
 class _VideoSink(_Sink):

@@ -10,8 +10,9 @@ Rules (the same on the fast and the slow path):
     * every row has the same number of fields, which must be one of ``allowed_columns``; the
       first row decides the count for the file;
     * a number is a plain decimal literal (``12``, ``-3.5``, ``.5``, ``1e-3``) with optional
-      spaces or tabs around it; ``nan``/``inf``, ``1_000``, hex, non-ASCII digits and empty fields
-      are errors.
+      spaces or tabs around it; ``nan``/``inf``, literals beyond float64's range (``1e999``),
+      ``1_000``, hex, non-ASCII digits and empty fields are errors;
+    * a UTF-8 byte-order mark at the start of the file is ignored.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ _PLAIN_NUMERIC_TEXT = re.compile(r"[0-9+\-.eE, \t\r\n]*")
 NUMBER = re.compile(r"[+-]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
 _NON_FINITE = re.compile(r"[+-]?(?:nan|inf|infinity)", re.IGNORECASE)
 _FIELD_SPACE = " \t\r"
+_UTF8_BOM = b"\xef\xbb\xbf"
 # Integers above 2**53 are not exact in float64 (and ids/frames that big are corrupt anyway).
 _LARGEST_EXACT_INTEGER = 2.0**53
 # Longest field quoted back in an error message; longer ones are cut.
@@ -68,6 +70,8 @@ def read_text(path: str | Path) -> str:
         raise InputError(path, "is a folder, expected a text file") from None
     except OSError as err:
         raise InputError(path, f"cannot read file ({err.strerror})") from None
+    # Windows editors often start UTF-8 files with a byte-order mark; it carries no content.
+    data = data.removeprefix(_UTF8_BOM)
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
@@ -149,9 +153,11 @@ def _to_numbers(
     """(len(fields),) float64; on any doubt falls back to a field-by-field check for the error."""
     if _PLAIN_NUMERIC_TEXT.fullmatch("".join(fields)):
         try:
-            return np.asarray(fields, dtype=np.float64)
+            values = np.asarray(fields, dtype=np.float64)
         except ValueError:
             pass
+        else:
+            return _finite(path, values, fields, lines, numeric_columns)
     width = len(numeric_columns)
     for k, field in enumerate(fields):
         value = field.strip(_FIELD_SPACE)
@@ -166,7 +172,26 @@ def _to_numbers(
             message = f"column {column}: expected a number, got {shown!r}"
         raise InputError(path, message, int(lines[row]))
     # Every field passed the strict pattern, which numpy always accepts.
-    return np.asarray([f.strip(_FIELD_SPACE) for f in fields], dtype=np.float64)
+    values = np.asarray([f.strip(_FIELD_SPACE) for f in fields], dtype=np.float64)
+    return _finite(path, values, fields, lines, numeric_columns)
+
+
+def _finite(
+    path: str | Path,
+    values: np.ndarray,
+    fields: list[str],
+    lines: np.ndarray,
+    numeric_columns: list[int],
+) -> np.ndarray:
+    """``values`` (len(fields),) unchanged; a literal beyond float64's range (``1e999``, which
+    parses as inf) is an InputError at its line."""
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        row, col = divmod(int(bad[0]), len(numeric_columns))
+        value = fields[bad[0]].strip(_FIELD_SPACE)[:_QUOTE_LIMIT]
+        message = f"column {numeric_columns[col] + 1}: {value!r} is out of the float64 range"
+        raise InputError(path, message, int(lines[row]))
+    return values
 
 
 def first_bad_row(

@@ -1,0 +1,245 @@
+"""polycepta bench: the throughput report on a tiny synthetic sequence (no weights, no timing
+thresholds: only that every stage was measured, counted and written out)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from polycepta.appearance.checkpoint import save_checkpoint
+from polycepta.appearance.model import Polycepta
+from polycepta.cli import main
+from polycepta.data.synthetic import SyntheticConfig, write_sequence
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.weights import WeightsNotFoundError
+from polycepta.eval import throughput as tp
+from polycepta.io.mot import load_sequence
+from polycepta.structures import PolyceptaError
+
+FRAMES = 12
+WARMUP = 2
+SMALL_CROP = CropConfig(64, 32)  # same code path as 256x128, a fraction of the backbone work
+# One thread: on a shared 2-core machine two busy threads per process slow torch down by an
+# order of magnitude, and these tests check bookkeeping, not speed.
+THREADS = 1
+
+ALL_STAGES = {
+    "decode",
+    "features/torch-eager",
+    "features/torch-channels-last",
+    "features/onnxruntime",
+    "states/bank-eager",
+    "states/step-eager",
+    "states/step-torchscript",
+    "association/tracker",
+    "association/fusion-assignment",
+    "association/motion-only",
+    "full/onnxruntime",
+    "full/torch-channels-last",
+}
+
+
+@pytest.fixture(scope="module")
+def sequence_dir(tmp_path_factory):
+    config = SyntheticConfig(n_frames=FRAMES, width=320, height=240)
+    return write_sequence(tmp_path_factory.mktemp("bench"), config)
+
+
+@pytest.fixture(scope="module")
+def sequence(sequence_dir):
+    return load_sequence(sequence_dir, with_gt=False)
+
+
+@pytest.fixture(scope="module")
+def report(sequence, tmp_path_factory):
+    config = tp.ThroughputConfig(
+        warmup_frames=WARMUP,
+        threads=THREADS,
+        random_backbone=True,
+        crop=SMALL_CROP,
+        onnx_cache_dir=tmp_path_factory.mktemp("onnx"),
+    )
+    return tp.measure_throughput(sequence, config)
+
+
+def test_every_stage_has_a_positive_finite_rate(report):
+    assert {s.key for s in report.stages} == ALL_STAGES
+    for stage in report.stages:
+        assert stage.frames == FRAMES - WARMUP
+        assert math.isfinite(stage.hz) and stage.hz > 0, stage.key
+        assert stage.median_ms <= stage.p95_ms
+        if stage.items is not None:
+            assert math.isfinite(stage.items_per_s) and stage.items_per_s > 0, stage.key
+
+
+def test_counts_match_the_detections(report, sequence):
+    det = sequence.det
+    timed = range(WARMUP + 1, FRAMES + 1)
+    counts = [len(det.rows_at(f)) for f in timed]
+    assert report.frames == len(counts)
+    assert report.mean_detections == pytest.approx(np.mean(counts))
+    high = [int((det.score[det.rows_at(f)] > 0.5).sum()) for f in timed]
+    assert report.mean_embedded == pytest.approx(np.mean(high))
+    # Every state update is one matched or new track with a high-score detection.
+    assert 0 < report.mean_state_updates <= report.mean_embedded
+
+
+def test_crops_counted_are_the_valid_boxes(report, sequence):
+    from polycepta.embedding.crops import box_pixels
+
+    det = sequence.det
+    valid = 0
+    for frame in range(WARMUP + 1, FRAMES + 1):
+        boxes = det.box[det.rows_at(frame)]
+        valid += int(box_pixels(boxes, (240, 320), SMALL_CROP)[1].sum())
+    for key in ("features/torch-eager", "features/torch-channels-last", "features/onnxruntime"):
+        assert report.stage(key).items == valid
+
+
+def test_association_without_bank_is_faster_than_with(report):
+    # The bank's time is part of Tracker.update, so removing it cannot make it slower.
+    with_bank = report.stage("association/tracker").seconds
+    assert report.stage("association/fusion-assignment").seconds < with_bank
+
+
+def test_markdown_and_json_carry_the_paper_column(report, tmp_path):
+    text = tp.format_markdown(report)
+    header = next(line for line in text.splitlines() if line.startswith("| component"))
+    assert "paper" in header
+    for value in ("124.78", "377.16", "2,713.25", "90.57"):
+        assert value in text
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    assert len(rows) == 1 + len(ALL_STAGES)
+    assert report.model in text and report.weights in text
+
+    data = json.loads(tp.write_json(report, tmp_path / "r.json").read_text())
+    assert data["paper_hz"]["full"] == 90.57
+    by_key = {s["key"]: s for s in data["stages"]}
+    full = by_key["full/onnxruntime"]
+    assert full["ratio_to_paper"] == pytest.approx(full["hz"] / 90.57)
+    assert "ratio_to_paper" not in by_key["decode"]
+    assert data["machine"]["torch"]
+    assert tp.write_markdown(report, tmp_path / "r.md").read_text() == text
+
+
+def test_plain_table_lists_every_stage(report):
+    text = tp.format_table(report)
+    for stage in report.stages:
+        assert stage.label in text
+
+
+def test_torch_backend_leaves_out_onnxruntime(sequence):
+    config = tp.ThroughputConfig(
+        max_frames=4,
+        warmup_frames=1,
+        threads=THREADS,
+        backend="torch",
+        random_backbone=True,
+        crop=SMALL_CROP,
+    )
+    report = tp.measure_throughput(sequence, config)
+    keys = {s.key for s in report.stages}
+    assert not any("onnx" in k for k in keys)
+    assert "full/torch-channels-last" in keys
+    assert report.frames == 3
+
+
+def test_too_few_frames_for_the_warmup(sequence):
+    config = tp.ThroughputConfig(max_frames=3, warmup_frames=3, random_backbone=True)
+    with pytest.raises(PolyceptaError, match="warm-up"):
+        tp.measure_throughput(sequence, config)
+
+
+def test_missing_weights_is_a_clear_error(monkeypatch, tmp_path):
+    monkeypatch.delenv("POLYCEPTA_BACKBONE_WEIGHTS", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    monkeypatch.setenv("POLYCEPTA_DATA", str(tmp_path / "data"))
+    monkeypatch.delenv("POLYCEPTA_ALLOW_DOWNLOAD", raising=False)
+    with pytest.raises(WeightsNotFoundError, match="--weights"):
+        tp.bench_weights(None)
+    shared = tmp_path / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt"
+    shared.parent.mkdir()
+    shared.write_bytes(b"")
+    assert tp.bench_weights(None) == shared
+
+
+def test_cli_reports_missing_weights(sequence_dir, tmp_path, capsys):
+    code = main(["bench", str(sequence_dir), "--weights", str(tmp_path / "none.pt")])
+    assert code == 2
+    assert "none.pt" in capsys.readouterr().err
+
+
+def test_model_description(tmp_path, monkeypatch):
+    path = save_checkpoint(tmp_path / "m.pt", Polycepta())
+    _, described, _ = tp.resolve_model(path)
+    assert str(path) in described
+    monkeypatch.setattr(tp, "DEFAULT_MODEL", tmp_path / "not_shipped.pt")
+    model, described, meta = tp.resolve_model(None)
+    assert "untrained" in described and meta == {}
+    assert isinstance(model, Polycepta) and not model.training
+
+
+def test_step_pairs_carry_the_real_states():
+    """The bare-step timing runs on the very (x, h) the bank steps: stepping them by hand
+    gives the bank's new states."""
+    import torch
+
+    from polycepta.appearance.states import AppearanceStateBank
+
+    rng = np.random.default_rng(0)
+    model = Polycepta().eval()
+    recording = tp.RecordingBank(AppearanceStateBank(model))
+    ids = np.array([3, 5, 8])
+    for frame in range(3):
+        recording.next_frame()
+        if frame == 0:
+            recording.add(ids)
+        recording.predict(ids)
+        recording.update(ids, rng.standard_normal((3, 576)).astype(np.float32))
+    replay = AppearanceStateBank(model)
+    for ops in recording.frames:
+        pairs = tp._state_pairs(replay, ops)
+        for name, args in ops:
+            getattr(replay, name)(*args)
+        ((x, h),) = pairs
+        with torch.inference_mode():
+            _, h_new = model.step(x, h)
+        np.testing.assert_allclose(h_new.numpy(), replay.states(ids), rtol=1e-5, atol=1e-6)
+    np.testing.assert_array_equal(replay.states(ids), recording.bank.states(ids))
+
+
+def test_cli_writes_json_and_markdown(sequence_dir, tmp_path, capsys):
+    out_json, out_md = tmp_path / "bench.json", tmp_path / "bench.md"
+    code = main(
+        [
+            "bench",
+            str(sequence_dir),
+            "--random-backbone",
+            "--backend",
+            "torch",
+            "--frames",
+            "4",
+            "--warmup",
+            "1",
+            "--threads",
+            str(THREADS),
+            "--json",
+            str(out_json),
+            "--markdown",
+            str(out_md),
+        ]
+    )
+    assert code == 0
+    printed = capsys.readouterr().out
+    assert "Full system" in printed and "paper" in printed
+    data = json.loads(out_json.read_text())
+    assert data["frames"] == 3 and data["threads"] == THREADS
+    assert "124.78" in out_md.read_text()
+
+
+def test_cli_rejects_other_cues(sequence_dir, capsys):
+    assert main(["bench", str(sequence_dir), "--cue", "none", "--random-backbone"]) == 2
+    assert "Polycepta" in capsys.readouterr().err
