@@ -243,6 +243,7 @@ class Polycepta(nn.Module):
 
     # -- Public forms ------------------------------------------------------------------------
 
+    @torch.jit.export
     def step_with_gate(
         self, x: torch.Tensor, h: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:

@@ -8,12 +8,24 @@ follows the number of live tracks, not the number of tracks ever seen.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import torch
 
 from polycepta.appearance.model import Polycepta
 
 _INITIAL_CAPACITY = 64
+
+
+def _scripted_step(model: Polycepta):
+    """The TorchScript step_with_gate, or the eager one where scripting is unavailable."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # torch >= 2.9 deprecates jit
+            return torch.jit.script(model).step_with_gate
+    except Exception:  # TorchScript is optional: any failure falls back to eager mode
+        return model.step_with_gate
 
 
 class AppearanceStateBank:
@@ -24,8 +36,12 @@ class AppearanceStateBank:
     removing some tracks never changes another track's state.
     """
 
-    def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY):
+    def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY, script: bool = True):
         self.model = model.eval()
+        self._script = script
+        # The step is a few dozen small operators: TorchScript runs it ~2.5x faster than eager
+        # at tracking batch sizes (bench/bench_states.py), with the same numbers.
+        self._step = _scripted_step(self.model) if script else model.step_with_gate
         self._initial_capacity = capacity
         cfg = model.config
         self._states = torch.zeros(capacity, cfg.d_state)  # (capacity, d_s)
@@ -94,7 +110,7 @@ class AppearanceStateBank:
         index = torch.from_numpy(rows)
         x = torch.as_tensor(np.asarray(embeddings, dtype=np.float32))  # (k, d_f)
         with torch.inference_mode():
-            x_hat, h, u = self.model.step_with_gate(x, self._states[index])
+            x_hat, h, u = self._step(x, self._states[index])
         self._states[index] = h
         self._estimates[index] = x_hat
         self._has_estimate[rows] = True
@@ -123,4 +139,4 @@ class AppearanceStateBank:
 
     def reset(self) -> None:
         """Forget every track."""
-        self.__init__(self.model, capacity=self._initial_capacity)
+        self.__init__(self.model, capacity=self._initial_capacity, script=self._script)
