@@ -44,3 +44,23 @@ def test_onnx_matches_torch(tmp_path):
     path = export_onnx(model, tmp_path / "step.onnx")
     assert check_onnx(model, path, n=1) < 1e-4
     assert check_onnx(model, path, n=33) < 1e-4
+
+
+@pytest.mark.parametrize("fmt", ["torchscript", "onnx"])
+def test_export_command_on_the_shipped_model(tmp_path, capsys, fmt):
+    if fmt == "onnx":
+        pytest.importorskip("onnxruntime")
+    from polycepta.cli import main
+
+    out = tmp_path / ("step.onnx" if fmt == "onnx" else "step.pt")
+    assert main(["export", "--format", fmt, "--out", str(out)]) == 0
+    assert out.is_file()
+    diff = float(capsys.readouterr().out.split("max abs difference ")[1].split()[0])
+    assert diff < 1e-4
+
+
+def test_export_command_reports_a_missing_model(tmp_path, capsys):
+    from polycepta.cli import main
+
+    assert main(["export", "--model", str(tmp_path / "none.pt")]) == 2
+    assert "checkpoint not found" in capsys.readouterr().err
