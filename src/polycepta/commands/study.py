@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from polycepta.commands.common import add_embedding_args
+
 ROWS_HELP = (
     "comma-separated rows or groups: raw, ema, reid, plain, vrr, gate, full, no_orth, "
     "no_erasure; groups ablations (plain,vrr,gate,full), learning (full,no_orth,no_erasure), "
@@ -77,10 +79,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="P50/P10 windows over all objects, not only those living >= --end-lifetime frames",
     )
-    p.add_argument("--weights", type=Path, help="backbone weights (.pt/.pth)")
-    p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto")
-    p.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), default=[256, 128])
-    p.add_argument("--cache-dir", type=Path, help="embedding cache folder")
+    add_embedding_args(p)
     p.add_argument(
         "--threads",
         type=int,

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from polycepta.commands.common import add_embedding_args
+
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -68,10 +70,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="VRR as a true circular cross-correlation (conjugate spectrum)",
     )
-    p.add_argument("--weights", type=Path, help="backbone weights (.pt/.pth)")
-    p.add_argument("--backend", choices=("auto", "torch", "onnx"), default="auto")
-    p.add_argument("--crop", type=int, nargs=2, metavar=("H", "W"), default=[256, 128])
-    p.add_argument("--cache-dir", type=Path, help="embedding cache folder")
+    add_embedding_args(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
     p.add_argument(
         "--finetune-backbone",
