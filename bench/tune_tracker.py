@@ -57,11 +57,15 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     point.pop("score_rule", None)
     cue = point.pop("cue", "none")
     model = point.pop("model", None)
+    reid_model = point.pop("reid_model", None)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
     config = TrackerConfig(**point, fusion=FusionConfig(**fusion))
     name, _, mode = cue.partition("-")
     return config, AppearanceOptions(
-        cue=name, reid_mode=mode or "ema", model=Path(model) if model else None
+        cue=name,
+        reid_mode=mode or "ema",
+        model=Path(model) if model else None,
+        reid_model=Path(reid_model) if reid_model else None,
     )
 
 
