@@ -16,8 +16,8 @@ import torch
 from helpers.objects import fake_objects
 from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.cli import main
+from polycepta.data.quality import GapQuality, gap_quality, raw_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.quality import GapQuality, gap_quality, raw_estimates
 from polycepta.eval.study import StudyConfig, Trainers, run_study
 from polycepta.eval.study_cross import (
     CategoryData,

@@ -31,13 +31,13 @@ import torch
 from polycepta.appearance.checkpoint import load_polycepta, load_reid
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.reid import ReidHead
-from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.quality import (
+from polycepta.data.quality import (
     ema_estimates,
     gap_quality,
     raw_estimates,
     recurrent_estimates,
 )
+from polycepta.data.sequences import ObjectSequence
 from polycepta.eval.study_metrics import (
     CopresentPairs,
     GapMetrics,

@@ -1,7 +1,7 @@
 """Summary statistics of the appearance-quality study: start/end percentiles of the
 similarity (paper, Table I), similarity-versus-lifetime curves (its figure), and the cosine
 between co-present objects (its orthogonality table). Pure functions over arrays and
-:class:`~polycepta.eval.quality.GapQuality`.
+:class:`~polycepta.data.quality.GapQuality`.
 
 *Lifetime* is the number of frames since the object's first appearance in the evaluated part
 of the sequence (a half, under the half-val protocol), so lifetime 0 is the first estimate, made
@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from polycepta.data.quality import GapQuality, gap_quality
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.quality import GapQuality, gap_quality
 
 # Cosines of co-present pairs are computed this many pairs at a time: bounds the memory of
 # the (chunk, d_f) gathers on crowded sequences.

@@ -23,8 +23,8 @@ from tqdm import tqdm
 
 from polycepta.appearance.checkpoint import CheckpointError, atomic_torch_save, save_checkpoint
 from polycepta.appearance.model import Polycepta
+from polycepta.data.quality import ema_estimates, gap_quality, raw_estimates, recurrent_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.quality import ema_estimates, gap_quality, raw_estimates, recurrent_estimates
 from polycepta.structures import PolyceptaError
 from polycepta.train import distributed
 from polycepta.train.losses import LossBalancer, contrastive_loss, orthogonality_loss

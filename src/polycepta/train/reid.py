@@ -14,8 +14,8 @@ from tqdm import tqdm
 
 from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.reid import ReidHead
+from polycepta.data.quality import gap_quality, raw_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.quality import gap_quality, raw_estimates
 from polycepta.train.loop import (
     EpochLog,
     TrainConfig,
