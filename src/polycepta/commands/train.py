@@ -46,6 +46,29 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="targets up to this many appearances ahead (1 = next appearance)",
     )
     p.add_argument("--lr", type=float, default=1e-3)
+    p.add_argument("--tau-f", type=float, default=0.07, help="temperature of L_f")
+    p.add_argument(
+        "--symmetric",
+        action="store_true",
+        help="L_f over rows and columns (estimates vs appearances and back)",
+    )
+    p.add_argument(
+        "--freeze-skip",
+        action="store_true",
+        help="keep D = 1: only the state path corrects the raw embedding",
+    )
+    p.add_argument(
+        "--identity-weight",
+        type=float,
+        default=0.0,
+        help="pull D to 1 and W_proj to 0 with this weight (0: off)",
+    )
+    p.add_argument(
+        "--select-by",
+        choices=("switches", "margin"),
+        default="switches",
+        help="keep the epoch with the fewest validation switches, or best margin",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--split",
@@ -121,6 +144,11 @@ def run(args: argparse.Namespace) -> int:
         seed=args.seed,
         use_orthogonality=not args.no_orth,
         state_erasure=not args.no_erasure,
+        tau_f=args.tau_f,
+        symmetric_loss=args.symmetric,
+        train_skip=not args.freeze_skip,
+        identity_weight=args.identity_weight,
+        select_by=args.select_by,
     )
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
