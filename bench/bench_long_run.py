@@ -236,11 +236,8 @@ class RunRecord:
 def _cue_table(tracker: Tracker) -> tuple[int, np.ndarray]:
     """(rows of the cue's state table, ids it holds) for the polycepta and reid cues."""
     cue = tracker.appearance
-    bank = getattr(cue, "bank", None)
-    if bank is not None:
-        return bank.capacity, bank.track_ids()
-    # The reid cue keeps its embeddings in one growing array and a dict of rows.
-    return len(cue._store), np.fromiter(cue._row, np.int64)
+    table = getattr(cue, "bank", cue)  # the state bank, or the reid cue's embedding store
+    return table.capacity, table.track_ids()
 
 
 def run_stream(

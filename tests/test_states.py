@@ -104,3 +104,18 @@ def test_gate_diagnostics(model):
     assert np.isnan(bank.last_update_gate(np.array([1]))[0])
     bank.update(np.array([1]), np.ones((1, CFG.d_feature), np.float32))
     assert 0.0 < bank.last_update_gate(np.array([1]))[0] < 1.0
+
+
+def test_track_rows_find_assign_release():
+    from polycepta.structures import TrackRows
+
+    rows = TrackRows(capacity=2)
+    first = rows.assign(np.array([30, 10]))
+    assert sorted(first.tolist()) == [0, 1]
+    np.testing.assert_array_equal(rows.find(np.array([10, 30, 99])), [first[1], first[0], -1])
+    grown = rows.assign(np.array([10, 20, 40]))  # 10 is held: same row; two new rows
+    assert grown[0] == first[1] and rows.capacity == 4 and set(grown[1:]) == {2, 3}
+    freed = rows.release(np.array([30, 77]))
+    np.testing.assert_array_equal(freed, [first[0]])
+    assert rows.assign(np.array([50]))[0] == first[0]  # the freed row is reused
+    np.testing.assert_array_equal(rows.ids(), [10, 20, 40, 50])

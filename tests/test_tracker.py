@@ -94,14 +94,17 @@ class FakeBank:
         return x, has
 
     def remove(self, track_ids):
-        for i in track_ids:
-            del self.pred[int(i)]
+        for i in track_ids:  # ids it does not hold are ignored, as the real bank does
+            self.pred.pop(int(i), None)
 
     def last_update_gate(self, track_ids):
         return np.full(len(track_ids), 0.25)
 
     def __contains__(self, track_id):
         return int(track_id) in self.pred
+
+    def holds(self, track_ids):
+        return np.array([int(i) in self.pred for i in track_ids], dtype=bool)
 
     def __len__(self):
         return len(self.pred)

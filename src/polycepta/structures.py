@@ -153,3 +153,64 @@ class Sequence:
     gt: BoxTable | None = None
     det: BoxTable | None = None
     source_format: str = "mot"  # "mot" or "kitti"
+
+
+class TrackRows:
+    """Track id -> row of per-track arrays (appearance states, embeddings), vectorised.
+
+    Ids are kept as a sorted array, so looking up k ids is one ``searchsorted``. Rows of
+    released tracks are reused, so arrays sized by ``capacity`` follow the number of live
+    tracks, not the number ever seen. ``capacity`` doubles when ``assign`` runs out of rows;
+    owners then pad their arrays to it.
+    """
+
+    def __init__(self, capacity: int = 64):
+        self.capacity = capacity
+        self._ids = np.zeros(0, np.int64)  # (m,) sorted ids held
+        self._rows = np.zeros(0, np.int64)  # (m,) their rows
+        self._free = np.arange(capacity - 1, -1, -1, dtype=np.int64)  # stack, top at the end
+
+    def __len__(self) -> int:
+        return len(self._ids)
+
+    def ids(self) -> np.ndarray:
+        """(m,) int64 ids held, sorted."""
+        return self._ids.copy()
+
+    def find(self, track_ids: np.ndarray) -> np.ndarray:
+        """(k,) ids -> (k,) int64 rows, -1 where the id is not held."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        if len(self._ids) == 0:
+            return np.full(len(ids), -1, np.int64)
+        pos = np.minimum(np.searchsorted(self._ids, ids), len(self._ids) - 1)
+        return np.where(self._ids[pos] == ids, self._rows[pos], -1)
+
+    def assign(self, track_ids: np.ndarray) -> np.ndarray:
+        """(k,) ids -> (k,) rows; ids not held get free rows (ids must be unique)."""
+        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
+        rows = self.find(ids)
+        new = np.flatnonzero(rows < 0)
+        if len(new) > len(self._free):
+            grown = max(2 * self.capacity, self.capacity + len(new) - len(self._free))
+            self._free = np.concatenate(
+                [np.arange(grown - 1, self.capacity - 1, -1, dtype=np.int64), self._free]
+            )
+            self.capacity = grown
+        if len(new):
+            rows[new] = self._free[len(self._free) - len(new) :][::-1]
+            self._free = self._free[: len(self._free) - len(new)]
+            self._ids = np.concatenate([self._ids, ids[new]])
+            self._rows = np.concatenate([self._rows, rows[new]])
+            order = np.argsort(self._ids, kind="stable")
+            self._ids, self._rows = self._ids[order], self._rows[order]
+        return rows
+
+    def release(self, track_ids: np.ndarray) -> np.ndarray:
+        """Forget ids (unknown ones are ignored); returns the (k',) rows freed."""
+        rows = self.find(track_ids)
+        rows = np.unique(rows[rows >= 0])
+        if len(rows):
+            keep = ~np.isin(self._rows, rows)
+            self._ids, self._rows = self._ids[keep], self._rows[keep]
+            self._free = np.concatenate([self._free, rows[::-1]])
+        return rows

@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from polycepta.appearance.model import Polycepta
+from polycepta.structures import TrackRows
 
 _INITIAL_CAPACITY = 64
 
@@ -38,24 +39,29 @@ class AppearanceStateBank:
 
     def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY, script: bool = True):
         self.model = model.eval()
-        self._script = script
-        # The step is a few dozen small operators: TorchScript runs it ~2.5x faster than eager
+        # The step is a few dozen small operators: TorchScript runs it ~1.6x faster than eager
         # at tracking batch sizes (bench/bench_states.py), with the same numbers.
         self._step = _scripted_step(self.model) if script else model.step_with_gate
         self._initial_capacity = capacity
-        cfg = model.config
+        self._clear()
+
+    def _clear(self) -> None:
+        capacity, cfg = self._initial_capacity, self.model.config
+        self._rows = TrackRows(capacity)
         self._states = torch.zeros(capacity, cfg.d_state)  # (capacity, d_s)
         self._estimates = torch.zeros(capacity, cfg.d_feature)  # (capacity, d_f)
         self._has_estimate = np.zeros(capacity, dtype=bool)
         self._gate = np.full(capacity, np.nan)  # mean U of the last update, for diagnostics
-        self._row_of: dict[int, int] = {}
-        self._free: list[int] = list(range(capacity - 1, -1, -1))
 
     def __len__(self) -> int:
-        return len(self._row_of)
+        return len(self._rows)
 
     def __contains__(self, track_id: int) -> bool:
-        return int(track_id) in self._row_of
+        return bool(self._rows.find(np.array([track_id]))[0] >= 0)
+
+    def holds(self, track_ids: np.ndarray) -> np.ndarray:
+        """(k,) bool: which of the ids have a state."""
+        return self._rows.find(track_ids) >= 0
 
     @property
     def capacity(self) -> int:
@@ -63,37 +69,35 @@ class AppearanceStateBank:
 
     def track_ids(self) -> np.ndarray:
         """(m,) int64 ids of the tracks held, sorted."""
-        return np.array(sorted(self._row_of), dtype=np.int64)
+        return self._rows.ids()
 
-    def _rows(self, track_ids: np.ndarray) -> np.ndarray:
-        ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
-        try:
-            return np.fromiter((self._row_of[i] for i in ids.tolist()), np.int64, len(ids))
-        except KeyError as exc:
-            raise KeyError(f"track {exc.args[0]} is not in the appearance state bank") from None
+    def _held_rows(self, track_ids: np.ndarray) -> np.ndarray:
+        rows = self._rows.find(track_ids)
+        if (rows < 0).any():
+            missing = np.asarray(track_ids).reshape(-1)[rows < 0][0]
+            raise KeyError(f"track {int(missing)} is not in the appearance state bank")
+        return rows
 
-    def _grow(self, needed: int) -> None:
-        old = self.capacity
-        new = max(2 * old, old + needed)
-        self._states = torch.cat(
-            [self._states, self._states.new_zeros(new - old, self._states.shape[1])]
-        )
-        self._estimates = torch.cat(
-            [self._estimates, self._estimates.new_zeros(new - old, self._estimates.shape[1])]
-        )
-        self._has_estimate = np.concatenate([self._has_estimate, np.zeros(new - old, bool)])
-        self._gate = np.concatenate([self._gate, np.full(new - old, np.nan)])
-        self._free.extend(range(new - 1, old - 1, -1))
+    def _fit(self) -> None:
+        """Pad the per-row arrays to the row store's capacity after it grew."""
+        extra = self._rows.capacity - self.capacity
+        if extra > 0:
+            self._states = torch.cat(
+                [self._states, self._states.new_zeros(extra, self._states.shape[1])]
+            )
+            self._estimates = torch.cat(
+                [self._estimates, self._estimates.new_zeros(extra, self._estimates.shape[1])]
+            )
+            self._has_estimate = np.concatenate([self._has_estimate, np.zeros(extra, bool)])
+            self._gate = np.concatenate([self._gate, np.full(extra, np.nan)])
 
     def add(self, track_ids: np.ndarray) -> None:
         """Start tracks (k,) at the zero state; an id already held is an error."""
         ids = np.asarray(track_ids, dtype=np.int64).reshape(-1)
-        if len(np.unique(ids)) != len(ids) or any(int(i) in self._row_of for i in ids):
+        if len(np.unique(ids)) != len(ids) or self.holds(ids).any():
             raise ValueError("track ids to add must be new and unique")
-        if len(ids) > len(self._free):
-            self._grow(len(ids) - len(self._free))
-        rows = np.array([self._free.pop() for _ in range(len(ids))], dtype=np.int64)
-        self._row_of.update(zip(ids.tolist(), rows.tolist(), strict=True))
+        rows = self._rows.assign(ids)
+        self._fit()
         index = torch.from_numpy(rows)
         self._states[index] = 0.0
         self._estimates[index] = 0.0
@@ -102,7 +106,7 @@ class AppearanceStateBank:
 
     def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None:
         """One Polycepta step for tracks (k,) with their new embeddings (k, d_f)."""
-        rows = self._rows(track_ids)
+        rows = self._held_rows(track_ids)
         if len(rows) == 0:
             return
         if len(np.unique(rows)) != len(rows):
@@ -118,25 +122,21 @@ class AppearanceStateBank:
 
     def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimates of the next appearance: (x_hat (k, d_f) float32, has_estimate (k,) bool)."""
-        rows = self._rows(track_ids)
+        rows = self._held_rows(track_ids)
         return self._estimates[torch.from_numpy(rows)].numpy(), self._has_estimate[rows].copy()
 
     def states(self, track_ids: np.ndarray) -> np.ndarray:
         """Appearance states H, (k, d_s) float32."""
-        return self._states[torch.from_numpy(self._rows(track_ids))].numpy()
+        return self._states[torch.from_numpy(self._held_rows(track_ids))].numpy()
 
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray:
         """Mean update gate U of each track's last update, (k,) float64 (NaN before one)."""
-        return self._gate[self._rows(track_ids)].copy()
+        return self._gate[self._held_rows(track_ids)].copy()
 
     def remove(self, track_ids: np.ndarray) -> None:
         """Drop tracks (k,); ids not held are ignored (a removed track may already be gone)."""
-        for i in np.asarray(track_ids, dtype=np.int64).reshape(-1).tolist():
-            row = self._row_of.pop(i, None)
-            if row is not None:
-                self._free.append(row)
-                self._has_estimate[row] = False
+        self._has_estimate[self._rows.release(track_ids)] = False
 
     def reset(self) -> None:
-        """Forget every track."""
-        self.__init__(self.model, capacity=self._initial_capacity, script=self._script)
+        """Forget every track (the compiled step is kept)."""
+        self._clear()

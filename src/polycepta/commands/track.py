@@ -6,6 +6,8 @@ import argparse
 import contextlib
 from pathlib import Path
 
+from polycepta.commands.common import add_backbone_args
+
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 
 
@@ -29,18 +31,7 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         help="Polycepta checkpoint (default: the model shipped with the package)",
     )
     p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
-    p.add_argument(
-        "--weights",
-        type=Path,
-        help="MobileNetV3-small weights (.pt/.pth); default "
-        "$POLYCEPTA_BACKBONE_WEIGHTS or the user cache folder",
-    )
-    p.add_argument(
-        "--backend",
-        choices=("auto", "torch", "onnx"),
-        default="auto",
-        help="backbone runtime (auto: onnxruntime when installed)",
-    )
+    add_backbone_args(p)
     p.add_argument(
         "--tracker-config",
         type=Path,
@@ -153,9 +144,18 @@ def score_rule_from(args: argparse.Namespace):
     return ScoreRule(min_score=args.min_score, transform=transform)
 
 
+def _read_det_file(args, info):
+    """The --det file, scores mapped by the --min-score / --score-map rule."""
+    from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
+
+    det = read_detections(args.det, info)
+    rule = score_rule_from(args)
+    rule = auto_score_rule(det.score) if rule == "auto" else rule
+    return apply_score_rule(det, rule)
+
+
 def _load_video_sequence(args):
     from polycepta.io.frames import VideoSource
-    from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
     from polycepta.structures import PolyceptaError, Sequence, SequenceInfo
 
     if args.det is None:
@@ -168,10 +168,7 @@ def _load_video_sequence(args):
         width=video.width,
         height=video.height,
     )
-    det = read_detections(args.det, info)
-    rule = score_rule_from(args)
-    rule = auto_score_rule(det.score) if rule == "auto" else rule
-    return Sequence(info=info, root=args.source.parent, det=apply_score_rule(det, rule)), video
+    return Sequence(info=info, root=args.source.parent, det=_read_det_file(args, info)), video
 
 
 @contextlib.contextmanager
@@ -211,12 +208,7 @@ def run(args: argparse.Namespace) -> int:
                 folder, with_gt=False, with_det=args.det is None, score_rule=score_rule_from(args)
             )
             if args.det is not None:
-                from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
-
-                det = read_detections(args.det, seq.info)
-                rule = score_rule_from(args)
-                rule = auto_score_rule(det.score) if rule == "auto" else rule
-                seq.det = apply_score_rule(det, rule)
+                seq.det = _read_det_file(args, seq.info)
             jobs.append((seq, None))
 
     single_file = args.out.suffix == ".txt"

@@ -414,6 +414,9 @@ class RecordingBank:
     def __contains__(self, track_id) -> bool:
         return track_id in self.bank
 
+    def holds(self, track_ids):
+        return self.bank.holds(track_ids)
+
 
 # --------------------------------------------------------------------------- measurement
 

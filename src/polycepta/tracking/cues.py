@@ -12,20 +12,16 @@ from typing import Protocol
 
 import numpy as np
 
-from polycepta.structures import PolyceptaError
+from polycepta.embedding.backbone import FEATURE_DIM
+from polycepta.embedding.embedder import Embedder
+from polycepta.structures import PolyceptaError, TrackRows
 from polycepta.tracking.config import ReidConfig
 
-EMBEDDING_DIM = 576  # d_f, MobileNetV3-small's pooled feature size
+EMBEDDING_DIM = FEATURE_DIM  # d_f, MobileNetV3-small's pooled feature size
 _INITIAL_CAPACITY = 64  # rows of the reid store before it first grows (it doubles)
 _NORM_EPS = 1e-12
 
 CUE_NAMES = ("none", "reid", "polycepta")
-
-
-class Embedder(Protocol):
-    """image (H, W, 3) uint8 RGB, boxes (n, 4) x1y1x2y2 -> emb (n, d) float32, valid (n,) bool."""
-
-    def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
 
 
 class AppearanceStateBankLike(Protocol):
@@ -38,6 +34,7 @@ class AppearanceStateBankLike(Protocol):
     def reset(self) -> None: ...
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
     def __contains__(self, track_id: int) -> bool: ...
+    def holds(self, track_ids: np.ndarray) -> np.ndarray: ...
 
 
 class AppearanceCue(Protocol):
@@ -129,8 +126,8 @@ class _EmbedderCue:
 class ReidCue(_EmbedderCue):
     """Static ReID-style appearance: a track expects its last (or EMA-smoothed) embedding.
 
-    Embeddings live in one (capacity, d) array; ``_row`` maps track id -> row, and rows of
-    removed tracks are reused.
+    Embeddings live in one (capacity, d) array whose rows a :class:`TrackRows` hands out;
+    rows of removed tracks are reused.
     """
 
     def __init__(
@@ -141,29 +138,21 @@ class ReidCue(_EmbedderCue):
         self.reset()
 
     def reset(self) -> None:
+        self._rows = TrackRows(_INITIAL_CAPACITY)
         self._store = np.zeros((_INITIAL_CAPACITY, self.dim), np.float32)
         self._has = np.zeros(_INITIAL_CAPACITY, dtype=bool)
-        self._row: dict[int, int] = {}
-        self._free: list[int] = list(range(_INITIAL_CAPACITY - 1, -1, -1))
 
-    def _grow(self) -> None:
-        old = len(self._store)
-        self._store = np.concatenate([self._store, np.zeros_like(self._store)])
-        self._has = np.concatenate([self._has, np.zeros(old, dtype=bool)])
-        self._free.extend(range(2 * old - 1, old - 1, -1))
-
-    def _rows(self, track_ids: np.ndarray, create: bool) -> np.ndarray:
-        """(k,) ids -> (k,) rows; unknown ids get a new row (create) or -1."""
-        rows = np.fromiter((self._row.get(int(i), -1) for i in track_ids), np.int64, len(track_ids))
-        if create:
-            for j in np.flatnonzero(rows < 0):
-                if not self._free:
-                    self._grow()
-                rows[j] = self._row[int(track_ids[j])] = self._free.pop()
+    def _assign(self, track_ids: np.ndarray) -> np.ndarray:
+        """Rows for ids, new ones for unknown ids; pads the arrays when the store grew."""
+        rows = self._rows.assign(track_ids)
+        extra = self._rows.capacity - len(self._store)
+        if extra > 0:
+            self._store = np.concatenate([self._store, np.zeros((extra, self.dim), np.float32)])
+            self._has = np.concatenate([self._has, np.zeros(extra, dtype=bool)])
         return rows
 
     def track_appearance(self, track_ids):
-        rows = self._rows(_ids(track_ids), create=False)
+        rows = self._rows.find(_ids(track_ids))
         known = rows >= 0
         emb = np.zeros((len(rows), self.dim), np.float32)
         emb[known] = self._store[rows[known]]
@@ -174,7 +163,7 @@ class ReidCue(_EmbedderCue):
     def _write(self, track_ids, det_emb, valid) -> None:
         ids = _ids(track_ids)
         valid = _valid_mask(valid, len(ids))
-        rows = self._rows(ids, create=True)[valid]
+        rows = self._assign(ids)[valid]
         if len(rows) == 0:
             return
         new = _normalise(np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)[valid])
@@ -193,17 +182,22 @@ class ReidCue(_EmbedderCue):
         self._write(track_ids, det_emb, valid)
 
     def on_removed(self, track_ids) -> None:
-        for i in _ids(track_ids):
-            row = self._row.pop(int(i), None)
-            if row is not None:
-                self._has[row] = False
-                self._free.append(row)
+        self._has[self._rows.release(_ids(track_ids))] = False
 
     def diagnostics(self, track_ids):
         return np.full(len(track_ids), np.nan)
 
     def __len__(self) -> int:
-        return len(self._row)
+        return len(self._rows)
+
+    @property
+    def capacity(self) -> int:
+        """Rows of the embedding store (follows the live tracks: rows are reused)."""
+        return len(self._store)
+
+    def track_ids(self) -> np.ndarray:
+        """(m,) int64 ids of the tracks held, sorted."""
+        return self._rows.ids()
 
 
 class PolyceptaCue(_EmbedderCue):
@@ -241,21 +235,19 @@ class PolyceptaCue(_EmbedderCue):
 
     def on_matched(self, track_ids, det_emb, valid=None) -> None:
         ids = _ids(track_ids)
-        missing = np.array([int(i) not in self.bank for i in ids], dtype=bool)
+        missing = ~self.bank.holds(ids)
         if missing.any():
             self.bank.add(ids[missing])
         self._update(ids, det_emb, valid)
 
     def on_removed(self, track_ids) -> None:
         ids = _ids(track_ids)
-        present = np.array([int(i) in self.bank for i in ids], dtype=bool)
-        if present.any():
-            self.bank.remove(ids[present])
+        self.bank.remove(ids)  # ids it does not hold are ignored
 
     def diagnostics(self, track_ids):
         ids = _ids(track_ids)
         gate = np.full(len(ids), np.nan)
-        present = np.array([int(i) in self.bank for i in ids], dtype=bool)
+        present = self.bank.holds(ids)
         if present.any():
             gate[present] = self.bank.last_update_gate(ids[present])
         return gate
