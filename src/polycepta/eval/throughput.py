@@ -94,7 +94,7 @@ STAGES = {
     ),
     "features/onnxruntime": ("Feature extraction, onnxruntime (crop_batch + backbone)", "features"),
     "states/bank-eager": (
-        "Polycepta state bank, eager (predict + update + bookkeeping)",
+        "Polycepta state bank, TorchScript step (predict + update + bookkeeping)",
         "states",
     ),
     "states/step-eager": ("Polycepta step (x, h) -> (x_hat, h), eager", "states"),
