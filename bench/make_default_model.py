@@ -84,11 +84,20 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
+    parser.add_argument("--lr", type=float, default=1e-4)
+    parser.add_argument("--prediction-weight", type=float, default=0.0)
+    parser.add_argument("--max-gap", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
     data = load_training_data([args.data], embedder, DataConfig(cache_dir=args.cache_dir))
-    config = TrainConfig(epochs=args.epochs, lr=1e-4, symmetric_loss=True)
+    config = TrainConfig(
+        epochs=args.epochs,
+        lr=args.lr,
+        symmetric_loss=True,
+        prediction_weight=args.prediction_weight,
+        max_gap=args.max_gap,
+    )
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
         "crop": [256, 128],
@@ -105,6 +114,9 @@ def main() -> None:
     )
     seconds = time.perf_counter() - started
     args.out.with_suffix(".last.pt").unlink(missing_ok=True)  # only the model ships
+    if args.out.resolve() != DEFAULT_MODEL.resolve():
+        print(model_card(args.out, seconds))  # a candidate: leave the shipped card alone
+        return
     for suffix in (".log.jsonl", ".loss.png"):  # the training log and curve go to docs/
         side = args.out.with_suffix(suffix)
         if side.exists():

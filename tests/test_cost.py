@@ -62,6 +62,27 @@ def test_appearance_similarity_is_cosine():
     assert appearance_similarity(np.zeros((0, 5)), np.ones((2, 5))).shape == (0, 2)
 
 
+def test_centered_similarity_hand_values():
+    # Unit rows a = (1, 0), b = (0.6, 0.8); center c = (0.8, 0.4):
+    # a - c = (0.2, -0.4), b - c = (-0.2, 0.4): opposite directions, cosine -1.
+    tracks = np.array([[2.0, 0.0]])
+    dets = np.array([[3.0, 4.0], [0.0, 0.0]])
+    sim = appearance_similarity(tracks, dets, center=np.array([0.8, 0.4]))
+    np.testing.assert_allclose(sim, [[-1.0, 0.0]], atol=1e-12)
+    # Raw cosine of the same rows is 0.6: centering spreads the band, zero rows stay 0.
+    np.testing.assert_allclose(appearance_similarity(tracks, dets), [[0.6, 0.0]], atol=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 10_000))
+def test_zero_center_is_plain_cosine(seed):
+    rng = np.random.default_rng(seed)
+    a, b = rng.normal(size=(3, 6)), rng.normal(size=(4, 6))
+    np.testing.assert_allclose(
+        appearance_similarity(a, b, center=np.zeros(6)), appearance_similarity(a, b), atol=1e-12
+    )
+
+
 # ---- the paper's fusion on a 2 x 3 example ---------------------------------------------------
 # alpha 0.6, beta_p 0.2, beta_k 0.8:
 #   C~_k = min(C_k, 0.8) / 0.8            = [[0.25, 1, 0.5], [1, 0, 0.75]]
@@ -129,6 +150,8 @@ def test_fusion_config_rejects_bad_values():
         FusionConfig(beta_k=0.0)
     with pytest.raises(PolyceptaError):
         FusionConfig(alpha=1.5)
+    with pytest.raises(PolyceptaError, match="center"):
+        FusionConfig(center="frame")
 
 
 # ---- assignment --------------------------------------------------------------------------------

@@ -17,7 +17,12 @@ from helpers.objects import fake_objects
 from polycepta.appearance.checkpoint import CheckpointError, load_polycepta, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.train.loop import TrainConfig, train_polycepta
-from polycepta.train.losses import LossBalancer, contrastive_loss, orthogonality_loss
+from polycepta.train.losses import (
+    LossBalancer,
+    contrastive_loss,
+    orthogonality_loss,
+    prediction_loss,
+)
 from polycepta.train.sampler import CopresentSampler, LockstepSampler
 
 
@@ -73,6 +78,22 @@ def test_balancer_follows_an_exponential_moving_average():
     total = b(torch.tensor(4.0), torch.tensor(4.0))
     assert b.mu_f == pytest.approx(3.0) and b.mu_orth == pytest.approx(4.0)
     assert total.item() == pytest.approx(4 / 3 + 1)
+
+
+def test_prediction_loss_hand_values():
+    # cos((1, 0), (1, 1)) = 1/sqrt(2); cos((0, 2), (0, 5)) = 1: mean of 1 - cos.
+    est = torch.tensor([[1.0, 0.0], [0.0, 2.0]])
+    tgt = torch.tensor([[1.0, 1.0], [0.0, 5.0]])
+    assert prediction_loss(est, tgt).item() == pytest.approx((1 - 1 / math.sqrt(2)) / 2)
+
+
+def test_balancer_weights_the_prediction_term():
+    b = LossBalancer(alpha=0.5, eps=0.0)
+    # First call: every mu equals its loss, so each balanced term is 1; L_p counts 3 times.
+    total = b(torch.tensor(2.0), None, torch.tensor(0.1), pred_weight=3.0)
+    assert total.item() == pytest.approx(1 + 3)
+    total = b(torch.tensor(2.0), None, torch.tensor(0.3), pred_weight=3.0)
+    assert b.mu_pred == pytest.approx(0.2) and total.item() == pytest.approx(1 + 3 * 1.5)
 
 
 def _train(tmp_path, name, epochs=2, **kw):

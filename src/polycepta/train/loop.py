@@ -27,7 +27,12 @@ from polycepta.data.quality import ema_estimates, gap_quality, raw_estimates, re
 from polycepta.data.sequences import ObjectSequence
 from polycepta.structures import PolyceptaError
 from polycepta.train import distributed
-from polycepta.train.losses import LossBalancer, contrastive_loss, orthogonality_loss
+from polycepta.train.losses import (
+    LossBalancer,
+    contrastive_loss,
+    orthogonality_loss,
+    prediction_loss,
+)
 from polycepta.train.sampler import CopresentSampler, LockstepSampler
 
 
@@ -57,6 +62,9 @@ class TrainConfig:
     # ||W_proj||^2) / d_f. With ~100 identities the correction overfits without it.
     identity_weight: float = 0.0
     symmetric_loss: bool = False  # L_f over rows and columns (see losses.contrastive_loss)
+    # Weight of the (balanced) prediction loss L_p = 1 - cos(X_hat, X_{t+1}); 0 is the paper's
+    # objective (L_f and L_orth only). See losses.prediction_loss.
+    prediction_weight: float = 0.0
     train_skip: bool = True  # learn D; False keeps D = 1 so only the state path corrects X_t
     seed: int = 0
 
@@ -228,7 +236,10 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
             states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
             loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
             loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
-            window_loss = window_loss + balancer(loss_f, loss_o)
+            loss_p = (
+                prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
+            )
+            window_loss = window_loss + balancer(loss_f, loss_o, loss_p, config.prediction_weight)
             if config.identity_weight > 0:
                 window_loss = window_loss + config.identity_weight * _identity_penalty(model)
             sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
