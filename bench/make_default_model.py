@@ -84,9 +84,9 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
-    parser.add_argument("--lr", type=float, default=1e-4)
-    parser.add_argument("--prediction-weight", type=float, default=0.0)
-    parser.add_argument("--max-gap", type=int, default=1)
+    parser.add_argument("--lr", type=float, default=1e-3)
+    parser.add_argument("--prediction-weight", type=float, default=3.0)
+    parser.add_argument("--max-gap", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
@@ -108,6 +108,7 @@ def main() -> None:
         "train_objects": len(data.train),
         "validation_objects": len(data.validation),
     }
+    torch.manual_seed(config.seed)  # the cell's random initial weights, before it is built
     started = time.perf_counter()
     train_polycepta(
         Polycepta(PolyceptaConfig()), data.train, data.validation, config, args.out, metadata

@@ -151,7 +151,7 @@ def test_fusion_config_rejects_bad_values():
     with pytest.raises(PolyceptaError):
         FusionConfig(alpha=1.5)
     with pytest.raises(PolyceptaError, match="center"):
-        FusionConfig(center="frame")
+        FusionConfig(center=1.5)
 
 
 # ---- assignment --------------------------------------------------------------------------------

@@ -341,7 +341,7 @@ class CommonModeEmbedder:
         return rows[: len(boxes)], np.ones(len(boxes), bool)
 
 
-@pytest.mark.parametrize("center, red_after_swap", [("none", 2), ("sequence", 1)])
+@pytest.mark.parametrize("center, red_after_swap", [(0.0, 2), (1.0, 1)])
 def test_centering_separates_embeddings_that_share_a_common_direction(center, red_after_swap):
     fusion = FusionConfig(alpha=0.5, beta_p=0.5, center=center)
     cfg = TrackerConfig(min_crop_width=1, min_crop_height=1, fusion=fusion)

@@ -19,7 +19,6 @@ from polycepta.structures import PolyceptaError
 _FRAME_COUNT_DECIMALS = 6
 
 OUTPUT_BOXES = ("kalman", "detection")
-CENTERINGS = ("none", "sequence")
 
 
 @dataclass(frozen=True)
@@ -42,22 +41,21 @@ class FusionConfig:
             overlap at all (alpha + (1 - alpha) * C~_p <= threshold); the gate keeps the formula
             intact for every other pair and stops those jumps. Pairs that have only appearance
             (no valid motion estimate) are never gated.
-        center: "none" or "sequence": M_p is the cosine similarity after subtracting the mean
-            of every valid (L2-normalised) detection embedding seen since the tracker's
-            last reset (see ``cost.appearance_similarity``).
+        center: lambda in [0, 1]: M_p is the cosine similarity after subtracting lambda times
+            the mean of every valid (L2-normalised) detection embedding seen since the
+            tracker's last reset (see ``cost.appearance_similarity``); 0 is the paper's plain
+            cosine, 1 removes the whole common direction.
     """
 
     alpha: float = 0.5
     beta_p: float = 0.5
     beta_k: float = 1.0
     motion_gate: bool = True
-    center: str = "none"
+    center: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.center not in CENTERINGS:
-            raise PolyceptaError(
-                f"fusion center must be one of {', '.join(CENTERINGS)}, got {self.center!r}"
-            )
+        if not 0.0 <= self.center <= 1.0:
+            raise PolyceptaError(f"fusion center must be in [0, 1], got {self.center}")
         if not 0.0 <= self.alpha <= 1.0:
             raise PolyceptaError(f"fusion alpha must be in [0, 1], got {self.alpha}")
         if not -1.0 <= self.beta_p < 1.0:

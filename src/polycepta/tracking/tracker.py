@@ -165,17 +165,17 @@ class Tracker:
 
     def _observe_center(self, det_emb: np.ndarray, det_valid: np.ndarray) -> None:
         """Add this frame's valid detection embeddings (n, d) to the fusion center's mean."""
-        if self.config.fusion.center == "none" or not det_valid.any():
+        if self.config.fusion.center == 0.0 or not det_valid.any():
             return
         total = normalise_rows(np.asarray(det_emb)[det_valid]).sum(axis=0)
         self._emb_sum = total if self._emb_sum is None else self._emb_sum + total
         self._emb_count += int(det_valid.sum())
 
     def _embedding_center(self) -> np.ndarray | None:
-        """(d,) mean of the valid detection embeddings seen so far, or None (no centering)."""
+        """(d,) lambda times the mean of the valid detection embeddings seen so far, or None."""
         if self._emb_sum is None:
             return None
-        return self._emb_sum / self._emb_count
+        return self.config.fusion.center * self._emb_sum / self._emb_count
 
     def _match_fused(self, track_boxes, boxes, scores, cls, high, det_emb, det_valid, now):
         """Stage 1: confirmed (tracked + lost) tracks vs high-score detections, fused cost.
