@@ -46,6 +46,11 @@ def model_card(path: Path, seconds: float) -> str:
         f"{meta['train_objects']} training objects, {meta['validation_objects']} validation "
         "objects (pedestrians, visibility >= 0.25, consider = 1).",
         f"- Training: {json.dumps(meta['train_config'])}",
+        "- Objective: the paper's L_f and L_orth, balanced by their moving averages, plus "
+        f"(not in the paper) the prediction loss 1 - cos(X_hat, X_t+k) with weight "
+        f"{meta['train_config'].get('prediction_weight', 0.0)} and k drawn in "
+        f"1..{meta['train_config'].get('max_gap', 1)} (`train/losses.py`: L_f alone buys "
+        "margin by moving the estimate away from the true appearance).",
         f"- Best epoch on validation: {meta['best_epoch']} (epoch 0 is the untrained, "
         "identity-initialised cell, whose estimate is the raw embedding).",
         f"- Backbone: MobileNetV3-small ImageNet (torchvision IMAGENET1K_V1 features), crops "
@@ -70,7 +75,25 @@ def model_card(path: Path, seconds: float) -> str:
             _row("MobileNetV3 EMA (0.9)", meta["baselines"]["ema"][gap]),
             "",
         ]
+    lines.append(_verdict(meta["validation"], meta["baselines"]["raw"]))
     return "\n".join(lines) + "\n"
+
+
+def _verdict(model: dict, raw: dict) -> str:
+    """One sentence: on which figures the model beats the raw embedding, per gap."""
+    parts = []
+    for gap in ("gap1", "gap30"):
+        better = [
+            name
+            for name, wins in (
+                ("similarity", model[gap]["similarity"] > raw[gap]["similarity"]),
+                ("margin", model[gap]["margin"] > raw[gap]["margin"]),
+                ("switches", model[gap]["switches"] < raw[gap]["switches"]),
+            )
+            if wins
+        ]
+        parts.append(f"k = {gap[3:]}: {', '.join(better) or 'nothing'}")
+    return "Beats the raw embedding of frame t on: " + "; ".join(parts) + "."
 
 
 def main() -> None:

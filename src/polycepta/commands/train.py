@@ -64,6 +64,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="pull D to 1 and W_proj to 0 with this weight (0: off)",
     )
     p.add_argument(
+        "--prediction-weight",
+        type=float,
+        default=0.0,
+        help="weight of the prediction loss 1 - cos(X_hat, X) beside L_f and L_orth (0: the "
+        "paper's objective; the shipped model used 3 with --max-gap 5)",
+    )
+    p.add_argument(
         "--select-by",
         choices=("switches", "margin"),
         default="switches",
@@ -148,6 +155,7 @@ def run(args: argparse.Namespace) -> int:
         symmetric_loss=args.symmetric,
         train_skip=not args.freeze_skip,
         identity_weight=args.identity_weight,
+        prediction_weight=args.prediction_weight,
         select_by=args.select_by,
     )
     metadata = {

@@ -73,6 +73,8 @@ class TrainConfig:
             raise PolyceptaError(f"unknown selection {self.select_by!r}: switches or margin")
         if self.sampler not in ("copresent", "lockstep"):
             raise PolyceptaError(f"unknown sampler {self.sampler!r}: copresent or lockstep")
+        if self.prediction_weight < 0:
+            raise PolyceptaError(f"prediction_weight must be >= 0, got {self.prediction_weight}")
         if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
             raise PolyceptaError("epochs >= 0, window >= 1 and max_gap >= 1 are required")
 
