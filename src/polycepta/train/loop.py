@@ -62,7 +62,7 @@ class TrainConfig:
     # ||W_proj||^2) / d_f. With ~100 identities the correction overfits without it.
     identity_weight: float = 0.0
     symmetric_loss: bool = False  # L_f over rows and columns (see losses.contrastive_loss)
-    # Weight of the (balanced) prediction loss L_p = 1 - cos(X_hat, X_{t+1}); 0 is the paper's
+    # Weight of the (balanced) prediction loss L_p = 1 - cos(X_hat, X_{t+k}); 0 is the paper's
     # objective (L_f and L_orth only). See losses.prediction_loss.
     prediction_weight: float = 0.0
     train_skip: bool = True  # learn D; False keeps D = 1 so only the state path corrects X_t
