@@ -112,12 +112,17 @@ def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
         )
     payload = read_checkpoint(path, kind="polycepta")
     model = Polycepta(config_from_dict(payload["config"], path))
+    return _with_parameters(model, payload, path), payload.get("metadata", {})
+
+
+def _with_parameters(model: torch.nn.Module, payload: dict, path: Path) -> torch.nn.Module:
+    """The model in eval mode with the checkpoint's parameters, or a clear CheckpointError."""
     try:
         model.load_state_dict(payload["state_dict"])
     except RuntimeError as exc:
         first = str(exc).splitlines()[0]
         raise CheckpointError(f"{path}: parameters do not match its config ({first})") from None
-    return model.eval(), payload.get("metadata", {})
+    return model.eval()
 
 
 def load_reid(path: str | Path):
@@ -127,9 +132,4 @@ def load_reid(path: str | Path):
     path = Path(path)
     payload = read_checkpoint(path, kind="reid")
     model = ReidHead(ReidHeadConfig(**payload["config"]))
-    try:
-        model.load_state_dict(payload["state_dict"])
-    except RuntimeError as exc:
-        first = str(exc).splitlines()[0]
-        raise CheckpointError(f"{path}: parameters do not match its config ({first})") from None
-    return model.eval(), payload.get("metadata", {})
+    return _with_parameters(model, payload, path), payload.get("metadata", {})

@@ -175,3 +175,23 @@ def gap_quality(
         frame=_cat(frames, np.int64),
         lifetime=_cat(lifetimes, np.int64),
     )
+
+
+def quality_report(
+    objects: list[ObjectSequence],
+    estimates: np.ndarray,
+    gaps: tuple[int, ...],
+    targets: np.ndarray | None = None,
+) -> dict:
+    """Mean similarity, mean margin, switches and pairs per gap, keyed "gap{k}" (see
+    :func:`gap_quality`; estimates (E, d), targets (E, d) or None for the raw embeddings)."""
+    report = {}
+    for gap in gaps:
+        q = gap_quality(objects, estimates, gap, targets)
+        report[f"gap{gap}"] = {
+            "similarity": q.mean_similarity,
+            "margin": q.mean_margin,
+            "switches": q.switches,
+            "pairs": q.pairs,
+        }
+    return report

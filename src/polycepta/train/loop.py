@@ -23,7 +23,12 @@ from tqdm import tqdm
 
 from polycepta.appearance.checkpoint import CheckpointError, atomic_torch_save, save_checkpoint
 from polycepta.appearance.model import Polycepta
-from polycepta.data.quality import ema_estimates, gap_quality, raw_estimates, recurrent_estimates
+from polycepta.data.quality import (
+    ema_estimates,
+    quality_report,
+    raw_estimates,
+    recurrent_estimates,
+)
 from polycepta.data.sequences import ObjectSequence
 from polycepta.structures import PolyceptaError
 from polycepta.train import distributed
@@ -106,32 +111,16 @@ def validate(
     """Mean similarity, margin and appearance-only switches per gap, and the selection score."""
     model.eval()
     estimates, _ = recurrent_estimates(model.step, objects, model.config.d_state)
-    report = {}
-    for gap in gaps:
-        q = gap_quality(objects, estimates, gap)
-        report[f"gap{gap}"] = {
-            "similarity": q.mean_similarity,
-            "margin": q.mean_margin,
-            "switches": q.switches,
-            "pairs": q.pairs,
-        }
+    report = quality_report(objects, estimates, gaps)
     return report, selection_score(report, gaps, select_by)
 
 
 def baseline_validation(objects: list[ObjectSequence], gaps: tuple[int, ...]) -> dict:
     """The same figures for the raw embedding of frame t and its moving average."""
-    out = {}
-    for name, est in (("raw", raw_estimates(objects)), ("ema", ema_estimates(objects))):
-        out[name] = {}
-        for gap in gaps:
-            q = gap_quality(objects, est, gap)
-            out[name][f"gap{gap}"] = {
-                "similarity": q.mean_similarity,
-                "margin": q.mean_margin,
-                "switches": q.switches,
-                "pairs": q.pairs,
-            }
-    return out
+    return {
+        name: quality_report(objects, est, gaps)
+        for name, est in (("raw", raw_estimates(objects)), ("ema", ema_estimates(objects)))
+    }
 
 
 def _sampler(config: TrainConfig, objects: list[ObjectSequence]):

@@ -14,7 +14,7 @@ from tqdm import tqdm
 
 from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.reid import ReidHead
-from polycepta.data.quality import gap_quality, raw_estimates
+from polycepta.data.quality import quality_report, raw_estimates
 from polycepta.data.sequences import ObjectSequence
 from polycepta.train.loop import (
     EpochLog,
@@ -31,15 +31,7 @@ def reid_validation(
 ) -> tuple[dict, float]:
     with torch.no_grad():
         emb = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
-    report = {}
-    for gap in gaps:
-        q = gap_quality(objects, emb, gap, targets=emb)
-        report[f"gap{gap}"] = {
-            "similarity": q.mean_similarity,
-            "margin": q.mean_margin,
-            "switches": q.switches,
-            "pairs": q.pairs,
-        }
+    report = quality_report(objects, emb, gaps, targets=emb)
     return report, selection_score(report, gaps, select_by)
 
 
@@ -59,18 +51,22 @@ def train_reid(
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay
     )
+
+    def save_best(epoch: int, val: dict) -> None:
+        save_checkpoint(
+            out,
+            model,
+            kind="reid",
+            train_config=dataclasses.asdict(config),
+            best_epoch=epoch,
+            validation=val,
+            **(metadata or {}),
+        )
+
     val, score = reid_validation(model, val_objects, config.validation_gaps, config.select_by)
     history = [EpochLog(0, 0, float("nan"), 0.0, 0.0, val, score)]
     best = score
-    save_checkpoint(
-        out,
-        model,
-        kind="reid",
-        train_config=dataclasses.asdict(config),
-        best_epoch=0,
-        validation=val,
-        **(metadata or {}),
-    )
+    save_best(0, val)
     for epoch in range(1, config.epochs + 1):
         rng = np.random.default_rng([config.seed, epoch])
         model.train()
@@ -97,15 +93,7 @@ def train_reid(
         )
         if score > best:
             best = score
-            save_checkpoint(
-                out,
-                model,
-                kind="reid",
-                train_config=dataclasses.asdict(config),
-                best_epoch=epoch,
-                validation=val,
-                **(metadata or {}),
-            )
+            save_best(epoch, val)
     out.with_suffix(".log.jsonl").write_text(
         "".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in history)
     )
