@@ -60,6 +60,9 @@ def main() -> None:
         default=REPO.parent / "shared" / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt",
     )
     parser.add_argument("--cues", nargs="+", default=["polycepta", "none"])
+    parser.add_argument(
+        "--model", type=Path, help="Polycepta model for the polycepta cue (default: shipped)"
+    )
     args = parser.parse_args()
     peers = peer_rows(args.peers)
     print("| sequence | tracker | " + " | ".join(COLUMNS) + " |")
@@ -82,6 +85,7 @@ def main() -> None:
                         str(out),
                         "--quiet",
                     ]
+                    + (["--model", str(args.model)] if args.model and cue == "polycepta" else [])
                 )
                 ours[f"polycepta track --cue {cue}"] = out
             result = evaluate([seq], ours)

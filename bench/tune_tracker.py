@@ -21,8 +21,6 @@ from pathlib import Path
 from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
-from polycepta.embedding.crops import CropConfig
-from polycepta.embedding.embedder import make_embedder
 from polycepta.eval.metrics import evaluate
 from polycepta.io.mot import (
     ScoreRule,
@@ -33,7 +31,12 @@ from polycepta.io.mot import (
     read_seqinfo,
     write_results,
 )
-from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
+from polycepta.tracking.build import (
+    AppearanceOptions,
+    PrecomputedEmbedder,
+    build_embedder,
+    build_tracker,
+)
 from polycepta.tracking.config import FusionConfig, TrackerConfig
 from polycepta.tracking.tracker import track_sequence
 
@@ -88,15 +91,28 @@ def main() -> None:
     parser.add_argument("--json", type=Path, help="write the table as JSON lines")
     args = parser.parse_args()
 
-    embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
     sequences = []
     for folder in halves(args.data, args.halves_dir, args.split):
         # Raw scores: each grid point applies its own score rule ("score_rule", default auto).
-        seq = load_sequence(folder, with_gt=False, score_rule=None)
-        cached = build_cache(seq, embedder, args.cache_dir, include_det=True, progress=False)
-        sequences.append(
-            (folder, seq, PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint))
-        )
+        sequences.append((folder, load_sequence(folder, with_gt=False, score_rule=None)))
+    precomputed: dict[str, list[PrecomputedEmbedder]] = {}
+
+    def embedders_for(options: AppearanceOptions) -> list[PrecomputedEmbedder]:
+        """Each half's detection embeddings by the backbone the cue runs (a Polycepta model
+        trained with --finetune-backbone brings its own), computed once through the cache."""
+        key = f"polycepta:{options.model}" if options.cue == "polycepta" else ""
+        if key not in precomputed:
+            embedder = build_embedder(dataclasses.replace(options, weights=args.weights))
+            precomputed[key] = []
+            for _folder, seq in sequences:
+                cached = build_cache(
+                    seq, embedder, args.cache_dir, include_det=True, progress=False
+                )
+                precomputed[key].append(
+                    PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
+                )
+        return precomputed[key]
+
     grid = json.loads(args.grid.read_text())
     print(f"{len(sequences)} {args.split} halves; {len(grid)} grid points")
     rows = []
@@ -104,7 +120,8 @@ def main() -> None:
         for index, point in enumerate(grid):
             config, options = config_of(point)
             result_dir = Path(tmp) / f"p{index}"
-            for _folder, raw, pre in sequences:
+            pres = embedders_for(options) if options.cue != "none" else [None] * len(sequences)
+            for (_folder, raw), pre in zip(sequences, pres, strict=True):
                 rule = point.get("score_rule", "auto")
                 rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)
                 seq = dataclasses.replace(raw, det=apply_score_rule(raw.det, rule))
@@ -113,7 +130,7 @@ def main() -> None:
                     result_dir / f"{seq.info.name}.txt",
                     track_sequence(seq, tracker, progress=False),
                 )
-            res = evaluate([f for f, _, _ in sequences], {"p": result_dir})
+            res = evaluate([f for f, _ in sequences], {"p": result_dir})
             per = {
                 s: (res.get("p", s, "HOTA"), res.get("p", s, "IDSW"))
                 for s in res.sequences

@@ -53,9 +53,18 @@ def _plain(value: Any) -> Any:
 
 
 def save_checkpoint(
-    path: str | Path, model: torch.nn.Module, kind: str = "polycepta", **metadata: Any
+    path: str | Path,
+    model: torch.nn.Module,
+    kind: str = "polycepta",
+    backbone_state: dict[str, torch.Tensor] | None = None,
+    **metadata: Any,
 ) -> Path:
-    """Write a model checkpoint; ``kind`` is "polycepta" or "reid"; metadata must be plain data."""
+    """Write a model checkpoint; ``kind`` is "polycepta" or "reid"; metadata must be plain data.
+
+    ``backbone_state``: the backbone tensors trained with the model (``train
+    --finetune-backbone``), to load over the base weights named by the metadata's
+    ``backbone_fingerprint``; None when the backbone stayed frozen.
+    """
     config = getattr(model, "config", None)
     # Plain JSON-like data only, so that loading never needs to unpickle arbitrary objects.
     metadata = json.loads(json.dumps(metadata, default=_plain))
@@ -67,6 +76,8 @@ def save_checkpoint(
         "state_dict": model.state_dict(),
         "metadata": metadata,
     }
+    if backbone_state is not None:
+        payload["backbone_state"] = {k: v.detach().cpu() for k, v in backbone_state.items()}
     return atomic_torch_save(payload, path)
 
 
@@ -104,6 +115,15 @@ def config_from_dict(values: dict, path: str | Path = "<checkpoint>") -> Polycep
 
 def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
     """A Polycepta cell in eval mode and the checkpoint's metadata; ``None`` = the shipped model."""
+    model, meta, _ = load_polycepta_with_backbone(path)
+    return model, meta
+
+
+def load_polycepta_with_backbone(
+    path: str | Path | None = None,
+) -> tuple[Polycepta, dict, dict[str, torch.Tensor] | None]:
+    """As :func:`load_polycepta`, plus the backbone tensors trained with the cell (None when
+    the backbone stayed frozen)."""
     path = Path(path) if path is not None else DEFAULT_MODEL
     if not path.is_file() and path == DEFAULT_MODEL:
         raise CheckpointError(
@@ -112,7 +132,13 @@ def load_polycepta(path: str | Path | None = None) -> tuple[Polycepta, dict]:
         )
     payload = read_checkpoint(path, kind="polycepta")
     model = Polycepta(config_from_dict(payload["config"], path))
-    return _with_parameters(model, payload, path), payload.get("metadata", {})
+    backbone_state = payload.get("backbone_state")
+    if backbone_state is not None and not (
+        isinstance(backbone_state, dict)
+        and all(isinstance(v, torch.Tensor) for v in backbone_state.values())
+    ):
+        raise CheckpointError(f"{path}: backbone_state is not a dict of tensors")
+    return _with_parameters(model, payload, path), payload.get("metadata", {}), backbone_state
 
 
 def _with_parameters(model: torch.nn.Module, payload: dict, path: Path) -> torch.nn.Module:

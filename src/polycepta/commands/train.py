@@ -105,7 +105,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--finetune-backbone",
         action="store_true",
-        help="train the backbone end to end from crops (not available yet)",
+        help="train the backbone too, end to end from crops (the crops of every training and "
+        "validation box are cut once and kept in memory, about 100 kB each at 256x128); the "
+        "checkpoint then carries the trained blocks and `track` uses them",
+    )
+    p.add_argument(
+        "--finetune-blocks",
+        type=int,
+        default=None,
+        metavar="N",
+        help="with --finetune-backbone: train only the last N of the backbone's 13 feature "
+        "modules (default: all of them)",
+    )
+    p.add_argument(
+        "--backbone-lr",
+        type=float,
+        default=1e-4,
+        help="with --finetune-backbone: learning rate of the backbone's weights",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)
@@ -126,11 +142,12 @@ def run(args: argparse.Namespace) -> int:
     from polycepta.train.loop import TrainConfig, train_polycepta
     from polycepta.train.reid import train_reid
 
-    if args.finetune_backbone:
+    if args.finetune_backbone and args.model == "reid":
         raise PolyceptaError(
-            "--finetune-backbone is not implemented yet: the backbone stays frozen and "
-            "embeddings come from the cache"
+            "--finetune-backbone trains Polycepta's backbone; not with --model reid"
         )
+    if args.finetune_blocks is not None and not args.finetune_backbone:
+        raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
     progress = not args.quiet
     embedder = make_embedder(args.backend, args.weights, CropConfig(*args.crop), threads=2)
     data_config = DataConfig(
@@ -169,6 +186,10 @@ def run(args: argparse.Namespace) -> int:
         "validation_objects": len(data.validation),
     }
     print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
+    backbone = None
+    if args.finetune_backbone:
+        backbone = _backbone_training(args, data, progress)
+        metadata["base_backbone_fingerprint"] = embedder.fingerprint
     started = time.perf_counter()
     # Initial parameters are drawn from torch's global generator: seed it here, so that --seed
     # alone decides the run (two runs in one process used to start from different weights).
@@ -194,15 +215,40 @@ def run(args: argparse.Namespace) -> int:
             metadata,
             resume=args.resume,
             progress=progress,
+            backbone=backbone,
         )
     best = max(history, key=lambda e: e.score)
     print(
         f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
         f"best epoch {best.epoch} (validation score {best.score:.4f}); wrote {args.out}"
     )
-    for key, v in best.validation.items():
+    _print_report("estimates", best.validation)
+    if best.backbone_raw:
+        _print_report("trained backbone's frame-t embedding", best.backbone_raw)
+    return 0
+
+
+def _print_report(title: str, report: dict) -> None:
+    print(f"  {title}:")
+    for key, v in report.items():
         print(
-            f"  {key}: similarity {v['similarity']:.4f}  margin {v['margin']:.4f}  "
+            f"    {key}: similarity {v['similarity']:.4f}  margin {v['margin']:.4f}  "
             f"switches {v['switches']}/{v['pairs']}"
         )
-    return 0
+
+
+def _backbone_training(args: argparse.Namespace, data, progress: bool):
+    """The trainable backbone and the crops of every training and validation appearance."""
+    from polycepta.embedding.backbone import load_backbone
+    from polycepta.embedding.crops import CropConfig
+    from polycepta.train.finetune import BackboneTraining, TrainableBackbone, appearance_crops
+
+    crop = CropConfig(*args.crop)
+    folders = {record["name"]: record["path"] for record in data.sequences}
+    return BackboneTraining.from_crops(
+        TrainableBackbone(load_backbone(args.weights), args.finetune_blocks),
+        appearance_crops(data.train, folders, crop, progress),
+        appearance_crops(data.validation, folders, crop, progress),
+        lr=args.backbone_lr,
+        progress=progress,
+    )

@@ -36,12 +36,15 @@ class ObjectSequence:
 
     frames: (L,) int64, increasing (gaps where the object was filtered out or not visible).
     embeddings: (L, d_f) float32.
+    boxes: (L, 4) float64 x1, y1, x2, y2 of each appearance, or None when unknown; training
+        the backbone end to end crops them again.
     """
 
     scene: str
     track_id: int
     frames: np.ndarray
     embeddings: np.ndarray
+    boxes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.frames)
@@ -91,6 +94,7 @@ def object_sequences(
                 track_id=int(ids[s]),
                 frames=table.frame[rows].copy(),
                 embeddings=table.embedding[rows].astype(np.float32),
+                boxes=table.box[rows].astype(np.float64),
             )
         )
     return out

@@ -20,6 +20,7 @@ from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from polycepta.embedding.weights import read_features_state, require_weights
+from polycepta.structures import InputError
 
 FEATURE_DIM = 576  # d_f: channels of the last features layer
 RANDOM_INIT_SEED = 0
@@ -236,3 +237,24 @@ def backbone_fingerprint(module: nn.Module) -> str:
         digest.update(f"{name}:{value.dtype}:{tuple(value.shape)};".encode())
         digest.update(value.reshape(-1).view(torch.uint8).numpy().tobytes())
     return digest.hexdigest()
+
+
+def load_trained_blocks(
+    backbone: Backbone, state: dict[str, torch.Tensor], source: str
+) -> Backbone:
+    """Overwrite ``backbone``'s tensors with a checkpoint's trained blocks (in place; returned
+    in eval mode). ``state`` holds state-dict entries of some of its modules; ``source`` names
+    the file in errors."""
+    expected = backbone.state_dict()
+    unknown = sorted(set(state) - set(expected))
+    if unknown:
+        raise InputError(source, f"backbone tensors not in MobileNetV3-small: {unknown[:3]}")
+    for name, tensor in state.items():
+        if tuple(tensor.shape) != tuple(expected[name].shape):
+            raise InputError(
+                source,
+                f"backbone tensor {name} is {tuple(tensor.shape)}, expected "
+                f"{tuple(expected[name].shape)}",
+            )
+    backbone.load_state_dict(state, strict=False)
+    return backbone.eval()

@@ -123,6 +123,23 @@ def normalise(crops: np.ndarray, channels_last: bool = False) -> torch.Tensor:
     return torch.from_numpy(planes)
 
 
+def crop_pixels(
+    image: np.ndarray, boxes: np.ndarray, config: CropConfig = DEFAULT_CROP
+) -> tuple[np.ndarray, np.ndarray]:
+    """Crop and resize every box of one frame: image (H, W, 3) uint8 RGB, boxes (n, 4) ->
+    (crops (n, h, w, 3) uint8 RGB, zero where not valid; valid (n,) bool, see box_pixels)."""
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise ValueError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
+    pixels, valid = box_pixels(boxes, image.shape[:2], config)
+    crops = np.zeros((len(pixels), config.height, config.width, 3), dtype=np.uint8)
+    size = (config.width, config.height)  # cv2 takes (width, height)
+    # One resize per box is inherent (each box has its own scale); cv2 writes into the slot.
+    for i in np.flatnonzero(valid):
+        x0, y0, x1, y1 = pixels[i]
+        cv2.resize(image[y0:y1, x0:x1], size, dst=crops[i], interpolation=cv2.INTER_LINEAR)
+    return crops, valid
+
+
 def crop_batch(
     image: np.ndarray,
     boxes: np.ndarray,
@@ -142,16 +159,7 @@ def crop_batch(
         batch: (n, 3, h, w) float32, ImageNet-normalised RGB; rows of invalid boxes are 0.
         valid: (n,) bool, see :func:`box_pixels`.
     """
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
-    pixels, valid = box_pixels(boxes, image.shape[:2], config)
-    crops = np.zeros((len(pixels), config.height, config.width, 3), dtype=np.uint8)
-    size = (config.width, config.height)  # cv2 takes (width, height)
-    # One resize per box is inherent (each box has its own scale); cv2 writes into the slot.
-    for i in np.flatnonzero(valid):
-        x0, y0, x1, y1 = pixels[i]
-        cv2.resize(image[y0:y1, x0:x1], size, dst=crops[i], interpolation=cv2.INTER_LINEAR)
-
+    crops, valid = crop_pixels(image, boxes, config)
     batch = normalise(crops, channels_last)
     if not valid.all():
         batch[torch.from_numpy(~valid)] = 0.0

@@ -250,17 +250,20 @@ def make_embedder(
     *,
     random_init: bool = False,
     onnx_cache_dir: Path | None = None,
+    backbone: nn.Module | None = None,
 ) -> Embedder:
     """The embedder for a backend: ``"torch"``, ``"onnx"`` or ``"auto"``.
 
     ``"auto"`` is onnxruntime when it imports (about 3-5x faster than torch on 2 CPU threads,
     see bench/bench_embedder.py), falling back to torch with a warning when the export fails.
     The ONNX export is cached under ``onnx_cache_dir`` (default ``<user cache dir>/onnx``), keyed
-    by the weights' fingerprint and the crop size. Weights as in :func:`load_backbone`.
+    by the weights' fingerprint and the crop size. Weights as in :func:`load_backbone`;
+    ``backbone`` gives the module itself instead (e.g. one trained with a Polycepta model).
     """
     if backend not in _BACKENDS:
         raise PolyceptaError(f"unknown embedding backend {backend!r}; choose one of {_BACKENDS}")
-    backbone = load_backbone(weights, allow_download=allow_download, random_init=random_init)
+    if backbone is None:
+        backbone = load_backbone(weights, allow_download=allow_download, random_init=random_init)
     if backend == "onnx" and not onnxruntime_available():
         raise PolyceptaError(
             "backend 'onnx' needs onnxruntime: pip install 'polycepta[onnx]' or use --backend torch"

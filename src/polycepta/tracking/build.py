@@ -12,8 +12,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.appearance.checkpoint import load_polycepta, load_reid
+from polycepta.appearance.checkpoint import load_polycepta_with_backbone, load_reid
 from polycepta.appearance.states import AppearanceStateBank
+from polycepta.embedding.backbone import backbone_fingerprint, load_backbone, load_trained_blocks
 from polycepta.embedding.cache import EmbeddingTable
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import Embedder, make_embedder
@@ -81,12 +82,33 @@ class PrecomputedEmbedder:
 
 
 def build_embedder(options: AppearanceOptions) -> Embedder:
+    """The embedder the cue of ``options`` runs: for a Polycepta model trained together with
+    the backbone (``train --finetune-backbone``), the base weights with its trained blocks."""
+    if options.cue == "polycepta":
+        _, meta, backbone_state = load_polycepta_with_backbone(options.model)
+        if backbone_state is not None:
+            return _finetuned_embedder(options, meta, backbone_state)
     return make_embedder(
         options.backend,
         options.weights,
         options.crop,
         threads=options.threads,
         random_init=options.random_backbone,
+    )
+
+
+def _finetuned_embedder(options: AppearanceOptions, meta: dict, state: dict) -> Embedder:
+    source = str(options.model or "the default model")
+    backbone = load_backbone(options.weights, random_init=options.random_backbone)
+    base = meta.get("backbone_fingerprint")
+    if base and base != backbone_fingerprint(backbone):
+        raise PolyceptaError(
+            f"{source} trained its backbone from weights {base[:12]}, but --weights gives "
+            f"{backbone_fingerprint(backbone)[:12]}: pass the weights it was trained from"
+        )
+    load_trained_blocks(backbone, state, source)
+    return make_embedder(
+        options.backend, crop=options.crop, threads=options.threads, backbone=backbone
     )
 
 
@@ -106,8 +128,8 @@ def build_tracker(
             embedder = HeadEmbedder(embedder, head)
         cue = make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode))
     elif options.cue == "polycepta":
-        model, meta = load_polycepta(options.model)
-        expected = meta.get("backbone_fingerprint")
+        model, meta, _ = load_polycepta_with_backbone(options.model)
+        expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
         if expected and expected != embedder.fingerprint and not options.random_backbone:
             raise PolyceptaError(
                 f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "

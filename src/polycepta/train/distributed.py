@@ -55,7 +55,16 @@ class World:
                 yield batch, batch
                 continue
             rows = self._chunks(len(batch.object_index))[self.rank]
-            yield StepBatch(batch.object_index[rows], batch.x[rows], batch.target[rows]), batch
+            yield (
+                StepBatch(
+                    batch.object_index[rows],
+                    batch.x[rows],
+                    batch.target[rows],
+                    None if batch.x_rows is None else batch.x_rows[rows],
+                    None if batch.target_rows is None else batch.target_rows[rows],
+                ),
+                batch,
+            )
 
     def gather(self, *local: torch.Tensor) -> tuple[torch.Tensor, ...]:
         """Concatenate each tensor's chunks of all ranks in rank order, keeping gradients."""

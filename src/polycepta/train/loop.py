@@ -32,6 +32,7 @@ from polycepta.data.quality import (
 from polycepta.data.sequences import ObjectSequence
 from polycepta.structures import PolyceptaError
 from polycepta.train import distributed
+from polycepta.train.finetune import BackboneTraining, with_embeddings
 from polycepta.train.losses import (
     LossBalancer,
     contrastive_loss,
@@ -93,6 +94,9 @@ class EpochLog:
     seconds: float
     validation: dict = field(default_factory=dict)
     score: float = float("nan")
+    # With the backbone trained too: the trained backbone's own frame-t embedding on the
+    # validation objects (the raw-embedding baseline in the space the estimates now live in).
+    backbone_raw: dict = field(default_factory=dict)
 
 
 def selection_score(report: dict, gaps: tuple[int, ...], select_by: str) -> float:
@@ -142,11 +146,20 @@ def train_polycepta(
     metadata: dict | None = None,
     resume: bool = False,
     progress: bool = True,
+    backbone: BackboneTraining | None = None,
 ) -> list[EpochLog]:
     """Train in place; writes ``out`` (best on validation), ``out.last.pt`` (to resume),
-    ``out.log.jsonl`` (one line per epoch) and ``out.loss.png``. Returns the epoch logs."""
+    ``out.log.jsonl`` (one line per epoch) and ``out.loss.png``. Returns the epoch logs.
+
+    With ``backbone``, its trainable blocks learn too, from crops (see :mod:`finetune`); the
+    checkpoint then also carries those blocks and the trained backbone's fingerprint.
+    """
     out = Path(out)
     world = distributed.World.current()
+    if backbone is not None and world.size > 1:
+        raise PolyceptaError(
+            "training the backbone under torchrun is not supported: run it in one process"
+        )
     _seed_everything(config.seed)
     # The cell is a few dozen small operators per step: one intra-op thread is ~15x faster
     # than two on a 2-core machine (thread hand-off costs more than the arithmetic).
@@ -154,22 +167,55 @@ def train_polycepta(
     torch.set_num_threads(1)
     try:
         return _train(
-            model, train_objects, val_objects, config, out, metadata, resume, progress, world
+            model,
+            train_objects,
+            val_objects,
+            config,
+            out,
+            metadata,
+            resume,
+            progress,
+            world,
+            backbone,
         )
     finally:
         torch.set_num_threads(threads)
 
 
-def _train(model, train_objects, val_objects, config, out, metadata, resume, progress, world):
+def _validation(model, val_objects, config, backbone):
+    """(validation report, score, the trained backbone's raw-embedding report or {})."""
+    if not val_objects:
+        return {}, 0.0, {}
+    if backbone is None:
+        return (*validate(model, val_objects, config.validation_gaps, config.select_by), {})
+    backbone.backbone.eval()
+    objects = with_embeddings(val_objects, backbone.backbone.embed(backbone.val_inputs))
+    report, score = validate(model, objects, config.validation_gaps, config.select_by)
+    return report, score, quality_report(objects, raw_estimates(objects), config.validation_gaps)
+
+
+def _encode(batch, backbone) -> tuple[torch.Tensor, torch.Tensor]:
+    """X_t and the targets of one step, (n, d_f) each: cached, or from the trained backbone."""
+    if backbone is None:
+        return torch.from_numpy(batch.x), torch.from_numpy(batch.target)
+    rows = np.concatenate([batch.x_rows, batch.target_rows])
+    embeddings = backbone.backbone(backbone.train_inputs[rows])  # (2n, d_f)
+    return embeddings[: len(batch.x_rows)], embeddings[len(batch.x_rows) :]
+
+
+def _train(
+    model, train_objects, val_objects, config, out, metadata, resume, progress, world, backbone
+):
     last_path = out.with_suffix(".last.pt")
     log_path = out.with_suffix(".log.jsonl")
     sampler = _sampler(config, train_objects)
     model.d_skip.requires_grad_(config.train_skip)
-    optimizer = torch.optim.AdamW(
-        [p for p in model.parameters() if p.requires_grad],
-        lr=config.lr,
-        weight_decay=config.weight_decay,
-    )
+    groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
+    if backbone is not None:
+        trained = [p for p in backbone.backbone.parameters() if p.requires_grad]
+        groups.append({"params": trained, "lr": backbone.lr})
+    optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
+    trainable = [p for group in groups for p in group["params"]]
     ddp_model = world.wrap(model)
     balancer = LossBalancer()
     states = torch.zeros(len(sampler), model.config.d_state)
@@ -178,7 +224,7 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
     best_score, start_epoch = -math.inf, 1
 
     if resume and last_path.is_file():
-        saved = _read_resume_state(last_path, model, optimizer, states.shape)
+        saved = _read_resume_state(last_path, model, optimizer, states.shape, backbone)
         balancer = LossBalancer(**saved["balancer"])
         states = saved["states"]
         history = [EpochLog(**e) for e in saved["history"]]
@@ -194,15 +240,11 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
 
     if start_epoch == 1:
         # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
-        val, score = (
-            validate(model, val_objects, config.validation_gaps, config.select_by)
-            if val_objects
-            else ({}, 0.0)
-        )
-        history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score))
+        val, score, backbone_raw = _validation(model, val_objects, config, backbone)
+        history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score, backbone_raw))
         best_score = score
         if world.is_main:
-            _save_best(out, model, config, metadata, history, baselines)
+            _save_best(out, model, config, metadata, history, baselines, backbone)
             log_path.write_text(json.dumps(dataclasses.asdict(history[0])) + "\n")
 
     for epoch in range(start_epoch, config.epochs + 1):
@@ -210,6 +252,8 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
         if config.state_erasure:
             states = torch.zeros_like(states)  # State-Erasure Learning: H_0 = 0 every epoch
         model.train()
+        if backbone is not None:
+            backbone.backbone.train()
         started = time.perf_counter()
         sums = np.zeros(2)
         steps, window_loss, in_window = 0, 0.0, 0
@@ -222,8 +266,9 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
         )
         for batch, whole in bar:
             local_idx = torch.from_numpy(batch.object_index)
-            x_hat, h = ddp_model(torch.from_numpy(batch.x), states[local_idx])
-            x_hat_all, h_all, target_all = world.gather(x_hat, h, torch.from_numpy(batch.target))
+            x, target = _encode(batch, backbone)
+            x_hat, h = ddp_model(x, states[local_idx])
+            x_hat_all, h_all, target_all = world.gather(x_hat, h, target)
             states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
             loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
             loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
@@ -237,21 +282,17 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
             steps += 1
             in_window += 1
             if in_window == config.window:
-                _optimise(model, optimizer, window_loss / in_window, config.grad_clip)
+                _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
                 step_losses.append(window_loss.item() / in_window)
                 states = states.detach()
                 window_loss, in_window = 0.0, 0
         if in_window:
-            _optimise(model, optimizer, window_loss / in_window, config.grad_clip)
+            _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
             step_losses.append(window_loss.item() / in_window)
         states = states.detach()
         if steps == 0:
             raise PolyceptaError("an epoch produced no batch: too few co-present training objects")
-        val, score = (
-            validate(model, val_objects, config.validation_gaps, config.select_by)
-            if val_objects
-            else ({}, 0.0)
-        )
+        val, score, backbone_raw = _validation(model, val_objects, config, backbone)
         entry = EpochLog(
             epoch,
             steps,
@@ -260,12 +301,13 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
             time.perf_counter() - started,
             val,
             score,
+            backbone_raw,
         )
         history.append(entry)
         if world.is_main:
             if score > best_score or not val_objects:
                 best_score = score
-                _save_best(out, model, config, metadata, history, baselines)
+                _save_best(out, model, config, metadata, history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
             atomic_torch_save(
@@ -279,6 +321,7 @@ def _train(model, train_objects, val_objects, config, out, metadata, resume, pro
                     "best_score": best_score,
                     "epoch": epoch,
                     "torch_rng": torch.get_rng_state(),
+                    "backbone": None if backbone is None else backbone.backbone.trained_state(),
                 },
                 last_path,
             )
@@ -299,7 +342,9 @@ _RESUME_KEYS = (
 )
 
 
-def _read_resume_state(path: Path, model: Polycepta, optimizer, states_shape) -> dict:
+def _read_resume_state(
+    path: Path, model: Polycepta, optimizer, states_shape, backbone: BackboneTraining | None
+) -> dict:
     """Load ``OUT.last.pt`` into ``model`` and ``optimizer`` and return its other contents;
     a damaged file, or one saved for another model or other data, is a CheckpointError."""
     try:
@@ -317,8 +362,19 @@ def _read_resume_state(path: Path, model: Polycepta, optimizer, states_shape) ->
             f"{path}: saved for {saved['states'].shape[0]} training objects, not "
             f"{states_shape[0]}: other training data"
         )
+    saved_blocks = saved.get("backbone")
+    if (saved_blocks is None) != (backbone is None):
+        trained = "with" if saved_blocks is not None else "without"
+        raise CheckpointError(
+            f"{path}: saved {trained} --finetune-backbone; resume with the same setting"
+        )
     try:
         model.load_state_dict(saved["model"])
+        if backbone is not None:
+            names = backbone.backbone.trained_names()
+            if sorted(saved_blocks) != sorted(names):
+                raise ValueError("other trained backbone blocks")
+            backbone.backbone.backbone.load_state_dict(saved_blocks, strict=False)
         optimizer.load_state_dict(saved["optimizer"])
     except (RuntimeError, ValueError, KeyError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -332,15 +388,25 @@ def _identity_penalty(model: Polycepta) -> torch.Tensor:
     return ((model.d_skip - 1).square().sum() + model.proj_x.weight.square().sum()) / d_f
 
 
-def _optimise(model, optimizer, loss, grad_clip: float) -> None:
+def _optimise(parameters, optimizer, loss, grad_clip: float) -> None:
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
-    torch.nn.utils.clip_grad_norm_(model.parameters(), grad_clip)
+    torch.nn.utils.clip_grad_norm_(parameters, grad_clip)
     optimizer.step()
 
 
-def _save_best(out, model, config, metadata, history, baselines) -> None:
+def _save_best(out, model, config, metadata, history, baselines, backbone) -> None:
     best = max(history, key=lambda e: e.score)
+    extra = {}
+    if backbone is not None:
+        extra = {
+            "backbone_state": backbone.backbone.trained_state(),
+            "finetuned_fingerprint": backbone.backbone.fingerprint(),
+            "finetuned_blocks": len(backbone.backbone.backbone.features)
+            - backbone.backbone.first_trained,
+            "backbone_lr": backbone.lr,
+            "backbone_raw": best.backbone_raw,
+        }
     save_checkpoint(
         out,
         model,
@@ -350,6 +416,7 @@ def _save_best(out, model, config, metadata, history, baselines) -> None:
         validation=best.validation,
         baselines=baselines,
         history=[dataclasses.asdict(e) for e in history],
+        **extra,
         **(metadata or {}),
     )
 

@@ -27,11 +27,16 @@ class StepBatch:
 
     object_index: (n,) int64 index of each object in the sampler's object list.
     x: (n, d_f) float32 appearance X_t.  target: (n, d_f) float32 next appearance X_{t+gap}.
+    x_rows, target_rows: (n,) int64 rows of X_t and X_{t+gap} in the flat order of all the
+        sampler's appearances (object 0's, then object 1's, ...): where a trained backbone
+        finds their crops.
     """
 
     object_index: np.ndarray
     x: np.ndarray
     target: np.ndarray
+    x_rows: np.ndarray | None = None
+    target_rows: np.ndarray | None = None
 
 
 class _Flat:
@@ -45,8 +50,17 @@ class _Flat:
         self.offsets = np.r_[0, np.cumsum(self.lengths)[:-1]]
         self.embeddings = np.concatenate([o.embeddings for o in objects]).astype(np.float32)
 
-    def gather(self, obj: np.ndarray, position: np.ndarray) -> np.ndarray:
-        return self.embeddings[self.offsets[obj] + position]
+    def batch(self, obj: np.ndarray, position: np.ndarray, gap: np.ndarray) -> StepBatch:
+        """The step of objects ``obj`` (n,) at ``position`` (n,) with targets ``gap`` ahead."""
+        x_rows = self.offsets[obj] + position
+        target_rows = x_rows + gap
+        return StepBatch(
+            object_index=obj.copy(),
+            x=self.embeddings[x_rows],
+            target=self.embeddings[target_rows],
+            x_rows=x_rows,
+            target_rows=target_rows,
+        )
 
 
 class LockstepSampler:
@@ -74,11 +88,7 @@ class LockstepSampler:
         while len(slots) >= 2:
             remaining = flat.lengths[slots] - 1 - cursor  # appearances ahead, >= 1
             gap = np.minimum(rng.integers(1, self.max_gap + 1, len(slots)), remaining)
-            yield StepBatch(
-                object_index=slots.copy(),
-                x=flat.gather(slots, cursor),
-                target=flat.gather(slots, cursor + gap),
-            )
+            yield flat.batch(slots, cursor, gap)
             cursor += 1
             ended = np.flatnonzero(cursor + 1 >= flat.lengths[slots])
             keep = np.ones(len(slots), dtype=bool)
@@ -134,8 +144,4 @@ class CopresentSampler:
                     gap = np.minimum(rng.integers(1, self.max_gap + 1, len(obj)), remaining)
                 else:
                     gap = np.minimum(np.ones(len(obj), np.int64), remaining)
-                yield StepBatch(
-                    object_index=obj,
-                    x=self.flat.gather(obj, pos),
-                    target=self.flat.gather(obj, pos + gap),
-                )
+                yield self.flat.batch(obj, pos, gap)
