@@ -188,3 +188,25 @@ def test_cli_refuses_inconsistent_backbone_options(synthetic_sequence, capsys):
     args = ["train", str(synthetic_sequence), "--finetune-backbone", "--model", "reid"]
     assert main(args) == 2
     assert "not with --model reid" in capsys.readouterr().err
+
+
+def test_backbone_training_is_refused_under_torchrun(training_data, tmp_path, monkeypatch):
+    from polycepta.train import distributed
+
+    data, folders, _ = training_data
+    monkeypatch.setattr(distributed.World, "current", classmethod(lambda cls: cls(0, 2)))
+    backbone = BackboneTraining.from_crops(
+        TrainableBackbone(_random_backbone(), blocks=1),
+        appearance_crops(data.train[:2], folders, CROP, progress=False),
+        appearance_crops(data.validation[:2], folders, CROP, progress=False),
+    )
+    with pytest.raises(PolyceptaError, match="torchrun"):
+        train_polycepta(
+            Polycepta(),
+            data.train[:2],
+            data.validation[:2],
+            TrainConfig(epochs=1),
+            tmp_path / "m.pt",
+            progress=False,
+            backbone=backbone,
+        )

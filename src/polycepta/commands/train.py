@@ -15,7 +15,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description=(
             "Train on the ground-truth tracks of sequences (MOTChallenge folders or dataset "
             "roots). Embeddings come from the frozen MobileNetV3-small backbone through the "
-            "embedding cache, so the backbone runs once per box. With the default half split "
+            "embedding cache, so the backbone runs once per box (--finetune-backbone trains it "
+            "too, from crops). With the default half split "
             "the second half of every sequence validates each epoch, against the raw embedding "
             "and its moving average; the best epoch is kept. Beside OUT it writes OUT.log.jsonl "
             "(one line per epoch), OUT.loss.png and OUT.last.pt (for --resume)."
