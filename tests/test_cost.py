@@ -157,6 +157,24 @@ def test_fusion_config_rejects_bad_values():
 # ---- assignment --------------------------------------------------------------------------------
 
 
+def test_alpha_follows_the_frame_rate_in_log_scale():
+    fusion = FusionConfig(alpha=0.5, alpha_high=0.9, frame_rates=[7, 28])
+    assert fusion.frame_rates == (7.0, 28.0)
+    # 14 fps is halfway between 7 and 28 in log scale.
+    assert fusion.at_frame_rate(14).alpha == pytest.approx(0.7)
+    assert fusion.at_frame_rate(14).alpha_high is None
+    assert fusion.at_frame_rate(7).alpha == pytest.approx(0.5)
+    assert fusion.at_frame_rate(2).alpha == pytest.approx(0.5)  # held below the low rate
+    assert fusion.at_frame_rate(60).alpha == pytest.approx(0.9)  # and above the high one
+    assert FusionConfig(alpha=0.2, alpha_high=None).at_frame_rate(30).alpha == 0.2
+    defaults = FusionConfig()  # the paper's 0.5 up to 10 fps, 0.9 from 25 fps
+    assert defaults.at_frame_rate(7).alpha == 0.5 and defaults.at_frame_rate(30).alpha == 0.9
+    with pytest.raises(PolyceptaError, match="low < high"):
+        FusionConfig(frame_rates=(30, 7))
+    with pytest.raises(PolyceptaError, match=r"\[0, 1\]"):
+        FusionConfig(alpha_high=1.5)
+
+
 def test_assignment_is_optimal_not_greedy():
     cost = np.array([[0.1, 0.2], [0.2, 0.9]])
     matches, u_tracks, u_dets = linear_assignment(cost, 1.0)

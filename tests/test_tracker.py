@@ -235,6 +235,14 @@ def _random_frames(seed: int, n_frames: int = 25):
     return frames
 
 
+def test_fusion_alpha_follows_the_frame_rate_of_each_reset():
+    fusion = FusionConfig(alpha=0.5, alpha_high=0.9, frame_rates=(7, 28))
+    tracker = Tracker(TrackerConfig(fusion=fusion), frame_rate=28)
+    assert tracker.fusion.alpha == pytest.approx(0.9)
+    tracker.reset(frame_rate=14)
+    assert tracker.fusion.alpha == pytest.approx(0.7)
+
+
 def test_reset_equals_a_fresh_tracker():
     first, second = _random_frames(1), _random_frames(2)
     used = Tracker(TrackerConfig())
@@ -318,9 +326,9 @@ class SwapEmbedder:
 def test_appearance_resolves_a_swap_that_motion_alone_gets_wrong(cue_name):
     frames = _swap_frames()
     cue = make_cue(cue_name, embedder=SwapEmbedder(), bank=FakeBank())
-    cfg = TrackerConfig(
-        min_crop_width=1, min_crop_height=1, fusion=FusionConfig(alpha=0.5, beta_p=0.0, beta_k=1.0)
-    )
+    # A fixed alpha (no frame-rate rule): the hand-made swap is sized for equal weights.
+    fusion = FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.0, beta_k=1.0)
+    cfg = TrackerConfig(min_crop_width=1, min_crop_height=1, fusion=fusion)
     tracker = Tracker(cfg, appearance=cue)
     image = np.zeros((10, 10, 3), np.uint8)
     red_ids = []
@@ -343,7 +351,7 @@ class CommonModeEmbedder:
 
 @pytest.mark.parametrize("center, red_after_swap", [(0.0, 2), (1.0, 1)])
 def test_centering_separates_embeddings_that_share_a_common_direction(center, red_after_swap):
-    fusion = FusionConfig(alpha=0.5, beta_p=0.5, center=center)
+    fusion = FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5, center=center)
     cfg = TrackerConfig(min_crop_width=1, min_crop_height=1, fusion=fusion)
     cue = ReidCue(CommonModeEmbedder(), ReidConfig(mode="last"), dim=3)
     tracker = Tracker(cfg, appearance=cue)
@@ -512,8 +520,9 @@ def test_diagnostics_record_similarity_and_gate_with_a_cue():
     np.testing.assert_array_equal(table[:, 1], [1, 2])
     np.testing.assert_allclose(table[:, 5], [1.0, 1.0])  # the colour seen before
     np.testing.assert_allclose(table[:, 7], [0.25, 0.25])  # FakeBank's gate
-    # The paper's fusion with C~_p = 0: alpha * C~_k, alpha = 0.5, beta_k = 1.
-    np.testing.assert_allclose(table[:, 6], 0.5 * table[:, 4])
+    # The paper's fusion with C~_p = 0: alpha * C~_k, beta_k = 1, and the default alpha at the
+    # tracker's 30 fps is 0.9 (FusionConfig.alpha_high).
+    np.testing.assert_allclose(table[:, 6], 0.9 * table[:, 4])
 
 
 def test_track_sequence_reads_images_for_cues(tmp_path):

@@ -9,6 +9,7 @@ Score thresholds refer to detection scores in [0, 1].
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -45,6 +46,14 @@ class FusionConfig:
             the mean of every valid (L2-normalised) detection embedding seen since the
             tracker's last reset (see ``cost.appearance_similarity``); 0 is the paper's plain
             cosine, 1 removes the whole common direction.
+        alpha_high: weight of the trajectory cost at high frame rates, or None to use
+            ``alpha`` at every frame rate. Boxes move less between frames the higher the frame
+            rate, so IoU is the more reliable cue there: the weight is ``alpha`` at or below
+            ``frame_rates[0]``, ``alpha_high`` at or above ``frame_rates[1]``, linear in
+            log(frame rate) between. Default chosen on the training halves (10 halves at 7, 25
+            and 30 fps; README, Results): 0.9 at 25 fps and above, the paper's 0.5 at 10 fps
+            and below.
+        frame_rates: (low, high) frames per second where ``alpha`` and ``alpha_high`` apply.
     """
 
     alpha: float = 0.5
@@ -52,8 +61,18 @@ class FusionConfig:
     beta_k: float = 1.0
     motion_gate: bool = True
     center: float = 0.0
+    alpha_high: float | None = 0.9
+    frame_rates: tuple[float, float] = (10.0, 25.0)
 
     def __post_init__(self) -> None:
+        rates = tuple(float(v) for v in self.frame_rates)
+        object.__setattr__(self, "frame_rates", rates)  # JSON grids give lists
+        if len(rates) != 2 or not 0 < rates[0] < rates[1]:
+            raise PolyceptaError(
+                f"fusion frame_rates must be (low, high) with 0 < low < high, got {rates}"
+            )
+        if self.alpha_high is not None and not 0.0 <= self.alpha_high <= 1.0:
+            raise PolyceptaError(f"fusion alpha_high must be in [0, 1], got {self.alpha_high}")
         if not 0.0 <= self.center <= 1.0:
             raise PolyceptaError(f"fusion center must be in [0, 1], got {self.center}")
         if not 0.0 <= self.alpha <= 1.0:
@@ -62,6 +81,17 @@ class FusionConfig:
             raise PolyceptaError(f"fusion beta_p must be in [-1, 1), got {self.beta_p}")
         if not self.beta_k > 0.0:
             raise PolyceptaError(f"fusion beta_k must be > 0, got {self.beta_k}")
+
+    def at_frame_rate(self, frame_rate: float) -> FusionConfig:
+        """This fusion with ``alpha`` set for ``frame_rate`` (see ``alpha_high``); the result
+        has ``alpha_high`` None, so that ``alpha`` is the weight the fusion uses."""
+        if self.alpha_high is None:
+            return self
+        low, high = self.frame_rates
+        t = (math.log(frame_rate) - math.log(low)) / (math.log(high) - math.log(low))
+        t = min(max(t, 0.0), 1.0)
+        alpha = self.alpha + t * (self.alpha_high - self.alpha)
+        return dataclasses.replace(self, alpha=alpha, alpha_high=None)
 
 
 @dataclass(frozen=True)

@@ -113,6 +113,7 @@ class Tracker:
         if frame_rate is not None:
             self.frame_rate = float(frame_rate)
         self.max_age = self.config.max_age_frames(self.frame_rate)
+        self.fusion = self.config.fusion.at_frame_rate(self.frame_rate)
         self.frame_count = 0
         self._next_id = 1
         self._mean = np.zeros((0, 8))
@@ -205,7 +206,7 @@ class Tracker:
             motion_valid,
             det_valid,
             track_exists,
-            cfg.fusion,
+            self.fusion,
         )
         fused = self._class_mask(fused, pool, high, cls)
         matches, u_pool, u_high = linear_assignment(fused, cfg.match_thresh_high)
