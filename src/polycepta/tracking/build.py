@@ -100,11 +100,11 @@ def build_embedder(options: AppearanceOptions) -> Embedder:
 def _finetuned_embedder(options: AppearanceOptions, meta: dict, state: dict) -> Embedder:
     source = str(options.model or "the default model")
     backbone = load_backbone(options.weights, random_init=options.random_backbone)
-    base = meta.get("backbone_fingerprint")
-    if base and base != backbone_fingerprint(backbone):
+    base, given = meta.get("backbone_fingerprint"), backbone_fingerprint(backbone)
+    if base and base != given:
         raise PolyceptaError(
             f"{source} trained its backbone from weights {base[:12]}, but --weights gives "
-            f"{backbone_fingerprint(backbone)[:12]}: pass the weights it was trained from"
+            f"{given[:12]}: pass the weights it was trained from"
         )
     load_trained_blocks(backbone, state, source)
     return make_embedder(
