@@ -50,6 +50,12 @@ class ObjectSequence:
         return len(self.frames)
 
 
+def flat_offsets(objects: list[ObjectSequence]) -> np.ndarray:
+    """Where each object's appearances start in the flat order of all of them (object 0's
+    first), (O + 1,) int64; the last entry is the total number of appearances."""
+    return np.r_[0, np.cumsum([len(o) for o in objects], dtype=np.int64)].astype(np.int64)
+
+
 def half_split(length: int) -> tuple[tuple[int, int], tuple[int, int]]:
     """The common "half-val" protocol: frames 1..L//2 train, L//2+1..L validation (inclusive)."""
     middle = length // 2

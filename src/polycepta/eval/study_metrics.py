@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from polycepta.data.quality import GapQuality, gap_quality
-from polycepta.data.sequences import ObjectSequence
+from polycepta.data.sequences import ObjectSequence, flat_offsets
 
 # Cosines of co-present pairs are computed this many pairs at a time: bounds the memory of
 # the (chunk, d_f) gathers on crowded sequences.
@@ -90,9 +90,8 @@ def long_lived(objects: list[ObjectSequence], min_span: int) -> np.ndarray:
 
 def object_rows(objects: list[ObjectSequence], keep: np.ndarray) -> np.ndarray:
     """Flat rows (in quality.py's estimate-table order) of the objects where ``keep``."""
-    lengths = np.array([len(o) for o in objects], dtype=np.int64)
-    offsets = np.r_[0, np.cumsum(lengths)[:-1]].astype(np.int64)
-    parts = [np.arange(s, s + n) for s, n, k in zip(offsets, lengths, keep, strict=True) if k]
+    offsets = flat_offsets(objects)
+    parts = [np.arange(a, b) for a, b, k in zip(offsets[:-1], offsets[1:], keep, strict=True) if k]
     return np.concatenate(parts) if parts else np.zeros(0, np.int64)
 
 

@@ -23,7 +23,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from polycepta.data.sequences import ObjectSequence
+from polycepta.data.sequences import ObjectSequence, flat_offsets
 from polycepta.embedding.backbone import Backbone, backbone_fingerprint
 from polycepta.embedding.crops import CropConfig, crop_pixels, normalise
 from polycepta.io.frames import read_image
@@ -46,7 +46,7 @@ def appearance_crops(
     is decoded once. An appearance whose box gives no valid crop is an error: training objects
     only hold appearances whose cached embedding was valid, so it means the images changed.
     """
-    offsets = np.r_[0, np.cumsum([len(o) for o in objects])].astype(np.int64)
+    offsets = flat_offsets(objects)
     crops = np.zeros((int(offsets[-1]), crop.height, crop.width, 3), dtype=np.uint8)
     by_frame: dict[tuple[str, int], list[tuple[int, np.ndarray]]] = defaultdict(list)
     for index, obj in enumerate(objects):
@@ -189,7 +189,7 @@ class BackboneTraining:
 
 def with_embeddings(objects: list[ObjectSequence], embeddings: np.ndarray) -> list[ObjectSequence]:
     """Copies of ``objects`` holding rows of ``embeddings`` (E, d_f) in their flat order."""
-    offsets = np.r_[0, np.cumsum([len(o) for o in objects])]
+    offsets = flat_offsets(objects)
     if offsets[-1] != len(embeddings):
         raise ValueError(f"{len(embeddings)} embeddings for {offsets[-1]} appearances")
     return [

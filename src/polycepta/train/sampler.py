@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from polycepta.data.sequences import ObjectSequence
+from polycepta.data.sequences import ObjectSequence, flat_offsets
 
 
 @dataclass
@@ -47,7 +47,7 @@ class _Flat:
             raise ValueError("no training objects: check the class and visibility filters")
         self.objects = objects
         self.lengths = np.array([len(o) for o in objects], dtype=np.int64)
-        self.offsets = np.r_[0, np.cumsum(self.lengths)[:-1]]
+        self.offsets = flat_offsets(objects)[:-1]
         self.embeddings = np.concatenate([o.embeddings for o in objects]).astype(np.float32)
 
     def batch(self, obj: np.ndarray, position: np.ndarray, gap: np.ndarray) -> StepBatch:
