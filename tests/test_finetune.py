@@ -141,7 +141,9 @@ def test_end_to_end_training_changes_the_backbone_and_tracking_uses_it(
     out = tmp_path / "e2e.pt"
     _model, backbone, history = _finetune(data, folders, out, epochs=2)
     base = _random_backbone().state_dict()
-    moved = [k for k, v in backbone.backbone.trained_state().items() if not torch.equal(v, base[k])]
+    moved = [
+        k for k, v in backbone.trainable.trained_state().items() if not torch.equal(v, base[k])
+    ]
     assert moved, "the backbone's trained blocks did not change"
     # Every epoch reports the trained backbone's own frame-t embedding beside the estimates.
     assert set(history[-1].backbone_raw) == {"gap1", "gap30"}

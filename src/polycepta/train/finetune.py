@@ -24,7 +24,7 @@ from torch import nn
 from tqdm import tqdm
 
 from polycepta.data.sequences import ObjectSequence, flat_offsets
-from polycepta.embedding.backbone import Backbone, backbone_fingerprint
+from polycepta.embedding.backbone import Backbone, backbone_fingerprint, load_trained_blocks
 from polycepta.embedding.crops import CropConfig, crop_pixels, normalise
 from polycepta.io.frames import read_image
 from polycepta.io.mot import read_seqinfo
@@ -32,6 +32,17 @@ from polycepta.structures import PolyceptaError
 
 # Crops embedded per forward pass when embedding a whole split (validation): bounds memory.
 _EMBED_BATCH = 256
+
+
+def _in_batches(fn, rows: np.ndarray, progress: bool = False, desc: str = "") -> np.ndarray:
+    """``fn`` over ``rows`` in chunks of _EMBED_BATCH, without gradients, concatenated."""
+    starts = range(0, len(rows), _EMBED_BATCH)
+    with torch.no_grad():
+        parts = [
+            fn(rows[s : s + _EMBED_BATCH]).numpy()
+            for s in tqdm(starts, desc=desc, unit="batch", disable=not progress)
+        ]
+    return np.concatenate(parts) if parts else np.zeros((0,), np.float32)
 
 
 def appearance_crops(
@@ -92,7 +103,8 @@ class TrainableBackbone(nn.Module):
         if blocks is not None and not 1 <= blocks <= total:
             raise PolyceptaError(f"finetune blocks must be in 1..{total}, got {blocks}")
         self.backbone = backbone
-        self.first_trained = 0 if blocks is None else total - blocks
+        self.blocks = total if blocks is None else blocks
+        self.first_trained = total - self.blocks
         for index, module in enumerate(backbone.features):
             module.requires_grad_(index >= self.first_trained)
         self.train(False)
@@ -116,6 +128,12 @@ class TrainableBackbone(nn.Module):
         state = self.backbone.state_dict()
         return {k: state[k].detach().clone() for k in self.trained_names()}
 
+    def load_trained(self, state: dict[str, torch.Tensor], source: str) -> None:
+        """Restore the trained blocks from :meth:`trained_state` (a resume file's copy)."""
+        if sorted(state) != sorted(self.trained_names()):
+            raise ValueError(f"{source}: other trained backbone blocks")
+        load_trained_blocks(self.backbone, state, source)
+
     def fingerprint(self) -> str:
         return backbone_fingerprint(self.backbone)
 
@@ -124,12 +142,7 @@ class TrainableBackbone(nn.Module):
         if self.first_trained == 0:
             return crops
         frozen = self.backbone.features[: self.first_trained]
-        parts = []
-        with torch.no_grad():
-            starts = range(0, len(crops), _EMBED_BATCH)
-            for start in tqdm(starts, desc="frozen blocks", unit="batch", disable=not progress):
-                parts.append(frozen(normalise(crops[start : start + _EMBED_BATCH])).numpy())
-        return np.concatenate(parts) if parts else np.zeros((0,), np.float32)
+        return _in_batches(lambda c: frozen(normalise(c)), crops, progress, "frozen blocks")
 
     def forward(self, inputs: np.ndarray) -> torch.Tensor:
         """Rows of :meth:`inputs` -> (k, 576) float32 embeddings."""
@@ -142,25 +155,23 @@ class TrainableBackbone(nn.Module):
 
     def embed(self, inputs: np.ndarray) -> np.ndarray:
         """Embeddings of many rows of :meth:`inputs` in eval mode, (E, 576) float32."""
-        out = np.zeros((len(inputs), self.backbone.dim), dtype=np.float32)
-        with torch.no_grad():
-            for start in range(0, len(inputs), _EMBED_BATCH):
-                rows = inputs[start : start + _EMBED_BATCH]
-                out[start : start + _EMBED_BATCH] = self(rows).numpy()
-        return out
+        if len(inputs) == 0:
+            return np.zeros((0, self.backbone.dim), dtype=np.float32)
+        return _in_batches(self, inputs)
 
 
 @dataclass
 class BackboneTraining:
     """What the training loop needs to train the backbone too.
 
+    trainable: the backbone with its trained and frozen blocks.
     train_inputs: the backbone's :meth:`TrainableBackbone.inputs` for every training
         appearance, in the training objects' flat order (E_train rows).
     val_inputs: the same for the validation objects (E_val rows).
     lr: learning rate of the backbone's weights (the cell keeps TrainConfig.lr).
     """
 
-    backbone: TrainableBackbone
+    trainable: TrainableBackbone
     train_inputs: np.ndarray
     val_inputs: np.ndarray
     lr: float = 1e-4
@@ -168,7 +179,7 @@ class BackboneTraining:
     @classmethod
     def from_crops(
         cls,
-        backbone: TrainableBackbone,
+        trainable: TrainableBackbone,
         train_crops: np.ndarray,
         val_crops: np.ndarray,
         lr: float = 1e-4,
@@ -176,9 +187,9 @@ class BackboneTraining:
     ) -> BackboneTraining:
         """From the uint8 crops (E, h, w, 3) of the training and validation appearances."""
         return cls(
-            backbone,
-            backbone.inputs(train_crops, progress),
-            backbone.inputs(val_crops, progress),
+            trainable,
+            trainable.inputs(train_crops, progress),
+            trainable.inputs(val_crops, progress),
             lr,
         )
 

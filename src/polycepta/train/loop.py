@@ -188,8 +188,8 @@ def _validation(model, val_objects, config, backbone):
         return {}, 0.0, {}
     if backbone is None:
         return (*validate(model, val_objects, config.validation_gaps, config.select_by), {})
-    backbone.backbone.eval()
-    objects = with_embeddings(val_objects, backbone.backbone.embed(backbone.val_inputs))
+    backbone.trainable.eval()
+    objects = with_embeddings(val_objects, backbone.trainable.embed(backbone.val_inputs))
     report, score = validate(model, objects, config.validation_gaps, config.select_by)
     return report, score, quality_report(objects, raw_estimates(objects), config.validation_gaps)
 
@@ -199,7 +199,7 @@ def _encode(batch, backbone) -> tuple[torch.Tensor, torch.Tensor]:
     if backbone is None:
         return torch.from_numpy(batch.x), torch.from_numpy(batch.target)
     rows = np.concatenate([batch.x_rows, batch.target_rows])
-    embeddings = backbone.backbone(backbone.train_inputs[rows])  # (2n, d_f)
+    embeddings = backbone.trainable(backbone.train_inputs[rows])  # (2n, d_f)
     return embeddings[: len(batch.x_rows)], embeddings[len(batch.x_rows) :]
 
 
@@ -212,7 +212,7 @@ def _train(
     model.d_skip.requires_grad_(config.train_skip)
     groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
     if backbone is not None:
-        trained = [p for p in backbone.backbone.parameters() if p.requires_grad]
+        trained = [p for p in backbone.trainable.parameters() if p.requires_grad]
         groups.append({"params": trained, "lr": backbone.lr})
     optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
     trainable = [p for group in groups for p in group["params"]]
@@ -253,7 +253,7 @@ def _train(
             states = torch.zeros_like(states)  # State-Erasure Learning: H_0 = 0 every epoch
         model.train()
         if backbone is not None:
-            backbone.backbone.train()
+            backbone.trainable.train()
         started = time.perf_counter()
         sums = np.zeros(2)
         steps, window_loss, in_window = 0, 0.0, 0
@@ -321,7 +321,7 @@ def _train(
                     "best_score": best_score,
                     "epoch": epoch,
                     "torch_rng": torch.get_rng_state(),
-                    "backbone": None if backbone is None else backbone.backbone.trained_state(),
+                    "backbone": None if backbone is None else backbone.trainable.trained_state(),
                 },
                 last_path,
             )
@@ -371,10 +371,7 @@ def _read_resume_state(
     try:
         model.load_state_dict(saved["model"])
         if backbone is not None:
-            names = backbone.backbone.trained_names()
-            if sorted(saved_blocks) != sorted(names):
-                raise ValueError("other trained backbone blocks")
-            backbone.backbone.backbone.load_state_dict(saved_blocks, strict=False)
+            backbone.trainable.load_trained(saved_blocks, str(path))
         optimizer.load_state_dict(saved["optimizer"])
     except (RuntimeError, ValueError, KeyError) as exc:
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
@@ -400,10 +397,9 @@ def _save_best(out, model, config, metadata, history, baselines, backbone) -> No
     extra = {}
     if backbone is not None:
         extra = {
-            "backbone_state": backbone.backbone.trained_state(),
-            "finetuned_fingerprint": backbone.backbone.fingerprint(),
-            "finetuned_blocks": len(backbone.backbone.backbone.features)
-            - backbone.backbone.first_trained,
+            "backbone_state": backbone.trainable.trained_state(),
+            "finetuned_fingerprint": backbone.trainable.fingerprint(),
+            "finetuned_blocks": backbone.trainable.blocks,
             "backbone_lr": backbone.lr,
             "backbone_raw": best.backbone_raw,
         }
