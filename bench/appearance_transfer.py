@@ -68,7 +68,7 @@ def main() -> None:
         objects = with_embeddings(objects, trained.embed(trained.inputs(crops)))
         show("trained backbone, frame t", objects, raw_estimates(objects))
         show("trained backbone, EMA", objects, ema_estimates(objects))
-    estimates, _ = recurrent_estimates(cell.step, objects, cell.config.d_state)
+    estimates, _ = recurrent_estimates(cell.step, objects, cell.config.state_width)
     show("Polycepta estimates", objects, estimates)
 
 

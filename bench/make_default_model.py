@@ -17,7 +17,6 @@ import torch
 
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
-from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import make_embedder
 from polycepta.train.dataset import DataConfig, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
@@ -53,7 +52,7 @@ def model_card(path: Path, seconds: float) -> str:
         "margin by moving the estimate away from the true appearance).",
         f"- Best epoch on validation: {meta['best_epoch']} (epoch 0 is the untrained, "
         "identity-initialised cell, whose estimate is the raw embedding).",
-        f"- Backbone: MobileNetV3-small ImageNet (torchvision IMAGENET1K_V1 features), crops "
+        f"- Backbone: {_backbone_name(meta)}, crops "
         f"{meta['crop'][0]}x{meta['crop'][1]}, parameter fingerprint "
         f"`{meta['backbone_fingerprint'][:16]}`; tracking refuses other backbone weights.",
         f"- Training time: {seconds:.0f} s on 2 CPU cores (embeddings from the cache).",
@@ -79,6 +78,12 @@ def model_card(path: Path, seconds: float) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _backbone_name(meta: dict) -> str:
+    if meta.get("backbone", "shipped") == "shipped":
+        return "the person-ReID MobileNetV3-small shipped in the package (REID_BACKBONE.md)"
+    return f"MobileNetV3-small from {Path(meta['backbone']).name}"
+
+
 def _verdict(model: dict, raw: dict) -> str:
     """One sentence: on which figures the model beats the raw embedding, per gap."""
     parts = []
@@ -100,9 +105,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
     parser.add_argument(
-        "--weights",
-        type=Path,
-        default=REPO.parent / "shared" / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt",
+        "--weights", type=Path, help="backbone (default: the one shipped in the package)"
     )
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--epochs", type=int, default=5)
@@ -112,7 +115,7 @@ def main() -> None:
     parser.add_argument("--max-gap", type=int, default=5)
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
-    embedder = make_embedder("auto", args.weights, CropConfig(), threads=2)
+    embedder = make_embedder("auto", args.weights, threads=2)
     data = load_training_data([args.data], embedder, DataConfig(cache_dir=args.cache_dir))
     config = TrainConfig(
         epochs=args.epochs,
@@ -123,7 +126,8 @@ def main() -> None:
     )
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
-        "crop": [256, 128],
+        "crop": list(embedder.crop.size),
+        "backbone": str(args.weights or "shipped"),
         "split": "half",
         "classes": [1],
         "min_visibility": 0.25,

@@ -16,6 +16,7 @@ from polycepta.embedding.backbone import (
     backbone_fingerprint,
     fuse_batchnorm,
     load_backbone,
+    load_imagenet_backbone,
     make_divisible,
 )
 from polycepta.embedding.weights import (
@@ -176,7 +177,7 @@ def test_resolution_order(empty_env, tmp_path, monkeypatch):
 
 def test_missing_weights_message_lists_every_place(empty_env):
     with pytest.raises(WeightsNotFoundError) as info:
-        load_backbone()
+        load_imagenet_backbone()
     message = str(info.value)
     for needle in (
         ENV_WEIGHTS,
@@ -211,7 +212,7 @@ def test_download_only_when_allowed(empty_env, monkeypatch):
     assert path == empty_env / TORCHVISION_FILE_NAME
     path.unlink()
     monkeypatch.setenv(ENV_ALLOW_DOWNLOAD, "1")
-    assert load_backbone() is not None and len(calls) == 2
+    assert load_imagenet_backbone() is not None and len(calls) == 2
 
 
 def test_failed_download_is_reported(empty_env, monkeypatch):
@@ -220,7 +221,7 @@ def test_failed_download_is_reported(empty_env, monkeypatch):
 
     monkeypatch.setattr(weights_module.torch.hub, "download_url_to_file", offline)
     with pytest.raises(WeightsNotFoundError, match=r"unreachable.*by hand"):
-        load_backbone(allow_download=True)
+        load_imagenet_backbone(allow_download=True)
 
 
 def test_wrong_keys(tmp_path):

@@ -93,14 +93,12 @@ def test_track_errors_are_one_line(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("cue", ["reid", "polycepta"])
-def test_appearance_cue_without_weights_says_where_to_put_them(
-    tmp_path, capsys, cue, monkeypatch, synthetic_sequence
-):
+def test_appearance_cues_need_no_weights_file(tmp_path, cue, monkeypatch, synthetic_sequence):
+    """A fresh machine (empty cache, no variable): the shipped backbone does the embedding."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
     monkeypatch.delenv("POLYCEPTA_BACKBONE_WEIGHTS", raising=False)
     monkeypatch.setenv("HOME", str(tmp_path))
-    code = main(
-        ["track", str(synthetic_sequence), "--cue", cue, "--out", str(tmp_path / "r"), "--quiet"]
-    )
-    assert code == 2
-    assert "weights" in capsys.readouterr().err.lower()
+    out = tmp_path / "r"
+    argv = ["track", str(synthetic_sequence), "--cue", cue, "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    assert (out / f"{synthetic_sequence.name}.txt").stat().st_size > 0

@@ -14,7 +14,9 @@ import sys
 from polycepta.structures import PolyceptaError
 
 # Order is the order of `polycepta --help`.
-COMMANDS = ("demo", "track", "train", "eval", "study", "bench", "export")
+COMMANDS = (
+    "demo", "track", "train", "train-reid", "eval", "eval-reid", "study", "bench", "export",
+)  # fmt: skip
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -27,10 +29,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
+        module_name = f"polycepta.commands.{name.replace('-', '_')}"
         try:
-            module = importlib.import_module(f"polycepta.commands.{name}")
+            module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name == f"polycepta.commands.{name}":
+            if exc.name == module_name:
                 continue  # command not built yet
             raise
         module.add_parser(sub)

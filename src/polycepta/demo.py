@@ -7,7 +7,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import time
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -16,9 +15,7 @@ from polycepta.data.sequences import ObjectFilter, half_split
 from polycepta.data.split import write_frame_window
 from polycepta.data.synthetic import SyntheticConfig, crossing_scenario, write_sequence
 from polycepta.embedding.cache import build_cache
-from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import make_embedder
-from polycepta.embedding.weights import resolve_weights
 from polycepta.eval.metrics import evaluate
 from polycepta.eval.report import format_table, write_csv
 from polycepta.io.mot import load_sequence, read_seqinfo, write_results
@@ -91,16 +88,9 @@ def _prepare_data(config: DemoConfig) -> tuple[Path, Path]:
 
 
 def _embedder(config: DemoConfig):
-    if resolve_weights(config.weights) is not None:
-        return make_embedder("auto", config.weights, CropConfig(), threads=2), True
-    else:
-        warnings.warn(
-            "backbone weights not found: the demo runs with a randomly initialised "
-            f"MobileNetV3-small, so appearance cues are much weaker than real ones. To fix: "
-            f"{WEIGHTS_HINT}",
-            stacklevel=2,
-        )
-        return make_embedder("auto", None, CropConfig(), threads=2, random_init=True), False
+    """The backbone named by ``config.weights``, else the person-ReID one shipped in the
+    package: the demo always runs with learned appearance features."""
+    return make_embedder("auto", config.weights, threads=2), True
 
 
 def run_demo(config: DemoConfig) -> dict:

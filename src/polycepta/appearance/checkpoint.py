@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 from dataclasses import fields
 from pathlib import Path
 from typing import Any
@@ -14,7 +13,7 @@ from typing import Any
 import torch
 
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
-from polycepta.io.files import temp_beside
+from polycepta.io.files import atomic_torch_save
 from polycepta.structures import PolyceptaError
 
 FORMAT = "polycepta-checkpoint"
@@ -24,22 +23,6 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "polycepta_m
 
 class CheckpointError(PolyceptaError):
     """A checkpoint that is missing, truncated, corrupt or of another kind."""
-
-
-def atomic_torch_save(obj: Any, path: str | Path) -> Path:
-    """torch.save to a temporary file in the same folder, then rename: a kill during the write
-    leaves the previous file intact."""
-    path = Path(path)
-    tmp = temp_beside(path)
-    try:
-        with open(tmp, "wb") as handle:
-            torch.save(obj, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
 
 
 def _plain(value: Any) -> Any:

@@ -20,7 +20,7 @@ ONNX_OPSET = 17
 
 
 class _Step(nn.Module):
-    """forward(x (n, d_f), h (n, d_s)) -> (x_hat (n, d_f), h (n, d_s)): the step as a graph."""
+    """forward(x (n, d_f), h (n, w)) -> (x_hat (n, d_f), h (n, w)): the step as a graph."""
 
     def __init__(self, cell: Polycepta):
         super().__init__()
@@ -63,7 +63,7 @@ def export_onnx(model: Polycepta, path: str | Path) -> Path:
     path = Path(path)
     cfg = model.config
     x = torch.randn(4, cfg.d_feature)
-    h = torch.zeros(4, cfg.d_state)
+    h = torch.zeros(4, cfg.state_width)
     tmp = _atomic_path(path)
     try:
         torch.onnx.export(
@@ -91,7 +91,7 @@ def check_onnx(model: Polycepta, path: str | Path, n: int = 7, seed: int = 0) ->
     gen = torch.Generator().manual_seed(seed)
     cfg = model.config
     x = torch.randn(n, cfg.d_feature, generator=gen)
-    h = torch.randn(n, cfg.d_state, generator=gen)
+    h = torch.randn(n, cfg.state_width, generator=gen)
     with torch.no_grad():
         want = model.eval().step(x, h)
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])

@@ -11,7 +11,10 @@ Dimension glossary (as in mamba-minimal):
 One step maps the embedding of every object at time t and its previous appearance state to its
 new state and to the estimate of its next appearance:
 
-    step(x (n, d_f), h (n, d_s)) -> (x_hat (n, d_f), h (n, d_s))
+    step(x (n, d_f), h (n, w)) -> (x_hat (n, d_f), h (n, w))
+
+where w = ``config.state_width``: d_s for the paper's cell; d_s + d_f with the appearance memory
+(``memory="gated"``, our extension, not the paper's), whose state row is [H_t, M_t].
 
 Everything is batch-parallel over objects; the only loop is over time, in ``forward_sequence``.
 """
@@ -52,13 +55,31 @@ class PolyceptaConfig:
     # log-uniform initial step sizes inside that range.
     dt_min: float = 1e-3
     dt_max: float = 5e-2
+    # "none": the paper's cell. "gated" (ours, not the paper's): a full-width memory M of the
+    # object's L2-normalised embeddings, M_t = g X_t + (1 - g) M_{t-1}, with a gate g in (0, 1)
+    # per object learned from H_t and the agreement cos(X_t, M_{t-1}) (a blurred, occluded or
+    # badly boxed crop disagrees with the memory and can be let in less); the estimate reads it:
+    # X_hat = D * M_t + W_proj Y_t. A 24-d state cannot carry an object's history; the moving
+    # average of raw embeddings beats it at 15-30 frame gaps (docs/experiments.md).
+    memory: str = "none"
+    # Initial memory gate: 0.1 is the moving average (momentum 0.9) the gate starts from.
+    memory_gate_init: float = 0.1
 
     def to_dict(self) -> dict:
         return asdict(self)
 
+    @property
+    def state_width(self) -> int:
+        """Width of one object's state row: H (d_s), then M (d_f) with the memory."""
+        return self.d_state + (self.d_feature if self.memory == "gated" else 0)
+
     def __post_init__(self) -> None:
         if self.spectral not in ("fft", "dft"):
             raise ValueError(f"spectral must be 'fft' or 'dft', got {self.spectral!r}")
+        if self.memory not in ("none", "gated"):
+            raise ValueError(f"memory must be 'none' or 'gated', got {self.memory!r}")
+        if not 0.0 < self.memory_gate_init < 1.0:
+            raise ValueError(f"memory_gate_init must be in (0, 1), got {self.memory_gate_init}")
         if min(self.d_feature, self.d_state, self.d_latent) <= 0:
             raise ValueError("dimensions must be positive")
 
@@ -89,7 +110,9 @@ class Polycepta(nn.Module):
     """The Polycepta cell. Parameters are shared by all objects; states are per object."""
 
     # Switches are TorchScript constants, so a scripted cell compiles only the branches it uses.
-    __constants__ = ("use_vrr", "use_update_gate", "vrr_correlation", "spectral_fft", "d_state")
+    __constants__ = (
+        "use_vrr", "use_update_gate", "vrr_correlation", "spectral_fft", "d_state", "use_memory",
+    )  # fmt: skip
 
     def __init__(self, config: PolyceptaConfig | None = None):
         super().__init__()
@@ -102,6 +125,7 @@ class Polycepta(nn.Module):
         self.use_update_gate = config.use_update_gate
         self.vrr_correlation = config.vrr_correlation
         self.spectral_fft = config.spectral == "fft"
+        self.use_memory = config.memory == "gated"
 
         # Projection and Discretization.
         self.norm_x = nn.LayerNorm(d_f)
@@ -138,6 +162,14 @@ class Polycepta(nn.Module):
         self.norm_y = nn.LayerNorm(d_s)
         self.d_skip = nn.Parameter(torch.ones(d_f))  # D
         self.proj_x = nn.Linear(d_s, d_f, bias=False)  # W_proj
+
+        # Appearance memory (ours): gate from [H_t, cos(X_t, M_{t-1})]; inert without memory.
+        self.memory_gate = nn.Linear(d_s + 1, 1)
+        with torch.no_grad():
+            self.memory_gate.weight.zero_()
+            self.memory_gate.bias.fill_(
+                math.log(config.memory_gate_init / (1 - config.memory_gate_init))
+            )
 
         self._init_parameters(config)
 
@@ -243,17 +275,36 @@ class Polycepta(nn.Module):
 
     # -- Public forms ------------------------------------------------------------------------
 
+    def remember(
+        self, x: torch.Tensor, h: torch.Tensor, m_prev: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1)).
+
+        An empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
+        x_unit = F.normalize(x, dim=-1)
+        agreement = (x_unit * F.normalize(m_prev, dim=-1)).sum(-1, keepdim=True)  # (n, 1)
+        g = torch.sigmoid(self.memory_gate(torch.cat([h, agreement], dim=-1)))  # (n, 1)
+        empty = (m_prev.abs().sum(-1, keepdim=True) == 0).to(x.dtype)
+        g = empty + (1.0 - empty) * g
+        return g * x_unit + (1.0 - g) * m_prev, g
+
     @torch.jit.export
     def step_with_gate(
-        self, x: torch.Tensor, h: torch.Tensor
+        self, x: torch.Tensor, state: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """One step with the update gate: returns (x_hat (n, d_f), h (n, d_s), u (n, d_s))."""
+        """One step with the update gate: (x (n, d_f), state (n, w)) -> (x_hat (n, d_f),
+        state (n, w), gate (n, d_s), or (n, d_s + 1) whose last column is the memory gate g)."""
         delta, b_bar, c = self.project(x)
-        h_new, u = self.update_state(delta, b_bar, h)
-        return self.estimate(x, c, h_new), h_new, u
+        h_prev = state[:, : self.d_state]
+        h_new, u = self.update_state(delta, b_bar, h_prev)
+        if not self.use_memory:
+            return self.estimate(x, c, h_new), h_new, u
+        m_new, g = self.remember(x, h_new, state[:, self.d_state :])
+        x_hat = self.estimate(m_new, c, h_new)
+        return x_hat, torch.cat([h_new, m_new], dim=-1), torch.cat([u, g], dim=-1)
 
     def step(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """One time step for tracking: x (n, d_f), h (n, d_s) -> (x_hat (n, d_f), h (n, d_s))."""
+        """One time step for tracking: x (n, d_f), h (n, w) -> (x_hat (n, d_f), h (n, w))."""
         x_hat, h_new, _ = self.step_with_gate(x, h)
         return x_hat, h_new
 
@@ -266,20 +317,27 @@ class Polycepta(nn.Module):
         h0: torch.Tensor | None = None,
         reset: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """The sequence form for training: x (T, n, d_f) -> (x_hat (T, n, d_f), h (T, n, d_s)).
+        """The sequence form for training: x (T, n, d_f) -> (x_hat (T, n, d_f), h (T, n, w)).
 
         The input projections of all T steps are computed in one batched call; only the state
-        recursion loops over time. ``h0`` (n, d_s) defaults to zeros (H_0 = 0). ``reset``
-        (T, n) bool zeroes a slot's state before step t: a new object took that slot.
+        recursion loops over time. ``h0`` (n, w) defaults to zeros (H_0 = 0, an empty memory).
+        ``reset`` (T, n) bool zeroes a slot's state before step t: a new object took that slot.
         """
         steps, n, _ = x.shape
         delta, b_bar, c = self.project(x)  # (T, n, d_s) each
-        h = x.new_zeros(n, self.d_state) if h0 is None else h0
-        states = []
+        state = x.new_zeros(n, self.config.state_width) if h0 is None else h0
+        states, reads = [], []
         for t in range(steps):
             if reset is not None:
-                h = h * (~reset[t]).unsqueeze(-1).to(h.dtype)
-            h, _ = self.update_state(delta[t], b_bar[t], h)
-            states.append(h)
-        h_all = torch.stack(states)  # (T, n, d_s)
-        return self.estimate(x, c, h_all), h_all
+                state = state * (~reset[t]).unsqueeze(-1).to(state.dtype)
+            h, _ = self.update_state(delta[t], b_bar[t], state[:, : self.d_state])
+            if self.use_memory:
+                m, _ = self.remember(x[t], h, state[:, self.d_state :])
+                state = torch.cat([h, m], dim=-1)
+                reads.append(m)
+            else:
+                state = h
+            states.append(state)
+        h_all = torch.stack(states)  # (T, n, w)
+        read = torch.stack(reads) if self.use_memory else x  # what D multiplies, (T, n, d_f)
+        return self.estimate(read, c, h_all[..., : self.d_state]), h_all

@@ -48,10 +48,11 @@ class AppearanceStateBank:
     def _clear(self) -> None:
         capacity, cfg = self._initial_capacity, self.model.config
         self._rows = TrackRows(capacity)
-        self._states = torch.zeros(capacity, cfg.d_state)  # (capacity, d_s)
+        self._states = torch.zeros(capacity, cfg.state_width)  # (capacity, w)
         self._estimates = torch.zeros(capacity, cfg.d_feature)  # (capacity, d_f)
         self._has_estimate = np.zeros(capacity, dtype=bool)
         self._gate = np.full(capacity, np.nan)  # mean U of the last update, for diagnostics
+        self._memory_gate = np.full(capacity, np.nan)  # memory gate g of the last update
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -90,6 +91,7 @@ class AppearanceStateBank:
             )
             self._has_estimate = np.concatenate([self._has_estimate, np.zeros(extra, bool)])
             self._gate = np.concatenate([self._gate, np.full(extra, np.nan)])
+            self._memory_gate = np.concatenate([self._memory_gate, np.full(extra, np.nan)])
 
     def add(self, track_ids: np.ndarray) -> None:
         """Start tracks (k,) at the zero state; an id already held is an error."""
@@ -103,6 +105,7 @@ class AppearanceStateBank:
         self._estimates[index] = 0.0
         self._has_estimate[rows] = False
         self._gate[rows] = np.nan
+        self._memory_gate[rows] = np.nan
 
     def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None:
         """One Polycepta step for tracks (k,) with their new embeddings (k, d_f)."""
@@ -118,7 +121,10 @@ class AppearanceStateBank:
         self._states[index] = h
         self._estimates[index] = x_hat
         self._has_estimate[rows] = True
-        self._gate[rows] = u.mean(dim=-1).numpy()
+        d_s = self.model.config.d_state
+        self._gate[rows] = u[:, :d_s].mean(dim=-1).numpy()
+        if u.shape[1] > d_s:
+            self._memory_gate[rows] = u[:, d_s].numpy()
 
     def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Estimates of the next appearance: (x_hat (k, d_f) float32, has_estimate (k,) bool)."""
@@ -126,12 +132,17 @@ class AppearanceStateBank:
         return self._estimates[torch.from_numpy(rows)].numpy(), self._has_estimate[rows].copy()
 
     def states(self, track_ids: np.ndarray) -> np.ndarray:
-        """Appearance states H, (k, d_s) float32."""
+        """Appearance states, (k, w) float32: H (d_s), then the memory M (d_f) if any."""
         return self._states[torch.from_numpy(self._held_rows(track_ids))].numpy()
 
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray:
         """Mean update gate U of each track's last update, (k,) float64 (NaN before one)."""
         return self._gate[self._held_rows(track_ids)].copy()
+
+    def last_memory_gate(self, track_ids: np.ndarray) -> np.ndarray:
+        """Memory gate g of each track's last update, (k,) float64 (NaN before one, or
+        always for the paper's cell, which has no memory)."""
+        return self._memory_gate[self._held_rows(track_ids)].copy()
 
     def remove(self, track_ids: np.ndarray) -> None:
         """Drop tracks (k,); ids not held are ignored (a removed track may already be gone)."""

@@ -11,8 +11,9 @@ def add_backbone_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--weights",
         type=Path,
-        help="MobileNetV3-small weights (.pt/.pth); default "
-        "$POLYCEPTA_BACKBONE_WEIGHTS or the user cache folder",
+        help="backbone: a train-reid backbone file or MobileNetV3-small ImageNet weights "
+        "(.pt/.pth); default $POLYCEPTA_BACKBONE_WEIGHTS, else the person-ReID backbone "
+        "shipped with the package",
     )
     p.add_argument(
         "--backend",
@@ -30,8 +31,8 @@ def add_embedding_args(p: argparse.ArgumentParser) -> None:
         type=int,
         nargs=2,
         metavar=("H", "W"),
-        default=[256, 128],
-        help="crop size fed to the backbone (default 256 128)",
+        help="crop size fed to the backbone (default: the size its weights were trained for, "
+        "128 64 for the shipped backbone, 256 128 for ImageNet weights)",
     )
     p.add_argument(
         "--cache-dir", type=Path, help="embedding cache folder (default: the user cache folder)"

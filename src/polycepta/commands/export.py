@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
         export_torchscript(model, out)
         if not args.no_check:
             loaded = torch.jit.load(str(out))
-            x, h = torch.randn(5, model.config.d_feature), torch.randn(5, model.config.d_state)
+            x, h = torch.randn(5, model.config.d_feature), torch.randn(5, model.config.state_width)
             with torch.no_grad():
                 diff = (loaded(x, h)[0] - model.step(x, h)[0]).abs().max().item()
             print(f"TorchScript vs eager: max abs difference {diff:.2e}")

@@ -127,7 +127,9 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads,
     )
     started = time.perf_counter()
-    embedder = make_embedder(args.backend, args.weights, CropConfig(*args.crop), threads=2)
+    embedder = make_embedder(
+        args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
+    )
     outcome = run_study_request(request, embedder, log=print)
     print()
     print(format_table(outcome.result))

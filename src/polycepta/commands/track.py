@@ -31,6 +31,13 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         help="Polycepta checkpoint (default: the model shipped with the package)",
     )
     p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
+    p.add_argument(
+        "--reid-onnx",
+        type=Path,
+        help="an ONNX person-ReID model for --cue reid instead of the backbone (input "
+        "(n, 3, H, W) ImageNet-normalised RGB, size read from the model; batch-1 exports "
+        "run one crop per call)",
+    )
     add_backbone_args(p)
     p.add_argument(
         "--tracker-config",
@@ -130,6 +137,7 @@ def appearance_options_from(args: argparse.Namespace):
         model=args.model,
         reid_mode=args.reid_mode,
         reid_model=args.reid_model,
+        reid_onnx=args.reid_onnx,
         weights=args.weights,
         backend=args.backend,
     )

@@ -97,6 +97,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-vrr", action="store_true", help="ablation: no Visual Relational Reasoning")
     p.add_argument("--no-gate", action="store_true", help="ablation: additive update, no U-gate")
     p.add_argument(
+        "--memory",
+        choices=("none", "gated"),
+        default="none",
+        help="none: the paper's cell; gated (ours): a learned full-width appearance memory "
+        "beside the state, read by the estimate (default: none)",
+    )
+    p.add_argument(
         "--correlation",
         action="store_true",
         help="VRR as a true circular cross-correlation (conjugate spectrum)",
@@ -150,7 +157,9 @@ def run(args: argparse.Namespace) -> int:
     if args.finetune_blocks is not None and not args.finetune_backbone:
         raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
     progress = not args.quiet
-    embedder = make_embedder(args.backend, args.weights, CropConfig(*args.crop), threads=2)
+    embedder = make_embedder(
+        args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
+    )
     data_config = DataConfig(
         split=args.split,
         object_filter=ObjectFilter(
@@ -178,7 +187,7 @@ def run(args: argparse.Namespace) -> int:
     )
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
-        "crop": list(args.crop),
+        "crop": list(embedder.crop.size),
         "split": args.split,
         "classes": list(args.classes),
         "min_visibility": args.min_visibility,
@@ -205,6 +214,7 @@ def run(args: argparse.Namespace) -> int:
                 use_vrr=not args.no_vrr,
                 use_update_gate=not args.no_gate,
                 vrr_correlation=args.correlation,
+                memory=args.memory,
             )
         )
         history = train_polycepta(
@@ -244,10 +254,11 @@ def _backbone_training(args: argparse.Namespace, data, progress: bool):
     from polycepta.embedding.crops import CropConfig
     from polycepta.train.finetune import BackboneTraining, TrainableBackbone, appearance_crops
 
-    crop = CropConfig(*args.crop)
+    backbone = load_backbone(args.weights)
+    crop = CropConfig(*args.crop) if args.crop else CropConfig(*backbone.input_size)
     folders = {record["name"]: record["path"] for record in data.sequences}
     return BackboneTraining.from_crops(
-        TrainableBackbone(load_backbone(args.weights), args.finetune_blocks),
+        TrainableBackbone(backbone, args.finetune_blocks),
         appearance_crops(data.train, folders, crop, progress),
         appearance_crops(data.validation, folders, crop, progress),
         lr=args.backbone_lr,

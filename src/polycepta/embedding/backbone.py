@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import copy
 import hashlib
-from dataclasses import dataclass
+import json
+import os
+from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
 
@@ -19,10 +21,15 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from polycepta.embedding.weights import read_features_state, require_weights
+from polycepta.embedding.weights import ENV_WEIGHTS, read_features_state, require_weights
+from polycepta.io.files import atomic_torch_save
 from polycepta.structures import InputError
 
 FEATURE_DIM = 576  # d_f: channels of the last features layer
+BACKBONE_FORMAT = "polycepta-backbone"
+BACKBONE_FORMAT_VERSION = 1
+# The person-ReID backbone shipped in the package (models/REID_BACKBONE_CARD.md).
+SHIPPED_BACKBONE = Path(__file__).resolve().parent.parent / "models" / "reid_mobilenetv3_small.pt"
 RANDOM_INIT_SEED = 0
 # torchvision's values for this model (the checkpoint's BatchNorm statistics assume them).
 _BN_EPS = 0.001
@@ -146,22 +153,46 @@ class InvertedResidual(nn.Module):
         return out + x if self.use_residual else out
 
 
-class Backbone(nn.Module):
-    """MobileNetV3-small features + global average pool.
+IMAGENET_INPUT_SIZE = (256, 128)  # (H, W) the tracker crops to for the ImageNet weights
+_LAST_STRIDED_BLOCK = max(i for i, spec in enumerate(SMALL_BLOCKS) if spec.stride == 2)
 
-    forward: (n, 3, H, W) float32 ImageNet-normalised RGB -> (n, 576) float32. Any H, W >= 1.
+
+class Backbone(nn.Module):
+    """MobileNetV3-small features + global average pool [+ BNNeck].
+
+    forward: (n, 3, H, W) float32 ImageNet-normalised RGB -> (n, 576) float32. Any H, W >= 1;
+    ``input_size`` (H, W) is the size its weights were trained for (the crop size to use).
+
+    Args:
+        last_stride: stride of the last strided block. 1 is the person-ReID variant (Sun et
+            al., 2018; Luo et al., 2019): a twice finer last feature map, same weights.
+        neck: end with a BatchNorm1d over the pooled 576-d feature (BNNeck, Luo et al., 2019),
+            which a ReID network is trained through; without it the feature is the pooled
+            map, torchvision's classifier input. An eval-mode BatchNorm is a fixed affine map.
+        input_size: (H, W) stated to users of the module.
     """
 
     dim = FEATURE_DIM
 
-    def __init__(self) -> None:
+    def __init__(
+        self,
+        last_stride: int = 2,
+        neck: bool = False,
+        input_size: tuple[int, int] = IMAGENET_INPUT_SIZE,
+    ) -> None:
         super().__init__()
         last = SMALL_BLOCKS[-1].out_channels
+        specs = list(SMALL_BLOCKS)
+        specs[_LAST_STRIDED_BLOCK] = replace(specs[_LAST_STRIDED_BLOCK], stride=last_stride)
         self.features = nn.Sequential(
             ConvBNAct(3, _STEM_CHANNELS, 3, stride=2, activation=nn.Hardswish),
-            *(InvertedResidual(spec) for spec in SMALL_BLOCKS),
+            *(InvertedResidual(spec) for spec in specs),
             ConvBNAct(last, _LAST_EXPANSION * last, 1, activation=nn.Hardswish),
         )
+        # Identity has no tensors: without the neck, state dict and fingerprint are torchvision's.
+        self.neck: nn.Module = nn.BatchNorm1d(FEATURE_DIM) if neck else nn.Identity()
+        self.last_stride = last_stride
+        self.input_size = (int(input_size[0]), int(input_size[1]))
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
@@ -176,39 +207,114 @@ class Backbone(nn.Module):
                 nn.init.zeros_(module.bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.neck(self.pooled(x))
+
+    def pooled(self, x: torch.Tensor) -> torch.Tensor:
+        """(n, 3, H, W) -> (n, 576) before the neck (the metric-loss feature of BNNeck)."""
         return torch.flatten(F.adaptive_avg_pool2d(self.features(x), 1), 1)
 
 
-def load_backbone(
-    weights: str | Path | None = None,
-    *,
-    allow_download: bool = False,
-    random_init: bool = False,
-    seed: int = RANDOM_INIT_SEED,
-) -> Backbone:
-    """The backbone with ImageNet weights, in eval mode, on CPU.
+def load_backbone(weights: str | Path | None = None, *, random_init: bool = False,
+                  seed: int = RANDOM_INIT_SEED) -> Backbone:  # fmt: skip
+    """The backbone, in eval mode, on CPU: by default the person-ReID MobileNetV3-small shipped
+    with the package (:data:`SHIPPED_BACKBONE`, see its model card).
 
     Args:
-        weights: path of a checkpoint (torchvision full or features-only); ``None`` resolves it
-            as described in :mod:`polycepta.embedding.weights`.
-        allow_download: fetch torchvision's checkpoint into the user cache dir when no file is
-            found (also enabled by ``$POLYCEPTA_ALLOW_DOWNLOAD=1``).
+        weights: a backbone file written by :func:`save_backbone_file` (``polycepta
+            train-reid``), or torchvision's ImageNet checkpoint (full or features-only);
+            ``None``: ``$POLYCEPTA_BACKBONE_WEIGHTS`` if set, else the shipped backbone.
         random_init: skip the weights and initialise from ``seed`` instead (deterministic, and
-            the global RNG is left untouched). For demos without the file only: such embeddings
-            carry no learned appearance information.
+            the global RNG is left untouched). For tests only: such embeddings carry no learned
+            appearance information.
+    Returns:
+        a module mapping (n, 3, H, W) ImageNet-normalised RGB to (n, 576), with ``input_size``
+        (H, W) the crop size its weights were trained for.
     Raises:
-        WeightsNotFoundError: no weights anywhere (message lists the places searched).
+        WeightsNotFoundError: a named file does not exist.
         InputError: the file is corrupt or not a MobileNetV3-small checkpoint.
     """
     if random_init:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
-            model = Backbone()
-    else:
-        model = Backbone()
-        path = require_weights(weights, allow_download=allow_download)
-        model.load_state_dict(read_features_state(path, model.state_dict()), strict=True)
+            return Backbone().eval()
+    if weights is None and not os.environ.get(ENV_WEIGHTS):
+        return read_backbone_file(SHIPPED_BACKBONE)
+    path = require_weights(weights)
+    if _is_backbone_file(path):
+        return read_backbone_file(path)
+    return _imagenet(path)
+
+
+def load_imagenet_backbone(
+    weights: str | Path | None = None, *, allow_download: bool = False
+) -> Backbone:
+    """torchvision's ImageNet MobileNetV3-small, found as :mod:`polycepta.embedding.weights`
+    describes (argument, ``$POLYCEPTA_BACKBONE_WEIGHTS``, user cache folder, then a download
+    only when allowed); the starting point of ``train-reid``."""
+    return _imagenet(require_weights(weights, allow_download=allow_download))
+
+
+def _imagenet(path: Path) -> Backbone:
+    model = Backbone()
+    model.load_state_dict(read_features_state(path, model.state_dict()), strict=True)
     return model.eval()
+
+
+def save_backbone_file(path: str | Path, backbone: Backbone, metadata: dict | None = None) -> Path:
+    """Write a backbone with its shape (input size, last stride, neck) and a metadata dict
+    (plain JSON values), atomically."""
+    payload = {
+        "format": BACKBONE_FORMAT,
+        "version": BACKBONE_FORMAT_VERSION,
+        "input_size": list(backbone.input_size),
+        "last_stride": backbone.last_stride,
+        "neck": isinstance(backbone.neck, nn.BatchNorm1d),
+        "state": {k: v.detach().clone() for k, v in backbone.state_dict().items()},
+        "metadata": json.loads(json.dumps(metadata or {})),
+    }
+    return atomic_torch_save(payload, path)
+
+
+def read_backbone_file(path: str | Path) -> Backbone:
+    """A backbone written by :func:`save_backbone_file`, in eval mode; its metadata dict is
+    ``.metadata``."""
+    payload = _read_payload(path)
+    if payload.get("format") != BACKBONE_FORMAT:
+        raise InputError(path, "is not a polycepta backbone file (train one with train-reid)")
+    if payload.get("version") != BACKBONE_FORMAT_VERSION:
+        raise InputError(path, f"backbone file version {payload.get('version')} is not supported")
+    try:
+        model = Backbone(
+            last_stride=int(payload["last_stride"]),
+            neck=bool(payload["neck"]),
+            input_size=tuple(payload["input_size"]),
+        )
+        model.load_state_dict(payload["state"], strict=True)
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise InputError(path, f"damaged backbone file: {exc}") from None
+    model.metadata = payload.get("metadata", {})
+    return model.eval()
+
+
+def _read_payload(path: str | Path) -> dict:
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise InputError(path, "backbone file not found") from None
+    except Exception as exc:  # torch.load raises many types for a bad file; all mean the same
+        message = f"cannot be read as a backbone file (corrupt or truncated?): {exc}"
+        raise InputError(path, message) from None
+    if not isinstance(payload, dict):
+        raise InputError(path, "is not a backbone file")
+    return payload
+
+
+def _is_backbone_file(path: Path) -> bool:
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # not ours; read_features_state reports what is wrong with it
+        return False
+    return isinstance(payload, dict) and payload.get("format") == BACKBONE_FORMAT
 
 
 def fuse_batchnorm(backbone: nn.Module) -> nn.Module:

@@ -23,8 +23,9 @@ from polycepta.embedding.backbone import (
     backbone_fingerprint,
     fuse_batchnorm,
     load_backbone,
+    load_imagenet_backbone,
 )
-from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, crop_batch
+from polycepta.embedding.crops import CropConfig, crop_batch
 from polycepta.embedding.weights import user_cache_dir, weights_sha256
 from polycepta.structures import PolyceptaError
 
@@ -33,6 +34,12 @@ _ONNX_INPUT = "crops"
 _ONNX_OUTPUT = "embeddings"
 _FINGERPRINT_CHARS = 16  # of the sha256 in cache file names: collisions are not a concern
 _BACKENDS = ("auto", "torch", "onnx")
+
+
+def crop_for(backbone: nn.Module) -> CropConfig:
+    """The crop a backbone's weights were trained for (its ``input_size``, default 256x128)."""
+    size = getattr(backbone, "input_size", None)
+    return CropConfig(*size) if size is not None else CropConfig()
 
 
 @runtime_checkable
@@ -77,7 +84,7 @@ class TorchEmbedder:
     Args:
         backbone: (n, 3, h, w) -> (n, 576) module, e.g. :func:`load_backbone`; it is copied, not
             modified.
-        crop: crop configuration.
+        crop: crop configuration (default: the backbone's ``input_size``).
         channels_last: run in ``torch.channels_last`` memory format; results equal the
             contiguous ones up to float rounding.
         fuse_bn: fold BatchNorm into the convolutions (see :func:`fuse_batchnorm`).
@@ -90,12 +97,12 @@ class TorchEmbedder:
     def __init__(
         self,
         backbone: nn.Module,
-        crop: CropConfig = DEFAULT_CROP,
+        crop: CropConfig | None = None,
         channels_last: bool = True,
         threads: int | None = None,
         fuse_bn: bool = True,
     ):
-        self.crop = crop
+        self.crop = crop or crop_for(backbone)
         self.channels_last = channels_last
         self.fingerprint = backbone_fingerprint(backbone)
         module = fuse_batchnorm(backbone) if fuse_bn else copy.deepcopy(backbone).eval()
@@ -132,7 +139,7 @@ class OnnxEmbedder:
     def __init__(
         self,
         onnx_path: str | Path,
-        crop: CropConfig = DEFAULT_CROP,
+        crop: CropConfig,
         threads: int | None = None,
         fingerprint: str | None = None,
     ):
@@ -176,10 +183,11 @@ class OnnxEmbedder:
 def export_backbone_onnx(
     backbone: nn.Module,
     path: str | Path,
-    crop: CropConfig = DEFAULT_CROP,
+    crop: CropConfig | None = None,
 ) -> Path:
     """Export (n, 3, h, w) -> (n, 576) to ONNX (dynamic n, opset 17), written atomically."""
     path = Path(path)
+    crop = crop or crop_for(backbone)
     path.parent.mkdir(parents=True, exist_ok=True)
     module = copy.deepcopy(backbone).float().eval().to(memory_format=torch.contiguous_format)
     example = torch.zeros(2, 3, crop.height, crop.width)
@@ -217,11 +225,12 @@ def onnx_cache_path(fingerprint: str, crop: CropConfig, cache_dir: Path | None =
 
 def cached_onnx_embedder(
     backbone: nn.Module,
-    crop: CropConfig = DEFAULT_CROP,
+    crop: CropConfig | None = None,
     threads: int | None = None,
     cache_dir: Path | None = None,
 ) -> OnnxEmbedder:
     """An :class:`OnnxEmbedder` for ``backbone``, exporting it once into the cache."""
+    crop = crop or crop_for(backbone)
     fingerprint = backbone_fingerprint(backbone)
     path = onnx_cache_path(fingerprint, crop, cache_dir)
     if path.is_file():
@@ -244,7 +253,7 @@ def onnxruntime_available() -> bool:
 def make_embedder(
     backend: str = "auto",
     weights: str | Path | None = None,
-    crop: CropConfig = DEFAULT_CROP,
+    crop: CropConfig | None = None,
     threads: int | None = None,
     allow_download: bool = False,
     *,
@@ -259,15 +268,20 @@ def make_embedder(
     The ONNX export is cached under ``onnx_cache_dir`` (default ``<user cache dir>/onnx``), keyed
     by the weights' fingerprint and the crop size. Weights as in :func:`load_backbone`;
     ``backbone`` gives the module itself instead (e.g. one trained with a Polycepta model).
+    ``crop`` defaults to the backbone's ``input_size`` with the default validity thresholds.
     """
     if backend not in _BACKENDS:
         raise PolyceptaError(f"unknown embedding backend {backend!r}; choose one of {_BACKENDS}")
     if backbone is None:
-        backbone = load_backbone(weights, allow_download=allow_download, random_init=random_init)
+        if allow_download:
+            backbone = load_imagenet_backbone(weights, allow_download=True)
+        else:
+            backbone = load_backbone(weights, random_init=random_init)
     if backend == "onnx" and not onnxruntime_available():
         raise PolyceptaError(
             "backend 'onnx' needs onnxruntime: pip install 'polycepta[onnx]' or use --backend torch"
         )
+    crop = crop or crop_for(backbone)
     if backend == "torch" or (backend == "auto" and not onnxruntime_available()):
         return TorchEmbedder(backbone, crop, threads=threads)
     if backend == "onnx":

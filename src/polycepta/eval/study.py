@@ -172,7 +172,8 @@ def method_estimates(
             embedded = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
         return Estimates(embedded, targets=embedded)  # ReID compares its own embeddings
     model.eval()
-    estimates, states = recurrent_estimates(model.step, objects, model.config.d_state)
+    estimates, states = recurrent_estimates(model.step, objects, model.config.state_width)
+    states = states[:, : model.config.d_state]  # H only: the study's state measures
     return Estimates(estimates, states=states)
 
 

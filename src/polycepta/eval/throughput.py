@@ -411,6 +411,9 @@ class RecordingBank:
     def last_update_gate(self, track_ids):
         return self.bank.last_update_gate(track_ids)
 
+    def last_memory_gate(self, track_ids):
+        return self.bank.last_memory_gate(track_ids)
+
     def __contains__(self, track_id) -> bool:
         return track_id in self.bank
 
@@ -558,7 +561,7 @@ def _state_pairs(bank: AppearanceStateBank, ops: list[tuple[str, tuple]]) -> lis
             continue
         ids, emb = args
         held = np.array([int(i) in bank for i in ids], dtype=bool)
-        h = np.zeros((len(ids), bank.model.config.d_state), np.float32)
+        h = np.zeros((len(ids), bank.model.config.state_width), np.float32)
         if held.any():
             h[held] = bank.states(ids[held])
         pairs.append((torch.from_numpy(np.ascontiguousarray(emb, np.float32)), torch.from_numpy(h)))

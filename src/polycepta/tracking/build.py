@@ -6,7 +6,7 @@ this module loads the backbone, the Polycepta model or the ReID head, and wires 
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -37,11 +37,16 @@ class AppearanceOptions:
     model: Path | None = None
     reid_mode: str = "ema"
     reid_model: Path | None = None
+    reid_onnx: Path | None = None  # an external ONNX ReID network for the reid cue
     weights: Path | None = None
     backend: str = "auto"
-    crop: CropConfig = field(default_factory=CropConfig)
+    crop: CropConfig | None = None  # None: the backbone's input size
     threads: int | None = 2
-    random_backbone: bool = False  # demo fallback when no weights are found
+    random_backbone: bool = False  # tests: a randomly initialised backbone
+
+    def __post_init__(self) -> None:
+        if self.reid_onnx is not None and self.cue != "reid":
+            raise PolyceptaError("an ONNX ReID model (--reid-onnx) is an embedder for --cue reid")
 
 
 class HeadEmbedder:
@@ -88,6 +93,10 @@ def build_embedder(options: AppearanceOptions) -> Embedder:
         _, meta, backbone_state = load_polycepta_with_backbone(options.model)
         if backbone_state is not None:
             return _finetuned_embedder(options, meta, backbone_state)
+    if options.reid_onnx is not None:
+        from polycepta.embedding.onnx_reid import OnnxReidEmbedder
+
+        return OnnxReidEmbedder(options.reid_onnx, options.threads, options.crop)
     return make_embedder(
         options.backend,
         options.weights,
@@ -126,7 +135,9 @@ def build_tracker(
         if options.reid_model is not None:
             head, _ = load_reid(options.reid_model)
             embedder = HeadEmbedder(embedder, head)
-        cue = make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode))
+        cue = make_cue(
+            "reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim
+        )
     elif options.cue == "polycepta":
         model, meta, _ = load_polycepta_with_backbone(options.model)
         expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")

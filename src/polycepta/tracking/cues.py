@@ -33,6 +33,8 @@ class AppearanceStateBankLike(Protocol):
     def remove(self, track_ids: np.ndarray) -> None: ...
     def reset(self) -> None: ...
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
+
+    def last_memory_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
     def __contains__(self, track_id: int) -> bool: ...
     def holds(self, track_ids: np.ndarray) -> np.ndarray: ...
 
@@ -54,7 +56,8 @@ class AppearanceCue(Protocol):
     def reset(self) -> None: ...
 
     def diagnostics(self, track_ids: np.ndarray) -> np.ndarray:
-        """-> (m,) float, mean update gate U of each track's last update, NaN when none."""
+        """-> (m, 2) float: per track, the mean update gate U and the memory gate g of its
+        last update, NaN where there is none."""
 
 
 def _ids(track_ids) -> np.ndarray:
@@ -96,7 +99,7 @@ class NoAppearance:
         pass
 
     def diagnostics(self, track_ids):
-        return np.full(len(track_ids), np.nan)
+        return np.full((len(track_ids), 2), np.nan)
 
 
 class _EmbedderCue:
@@ -185,7 +188,7 @@ class ReidCue(_EmbedderCue):
         self._has[self._rows.release(_ids(track_ids))] = False
 
     def diagnostics(self, track_ids):
-        return np.full(len(track_ids), np.nan)
+        return np.full((len(track_ids), 2), np.nan)
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -246,11 +249,12 @@ class PolyceptaCue(_EmbedderCue):
 
     def diagnostics(self, track_ids):
         ids = _ids(track_ids)
-        gate = np.full(len(ids), np.nan)
+        gates = np.full((len(ids), 2), np.nan)
         present = self.bank.holds(ids)
         if present.any():
-            gate[present] = self.bank.last_update_gate(ids[present])
-        return gate
+            gates[present, 0] = self.bank.last_update_gate(ids[present])
+            gates[present, 1] = self.bank.last_memory_gate(ids[present])
+        return gates
 
 
 def make_cue(

@@ -436,6 +436,7 @@ DIAGNOSTIC_COLUMNS = (
     "appearance_sim",
     "fused_cost",
     "mean_gate",
+    "memory_gate",
 )
 
 
@@ -443,16 +444,17 @@ class MatchDiagnostics:
     """Collects one row per match over a sequence (see :data:`DIAGNOSTIC_COLUMNS`).
 
     ``mean_gate`` is the appearance cue's mean update gate U of the update made with that very
-    match (NaN when the match did not update the appearance, or the cue has no gate).
+    match, ``memory_gate`` the gate g with which its appearance memory took the crop in (ours;
+    NaN when the match did not update the appearance, or the cue has no such gate).
     """
 
     def __init__(self) -> None:
         self._rows: list[np.ndarray] = []
 
-    def add(self, frame: int, association: Association, mean_gate: np.ndarray) -> None:
-        """mean_gate: (k,) per match of ``association``."""
+    def add(self, frame: int, association: Association, gates: np.ndarray) -> None:
+        """gates: (k, 2) mean update gate and memory gate per match of ``association``."""
         k = len(association.track_id)
-        gate = np.where(association.appearance_updated, mean_gate, np.nan)
+        gate = np.where(association.appearance_updated[:, None], gates, np.nan)
         self._rows.append(
             np.column_stack(
                 [
@@ -469,7 +471,7 @@ class MatchDiagnostics:
         )
 
     def table(self) -> np.ndarray:
-        """(N, 8) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
+        """(N, 9) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
         if not self._rows:
             return np.zeros((0, len(DIAGNOSTIC_COLUMNS)))
         return np.concatenate(self._rows)

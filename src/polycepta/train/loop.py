@@ -114,7 +114,7 @@ def validate(
 ) -> tuple[dict, float]:
     """Mean similarity, margin and appearance-only switches per gap, and the selection score."""
     model.eval()
-    estimates, _ = recurrent_estimates(model.step, objects, model.config.d_state)
+    estimates, _ = recurrent_estimates(model.step, objects, model.config.state_width)
     report = quality_report(objects, estimates, gaps)
     return report, selection_score(report, gaps, select_by)
 
@@ -218,7 +218,7 @@ def _train(
     trainable = [p for group in groups for p in group["params"]]
     ddp_model = world.wrap(model)
     balancer = LossBalancer()
-    states = torch.zeros(len(sampler), model.config.d_state)
+    states = torch.zeros(len(sampler), model.config.state_width)
     history: list[EpochLog] = []
     step_losses: list[float] = []
     best_score, start_epoch = -math.inf, 1
@@ -271,7 +271,8 @@ def _train(
             x_hat_all, h_all, target_all = world.gather(x_hat, h, target)
             states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
             loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
-            loss_o = orthogonality_loss(h_all, config.tau_h) if config.use_orthogonality else None
+            h_only = h_all[:, : model.config.d_state]  # L_orth is over H, not the memory
+            loss_o = orthogonality_loss(h_only, config.tau_h) if config.use_orthogonality else None
             loss_p = (
                 prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
             )

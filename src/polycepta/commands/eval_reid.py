@@ -1,0 +1,113 @@
+"""``polycepta eval-reid``: Rank-1/5/10 and mAP of backbones on a ReID query/gallery split."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+from polycepta.embedding.backbone import load_backbone
+from polycepta.embedding.reid_eval import embed_crops, plot_cmc, query_gallery_split, reid_scores
+from polycepta.io.reid_folders import find_reid_split, find_train_folder, read_reid_folder
+from polycepta.structures import PolyceptaError
+from polycepta.train.reid_data import MARKET_VALIDATION_FRACTION, load_crops, validation_identities
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "eval-reid",
+        help="ReID scores (Rank-1/5/10, mAP, CMC plot) of backbones on a query/gallery split",
+        description=(
+            "Rank every query against the gallery (cosine), removing gallery images of the same "
+            "identity and camera (Market-1501 protocol). With no model option, scores the "
+            "backbone shipped with the package."
+        ),
+    )
+    p.add_argument(
+        "data",
+        type=Path,
+        help="QUERY_DIR (with GALLERY_DIR), a Market-style root with query/ and "
+        "bounding_box_test/, or with --held-out a training folder",
+    )
+    p.add_argument("gallery", type=Path, nargs="?", help="GALLERY_DIR when DATA is QUERY_DIR")
+    p.add_argument(
+        "--held-out",
+        action="store_true",
+        help="score the identities train-reid holds out of a training folder (validation)",
+    )
+    p.add_argument(
+        "--weights",
+        type=Path,
+        action="append",
+        default=[],
+        help="a backbone file (train-reid) or ImageNet MobileNetV3-small weights; repeatable",
+    )
+    p.add_argument(
+        "--reid-onnx", type=Path, action="append", default=[], help="an ONNX ReID model; repeatable"
+    )
+    p.add_argument("--shipped", action="store_true", help="also score the shipped backbone")
+    p.add_argument("--plot", type=Path, help="write the CMC curves to this PNG")
+    p.add_argument("--json", type=Path, help="write the scores to this JSON file")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(run=run)
+
+
+def _models(args) -> list[tuple[str, object]]:
+    models: list[tuple[str, object]] = []
+    if args.shipped or not (args.weights or args.reid_onnx):
+        models.append(("shipped backbone", load_backbone()))
+    models += [(path.name, load_backbone(path)) for path in args.weights]
+    if args.reid_onnx:
+        from polycepta.embedding.onnx_reid import OnnxReidEmbedder
+
+        models += [(path.name, OnnxReidEmbedder(path)) for path in args.reid_onnx]
+    return models
+
+
+def _split(args):
+    if not args.held_out:
+        return find_reid_split(args.data, args.gallery)
+    if args.gallery is not None:
+        raise PolyceptaError("--held-out takes one training folder, not a gallery")
+    images = read_reid_folder(find_train_folder(args.data))
+    held_out = validation_identities(images.identities(), MARKET_VALIDATION_FRACTION)
+    return query_gallery_split(images.subset(np.isin(images.person, held_out)))
+
+
+def run(args: argparse.Namespace) -> int:
+    for target in (args.plot, args.json):
+        if target is not None and target.is_dir():
+            raise PolyceptaError(f"{target} is a folder; name the file to write")
+    split = _split(args)
+    models = _models(args)
+    crops: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    results = {}
+    progress = not args.no_progress
+    for name, model in models:
+        size = tuple(model.input_size)
+        if size not in crops:
+            crops[size] = (
+                load_crops(split.query.paths, size, progress),
+                load_crops(split.gallery.paths, size, progress),
+            )
+        query, gallery = (embed_crops(model, c, progress) for c in crops[size])
+        results[name] = (size, reid_scores(
+            query, split.query.person, split.query.camera,
+            gallery, split.gallery.person, split.gallery.camera,
+        ))  # fmt: skip
+    print(f"{len(split.query)} queries, {len(split.gallery)} gallery images")
+    print(f"{'model':<40} {'input':>8} {'Rank-1':>7} {'Rank-5':>7} {'Rank-10':>7} {'mAP':>6}")
+    for name, (size, s) in results.items():
+        print(
+            f"{name:<40} {size[0]:>4}x{size[1]:<3} {100 * s.rank(1):>7.1f} {100 * s.rank(5):>7.1f} "
+            f"{100 * s.rank(10):>7.1f} {100 * s.mean_ap:>6.1f}"
+        )
+    if args.plot:
+        print(f"wrote {plot_cmc(args.plot, {n: r[1] for n, r in results.items()})}")
+    if args.json:
+        payload = {n: {"input_size": list(r[0]), **r[1].as_dict()} for n, r in results.items()}
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(payload, indent=1) + "\n")
+    return 0

@@ -1,0 +1,75 @@
+"""Any ONNX person-ReID network as an embedder (``track --cue reid --reid-onnx FILE``).
+
+The file's first input is read as (n, 3, H, W) ImageNet-normalised RGB (torchreid's and
+BoxMOT's convention), its first output as the (n, d) embedding. H and W come from the model;
+an export whose batch dimension is fixed at 1 is run one crop per call.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from polycepta.embedding.crops import CropConfig, crop_batch
+from polycepta.embedding.weights import weights_sha256
+from polycepta.structures import InputError
+
+
+class OnnxReidEmbedder:
+    """An external ONNX ReID model. Attributes as :class:`~polycepta.embedding.embedder.Embedder`:
+    ``dim`` is the model's output width, ``crop`` its input size, ``fingerprint`` the file's
+    sha256."""
+
+    def __init__(
+        self, onnx_path: str | Path, threads: int | None = None, crop: CropConfig | None = None
+    ):
+        import onnxruntime as ort  # optional dependency
+
+        options = ort.SessionOptions()
+        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        if threads is not None:
+            options.intra_op_num_threads = threads
+            options.inter_op_num_threads = 1
+        try:
+            self.session = ort.InferenceSession(
+                str(onnx_path), options, providers=["CPUExecutionProvider"]
+            )
+        except Exception as exc:  # onnxruntime raises its own, unexported exception types
+            raise InputError(onnx_path, f"cannot be loaded as an ONNX model: {exc}") from None
+        model_input = self.session.get_inputs()[0]
+        shape = model_input.shape
+        if len(shape) != 4 or shape[1] != 3 or not all(isinstance(s, int) for s in shape[2:]):
+            raise InputError(onnx_path, f"input {model_input.name} is {shape}, not (n, 3, H, W)")
+        out_shape = self.session.get_outputs()[0].shape
+        if len(out_shape) != 2 or not isinstance(out_shape[1], int):
+            raise InputError(onnx_path, f"output is {out_shape}, not (n, d)")
+        self.input_name = model_input.name
+        self.batch_one = shape[0] == 1
+        self.dim = int(out_shape[1])
+        base = crop or CropConfig()
+        self.crop = CropConfig(shape[2], shape[3], base.min_side, base.min_visible_fraction)
+        self.fingerprint = weights_sha256(onnx_path)
+
+    def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """image: (H, W, 3) uint8 RGB, boxes: (n, 4) -> ((n, d) float32, (n,) bool valid)."""
+        batch, valid = crop_batch(image, boxes, self.crop)
+        embeddings = np.zeros((len(valid), self.dim), dtype=np.float32)
+        if valid.any():
+            embeddings[valid] = self.embed_crops(batch[torch.from_numpy(valid)])
+        return embeddings, valid
+
+    def embed_crops(self, batch: torch.Tensor) -> np.ndarray:
+        """batch: (n, 3, H, W) float32 normalised -> (n, d) float32."""
+        crops = np.ascontiguousarray(batch.numpy(), dtype=np.float32)
+        if len(crops) == 0:
+            return np.zeros((0, self.dim), dtype=np.float32)
+        if self.batch_one:
+            rows = [self.session.run(None, {self.input_name: c[None]})[0] for c in crops]
+            return np.concatenate(rows).astype(np.float32)
+        return self.session.run(None, {self.input_name: crops})[0].astype(np.float32)
+
+    @property
+    def input_size(self) -> tuple[int, int]:
+        return self.crop.size

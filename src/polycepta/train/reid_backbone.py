@@ -1,0 +1,314 @@
+"""Training the whole MobileNetV3-small as a person-ReID network (``polycepta train-reid``).
+
+Two objectives, one command:
+
+* ``bnneck`` (the default, ours): the strong ReID baseline of Luo et al. (2019). The pooled
+  576-d feature feeds a batch-hard triplet loss (Hermans et al., 2017); after a BatchNorm1d
+  "neck" it feeds a bias-free identity classifier trained with label-smoothed cross-entropy.
+  The shipped embedding is the neck's output (576-d, compared by cosine).
+* ``paper``: the paper's own ReID baseline (Qualitative Appearance-State Evolution): L_f, the
+  InfoNCE loss over pairs of appearances of the same objects, with the other pairs of the batch
+  as negatives; no classifier, no neck. Batches hold P identities x 2 images.
+
+Both start from the ImageNet weights and keep the output at d_f = 576. Checkpoints are written
+atomically every epoch (``OUT.resume.pt``), with a per-epoch log (``OUT.log.jsonl``) and plot
+(``OUT.png``); ``resume=True`` continues a killed run exactly where its last epoch ended.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+from tqdm import tqdm
+
+from polycepta.appearance.checkpoint import atomic_torch_save
+from polycepta.embedding.backbone import Backbone, save_backbone_file
+from polycepta.embedding.reid_eval import ReidScores, reid_scores
+from polycepta.structures import PolyceptaError
+from polycepta.train.distributed import World
+from polycepta.train.losses import contrastive_loss
+from polycepta.train.reid_data import AugmentConfig, IdentitySampler, augment
+
+OBJECTIVES = ("bnneck", "paper")
+_CLASSIFIER_INIT_STD = 0.001  # Luo et al.: a near-zero classifier keeps early gradients small
+_WARMUP_START = 0.1  # learning rate at step 0, as a fraction of lr
+
+
+@dataclass(frozen=True)
+class ReidTrainConfig:
+    """A ReID training run. Defaults are the shipped backbone's recipe (docs/reid.md).
+
+    input_size: (H, W) crops. last_stride: 1 for the finer last feature map (free at 128x64).
+    identities, images: P and K of a batch (``paper`` uses K = 2 whatever is given).
+    warmup_epochs: linear warm-up from 0.1 lr; decay_at: epochs (as fractions of ``epochs``)
+    where the learning rate is multiplied by ``decay``.
+    tau_f: the paper's L_f temperature (``paper`` only).
+    """
+
+    objective: str = "bnneck"
+    input_size: tuple[int, int] = (128, 64)
+    last_stride: int = 1
+    epochs: int = 60
+    identities: int = 16
+    images: int = 4
+    lr: float = 3.5e-4
+    weight_decay: float = 5e-4
+    warmup_epochs: int = 10
+    decay_at: tuple[float, ...] = (0.6, 0.85)
+    decay: float = 0.1
+    label_smoothing: float = 0.1
+    margin: float = 0.3
+    tau_f: float = 0.1
+    seed: int = 0
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+
+    def __post_init__(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise PolyceptaError(f"unknown objective {self.objective!r}: one of {OBJECTIVES}")
+
+    @property
+    def k(self) -> int:
+        return 2 if self.objective == "paper" else self.images
+
+    def lr_at(self, epoch_float: float) -> float:
+        """Learning rate at a fractional epoch (0-based): warm-up, then step decay."""
+        if epoch_float < self.warmup_epochs:
+            ramp = epoch_float / self.warmup_epochs
+            return self.lr * (_WARMUP_START + (1 - _WARMUP_START) * ramp)
+        drops = sum(epoch_float >= f * self.epochs for f in self.decay_at)
+        return self.lr * self.decay**drops
+
+
+class ReidNetwork(nn.Module):
+    """Backbone + identity classifier: (B, 3, H, W) -> (pooled (B, 576), logits (B, C))."""
+
+    def __init__(self, backbone: Backbone, classes: int):
+        super().__init__()
+        self.backbone = backbone
+        self.classifier = nn.Linear(backbone.dim, max(classes, 1), bias=False)
+        nn.init.normal_(self.classifier.weight, std=_CLASSIFIER_INIT_STD)
+        if isinstance(backbone.neck, nn.BatchNorm1d):
+            backbone.neck.bias.requires_grad_(False)  # BNNeck: no shift before the classifier
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        pooled = self.backbone.pooled(x)
+        return pooled, self.classifier(self.backbone.neck(pooled))
+
+
+def batch_hard_triplet(features: torch.Tensor, labels: torch.Tensor, margin: float) -> torch.Tensor:
+    """Mean over anchors of max(0, d(hardest positive) - d(hardest negative) + margin), with
+    Euclidean distances between the rows of ``features`` (B, d); ``labels`` (B,)."""
+    squared = features.pow(2).sum(1)
+    dist = (squared[:, None] + squared[None, :] - 2 * features @ features.T).clamp_min(1e-12)
+    dist = dist.sqrt()
+    same = labels[:, None] == labels[None, :]
+    hardest_positive = dist.masked_fill(~same, 0.0).amax(1)
+    hardest_negative = dist.masked_fill(same, math.inf).amin(1)
+    return F.relu(hardest_positive - hardest_negative + margin).mean()
+
+
+def reid_loss(
+    network: nn.Module, batch: torch.Tensor, labels: torch.Tensor, config: ReidTrainConfig
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """The objective of ``config`` on one batch; returns (loss, its parts for the log)."""
+    pooled, logits = network(batch)
+    if config.objective == "paper":
+        # Rows come in identity groups of K = 2: the pair (2i, 2i + 1) is one object.
+        loss = contrastive_loss(pooled[0::2], pooled[1::2], config.tau_f)
+        return loss, {"L_f": float(loss.detach())}
+    ident = F.cross_entropy(logits, labels, label_smoothing=config.label_smoothing)
+    triplet = batch_hard_triplet(pooled, labels, config.margin)
+    return ident + triplet, {"id": float(ident.detach()), "triplet": float(triplet.detach())}
+
+
+@dataclass
+class ReidData:
+    """What training reads: crops (N, H, W, 3) uint8 and their labels (N,) int64 in 0..C-1;
+    validation crops and their identities/cameras with their query mask (Market protocol)."""
+
+    crops: np.ndarray
+    labels: np.ndarray
+    val_crops: np.ndarray
+    val_person: np.ndarray
+    val_camera: np.ndarray
+    val_is_query: np.ndarray
+
+
+def validate(backbone: Backbone, data: ReidData) -> ReidScores:
+    """Rank-k and mAP of ``backbone`` on the validation identities."""
+    from polycepta.embedding.reid_eval import embed_crops
+
+    emb = embed_crops(backbone, data.val_crops)
+    q, g = data.val_is_query, ~data.val_is_query
+    return reid_scores(
+        emb[q], data.val_person[q], data.val_camera[q], emb[g], data.val_person[g],
+        data.val_camera[g],
+    )  # fmt: skip
+
+
+def make_backbone(config: ReidTrainConfig, imagenet: Backbone) -> Backbone:
+    """A trainable backbone of the config's shape holding the ImageNet weights."""
+    backbone = Backbone(
+        last_stride=config.last_stride,
+        neck=config.objective == "bnneck",
+        input_size=config.input_size,
+    )
+    missing, unexpected = backbone.load_state_dict(imagenet.state_dict(), strict=False)
+    if unexpected or any(not k.startswith("neck.") for k in missing):
+        raise PolyceptaError("the starting weights are not MobileNetV3-small features")
+    return backbone
+
+
+def train_reid_backbone(
+    imagenet: Backbone,
+    data: ReidData,
+    config: ReidTrainConfig,
+    out: Path,
+    metadata: dict | None = None,
+    resume: bool = False,
+    progress: bool = True,
+) -> list[dict]:
+    """Train; writes the backbone to ``out`` after every epoch (the last epoch's is the result,
+    no selection on validation), ``out.resume.pt``, ``out.log.jsonl`` and ``out.png``."""
+    out = Path(out)
+    world = World.current()
+    torch.manual_seed(config.seed)
+    network = ReidNetwork(make_backbone(config, imagenet), int(data.labels.max()) + 1)
+    network = network.to(memory_format=torch.channels_last)
+    optimizer = torch.optim.Adam(
+        [p for p in network.parameters() if p.requires_grad],
+        lr=config.lr,
+        weight_decay=config.weight_decay,
+    )
+    sampler = IdentitySampler(data.labels, config.identities, config.k)
+    history: list[dict] = []
+    start_epoch = 0
+    if resume:
+        start_epoch, history = _restore(out, network, optimizer, config)
+    model = world.wrap(network)
+    steps_per_epoch = len(sampler)
+    for epoch in range(start_epoch, config.epochs):
+        rng = np.random.default_rng([config.seed, epoch])
+        network.train()
+        started, sums, steps = time.perf_counter(), {}, 0
+        batches = tqdm(
+            sampler.epoch(rng),
+            total=steps_per_epoch,
+            desc=f"reid epoch {epoch + 1}/{config.epochs}",
+            disable=not (progress and world.is_main),
+            leave=False,
+        )
+        for step, rows in enumerate(batches):
+            rows = np.array_split(rows.reshape(-1, config.k), world.size)[world.rank].ravel()
+            for group in optimizer.param_groups:
+                group["lr"] = config.lr_at(epoch + step / max(steps_per_epoch, 1))
+            batch = augment(data.crops[rows], rng, config.augment)
+            loss, parts = reid_loss(model, batch, torch.from_numpy(data.labels[rows]), config)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            for key, value in parts.items():
+                sums[key] = sums.get(key, 0.0) + value
+            steps += 1
+            batches.set_postfix(loss=f"{float(loss.detach()):.3f}")
+        if not world.is_main:
+            continue
+        scores = validate(network.backbone, data)
+        history.append(
+            {
+                "epoch": epoch + 1,
+                "steps": steps,
+                "seconds": round(time.perf_counter() - started, 1),
+                "lr": config.lr_at(epoch + 1 - 1e-9),
+                **{f"loss_{k}": v / max(steps, 1) for k, v in sums.items()},
+                **{f"val_{k}": v for k, v in scores.as_dict().items()},
+            }
+        )
+        _save(out, network, optimizer, config, history, metadata)
+        if progress:
+            last = history[-1]
+            tqdm.write(
+                f"epoch {epoch + 1}: {last['seconds']:.0f} s, validation Rank-1 "
+                f"{100 * last['val_rank1']:.1f}%, mAP {100 * last['val_mAP']:.1f}%"
+            )
+    return history
+
+
+def _save(out: Path, network, optimizer, config, history, metadata) -> None:
+    last = history[-1]
+    card = {
+        **(metadata or {}),
+        "train_config": dataclasses.asdict(config),
+        "epochs_trained": last["epoch"],
+        "validation": {k[4:]: v for k, v in last.items() if k.startswith("val_")},
+    }
+    save_backbone_file(out, network.backbone, card)
+    atomic_torch_save(
+        {
+            "network": network.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "config": dataclasses.asdict(config),
+            "history": history,
+        },
+        _resume_path(out),
+    )
+    text = "".join(json.dumps(entry) + "\n" for entry in history)
+    from polycepta.io.mot import write_text_atomic
+
+    write_text_atomic(out.with_suffix(".log.jsonl"), text)
+    plot_reid_history(out.with_suffix(".png"), history)
+
+
+def _resume_path(out: Path) -> Path:
+    return out.with_suffix(".resume.pt")
+
+
+def _restore(out: Path, network, optimizer, config: ReidTrainConfig) -> tuple[int, list[dict]]:
+    path = _resume_path(out)
+    if not path.is_file():
+        return 0, []  # nothing to resume: a fresh start, as the user asked for the same run
+    state = torch.load(path, map_location="cpu", weights_only=False)
+    saved = state["config"]
+    wanted = json.loads(json.dumps(dataclasses.asdict(config)))
+    if json.loads(json.dumps(saved)) != wanted:
+        differ = sorted(k for k in wanted if wanted[k] != json.loads(json.dumps(saved)).get(k))
+        raise PolyceptaError(
+            f"{path}: was trained with other settings ({', '.join(differ)}); "
+            "resume with the same options or choose another --out"
+        )
+    network.load_state_dict(state["network"])
+    optimizer.load_state_dict(state["optimizer"])
+    history = state["history"]
+    return (history[-1]["epoch"] if history else 0), history
+
+
+def plot_reid_history(path: Path, history: list[dict]) -> None:
+    """Training losses and validation Rank-1 / mAP per epoch, as a PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] for h in history]
+    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.5))
+    for key in [k for k in history[-1] if k.startswith("loss_")]:
+        ax_loss.plot(epochs, [h.get(key, np.nan) for h in history], marker=".", label=key[5:])
+    ax_loss.set(xlabel="epoch", ylabel="mean loss", title="training loss")
+    ax_loss.legend()
+    ax_val.plot(epochs, [100 * h["val_rank1"] for h in history], marker=".", label="Rank-1")
+    ax_val.plot(epochs, [100 * h["val_mAP"] for h in history], marker=".", label="mAP")
+    ax_val.set(xlabel="epoch", ylabel="%", title="validation identities", ylim=(0, 100))
+    ax_val.grid(alpha=0.3)
+    ax_val.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
