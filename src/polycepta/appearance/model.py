@@ -163,13 +163,15 @@ class Polycepta(nn.Module):
         self.d_skip = nn.Parameter(torch.ones(d_f))  # D
         self.proj_x = nn.Linear(d_s, d_f, bias=False)  # W_proj
 
-        # Appearance memory (ours): gate from [H_t, cos(X_t, M_{t-1})]; inert without memory.
-        self.memory_gate = nn.Linear(d_s + 1, 1)
-        with torch.no_grad():
-            self.memory_gate.weight.zero_()
-            self.memory_gate.bias.fill_(
-                math.log(config.memory_gate_init / (1 - config.memory_gate_init))
-            )
+        # Appearance memory (ours): gate from [H_t, cos(X_t, M_{t-1})]. The paper's cell has no
+        # such tensors (Identity), so its checkpoints and DDP's gradient checks stay as they were.
+        self.memory_gate: nn.Module = nn.Identity()
+        if self.use_memory:
+            self.memory_gate = nn.Linear(d_s + 1, 1)
+            init = config.memory_gate_init
+            with torch.no_grad():
+                self.memory_gate.weight.zero_()
+                self.memory_gate.bias.fill_(math.log(init / (1 - init)))
 
         self._init_parameters(config)
 

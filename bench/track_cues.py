@@ -1,0 +1,65 @@
+"""Tracking scores of several cue settings on the full shared sequences, side by side.
+
+    python bench/track_cues.py [--data ../shared/data] [--setting NAME='--cue reid ...' ...]
+        [--sequences MOT16-09 PETS09-S2L1 TUD-Campus TUD-Stadtmitte] [--markdown OUT]
+
+Each setting is a list of `polycepta track` options (public detections, every other option at
+its default); TrackEval scores every sequence with its own protocol (MOT17 for MOT16-09, MOT15
+for the others). Without --setting: motion only, and the reid cue on the shipped backbone.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import tempfile
+from pathlib import Path
+
+from polycepta.cli import main as cli
+from polycepta.eval.metrics import evaluate
+
+REPO = Path(__file__).resolve().parents[1]
+SEQUENCES = {
+    "MOT16-09": "MOT16/train/MOT16-09",
+    "PETS09-S2L1": "MOT15/train-first500/PETS09-S2L1",
+    "TUD-Campus": "MOT15/train/TUD-Campus",
+    "TUD-Stadtmitte": "MOT15/train/TUD-Stadtmitte",
+}
+COLUMNS = ("HOTA", "AssA", "IDF1", "IDSW", "MOTA")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--setting", action="append", default=[], metavar="NAME=OPTIONS")
+    parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES))
+    parser.add_argument("--markdown", type=Path)
+    args = parser.parse_args()
+    settings = [s.partition("=")[::2] for s in args.setting] or [
+        ("motion only", "--cue none"),
+        ("reid, shipped backbone", "--cue reid"),
+    ]
+    lines = ["| sequence | setting | " + " | ".join(COLUMNS) + " |", "|---|---|" + "---|" * 5]
+    print("\n".join(lines), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.sequences:
+            seq = args.data / SEQUENCES[name]
+            outs = {}
+            for label, options in settings:
+                out = Path(tmp) / f"{name}-{len(outs)}"
+                argv = ["track", str(seq), *shlex.split(options), "--out", str(out), "--quiet"]
+                if cli(argv) != 0:
+                    raise SystemExit(f"polycepta {' '.join(argv)} failed")
+                outs[label] = out
+            result = evaluate([seq], outs)
+            for label in outs:
+                c = result.combined(label)
+                cells = [f"{c[k]:.1f}" if k != "IDSW" else f"{c[k]}" for k in COLUMNS]
+                lines.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+                print(lines[-1], flush=True)
+    if args.markdown:
+        args.markdown.write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
