@@ -19,6 +19,15 @@ COMMANDS = (
 )  # fmt: skip
 
 
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("polycepta")
+    except PackageNotFoundError:  # running from a source tree that was never installed
+        return "unknown"
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="polycepta",
@@ -27,6 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
             "(Polycepta). Run `polycepta demo` for a self-contained end-to-end example."
         ),
     )
+    parser.add_argument("--version", action="version", version=f"polycepta {_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         module_name = f"polycepta.commands.{name.replace('-', '_')}"

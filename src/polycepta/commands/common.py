@@ -37,3 +37,28 @@ def add_embedding_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--cache-dir", type=Path, help="embedding cache folder (default: the user cache folder)"
     )
+
+
+def check_output_folder(path: Path, what: str = "--out") -> None:
+    """Fail before any work when ``path`` cannot become a folder we can write in: it is a
+    file, or it (or the nearest existing parent) is not writable."""
+    import os
+
+    from polycepta.structures import PolyceptaError
+
+    if path.exists() and not path.is_dir():
+        raise PolyceptaError(f"{what} {path} is a file; name a folder")
+    existing = path
+    while not existing.exists():
+        existing = existing.parent
+    if not existing.is_dir() or not os.access(existing, os.W_OK | os.X_OK):
+        raise PolyceptaError(f"{what} {path}: cannot write in {existing}")
+
+
+def check_output_file(path: Path, what: str = "--out") -> None:
+    """Fail before any work when the file ``path`` cannot be written."""
+    from polycepta.structures import PolyceptaError
+
+    if path.is_dir():
+        raise PolyceptaError(f"{what} {path} is a folder; name a file")
+    check_output_folder(path.parent, what)

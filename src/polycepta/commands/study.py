@@ -30,7 +30,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("data", nargs="+", type=Path, metavar="DATA", help="sequence folders or roots")
-    p.add_argument("--out", type=Path, default=Path("study"), help="output folder (./study)")
+    p.add_argument(
+        "--out", type=Path, default=Path("study"), help="output folder (default: ./study)"
+    )
     p.add_argument("--gaps", type=int, nargs="+", default=[1, 15, 30], help="frame gaps k")
     p.add_argument("--epochs", type=int, default=5, help="epochs of every trained row")
     p.add_argument("--seed", type=int, default=0, help="seed of every trained row")
@@ -93,6 +95,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import time
 
+    from polycepta.commands.common import check_output_folder
     from polycepta.embedding.crops import CropConfig
     from polycepta.embedding.embedder import make_embedder
     from polycepta.eval.study import StudyConfig
@@ -103,6 +106,7 @@ def run(args: argparse.Namespace) -> int:
     from polycepta.structures import PolyceptaError
     from polycepta.train.loop import TrainConfig
 
+    check_output_folder(args.out)
     try:
         windows = Windows(args.start_lifetime, args.end_lifetime, not args.all_objects)
     except ValueError as exc:

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import sys
 from pathlib import Path
 
-from polycepta.commands.common import add_backbone_args
+from polycepta.commands.common import add_backbone_args, check_output_file, check_output_folder
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 
@@ -199,6 +200,13 @@ def run(args: argparse.Namespace) -> int:
 
     config = tracker_config_from(args)
     options = appearance_options_from(args)
+    if args.out.suffix == ".txt":
+        check_output_file(args.out)
+    else:
+        check_output_folder(args.out)
+    for extra in (args.diagnostics, args.render):
+        if extra is not None:
+            (check_output_file if extra.suffix else check_output_folder)(extra, "output")
     embedder = build_embedder(options) if options.cue != "none" else None
     progress = not args.quiet
 
@@ -217,6 +225,12 @@ def run(args: argparse.Namespace) -> int:
             )
             if args.det is not None:
                 seq.det = _read_det_file(args, seq.info)
+            if options.cue != "none" and seq.info.image_dir is None:
+                raise InputError(
+                    folder, "no image folder: the appearance cue needs frames (or use --cue none)"
+                )
+            if len(seq.det) == 0:
+                print(f"warning: {seq.info.name}: the detections file has no rows", file=sys.stderr)
             jobs.append((seq, None))
 
     single_file = args.out.suffix == ".txt"

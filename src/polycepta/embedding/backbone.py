@@ -302,7 +302,7 @@ def _read_payload(path: str | Path) -> dict:
     except FileNotFoundError:
         raise InputError(path, "backbone file not found") from None
     except Exception as exc:  # torch.load raises many types for a bad file; all mean the same
-        message = f"cannot be read as a backbone file (corrupt or truncated?): {exc}"
+        message = f"cannot be read as a backbone file ({type(exc).__name__}): corrupt or truncated?"
         raise InputError(path, message) from None
     if not isinstance(payload, dict):
         raise InputError(path, "is not a backbone file")

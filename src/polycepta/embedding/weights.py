@@ -143,9 +143,12 @@ def read_features_state(path: str | Path, expected: Mapping[str, torch.Tensor]) 
     try:
         raw = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch.load raises many types for a bad file; all mean the same
+        # torch's message advises weights_only=False, which would run code from the file.
         raise InputError(
-            path, f"cannot be read as a PyTorch state dict (corrupt or truncated?): {exc}"
-        ) from exc
+            path,
+            f"cannot be read as a PyTorch state dict of tensors ({type(exc).__name__}): a "
+            "corrupt or truncated file, or not a weights file",
+        ) from None
     if not isinstance(raw, Mapping) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
         raise InputError(path, "is not a state dict of tensors")
 
