@@ -1,0 +1,141 @@
+"""Configuration of the 3D tracker (every threshold a field) and of its 2D+3D fusion.
+
+Scores are the detector's raw scores: the RobMOT detection files hold logits (a score of
+-2.1972 is probability 0.1, the files' cut), so the thresholds here are logits too.
+Defaults were chosen on the ten KITTI training sequences outside the val split (see
+``bench/kitti3d.py`` and ``docs/kitti3d.md``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from polycepta.structures import PolyceptaError
+from polycepta.tracking.config import FusionConfig
+from polycepta.tracking3d.cost3d import COST_NAMES
+
+OUTPUT_BOXES_3D = ("kalman", "detection")
+
+
+@dataclass(frozen=True)
+class Fusion2DConfig:
+    """The paper's second setting: 2D image detections fused with the 3D ones.
+
+    Each 3D detection is projected into the image; a 2D detection overlapping it with IoU
+    >= ``match_iou`` (one-to-one, Hungarian) *confirms* it: its availability flags are then
+    gamma_3d = gamma_2d = 1, an unmatched 3D detection has gamma_2d = 0, an unmatched 2D box
+    gamma_3d = 0 (section "Integration into MOT Benchmarks: Adaptive Gated Fusion").
+
+    Attributes:
+        match_iou: 2D IoU for a 2D box to confirm a projected 3D detection.
+        min_score_2d: 2D detections below this score are ignored (RRC scores are in 0.1..1).
+        confirmed_is_high: a confirmed 3D detection joins the first (high-score) stage
+            whatever its 3D score: two sensors agreeing is better evidence than one score.
+        keep_alive: an unconfirmed 2D box may match (2D IoU >= ``keep_alive_iou``) the
+            projection of a 3D track that no 3D detection matched; the track's age is then
+            reset (not its 3D state: a 2D box carries no depth).
+        keep_alive_iou: 2D IoU for that match.
+        output_kept: also report a track kept alive this way, with the 2D box of the 2D
+            detection and its predicted 3D box.
+    """
+
+    match_iou: float = 0.5
+    min_score_2d: float = 0.0
+    confirmed_is_high: bool = True
+    keep_alive: bool = True
+    keep_alive_iou: float = 0.5
+    output_kept: bool = True
+
+
+@dataclass(frozen=True)
+class Tracker3DConfig:
+    """Thresholds and life cycle of :class:`polycepta.tracking3d.tracker3d.Tracker3D`.
+
+    Stages (ByteTrack's, in 3D): 1) detections with score > ``high_score`` against every track
+    with the fused cost; 2) detections with score in (``low_score``, ``high_score``] against
+    the tracks stage 1 left, motion only; 3) a new track for each unmatched high detection with
+    score >= ``new_track_score``. Lower scores are dropped.
+
+    Attributes:
+        cost: trajectory cost C_k: "dist" (centre distance, metres), "iou_bev" or "iou_3d"
+            (1 - IoU of the rotated boxes).
+        dist_gate: "dist": pairs at or beyond this many metres are never matched (beta_k).
+        iou_min: "iou_*": pairs with IoU at or below this are never matched (beta_k = 1 - it).
+        high_score: detections above this (raw score) are "high".
+        low_score: detections at or below this are dropped.
+        new_track_score: minimum raw score to start a track.
+        match_thresh: limit on the fused, normalised cost in [0, 1] (1: only the gate).
+        min_hits: matched frames for a tentative track to be confirmed (and reported).
+        confirm_on_first_frame: tracks started in the first frame are confirmed at once.
+        max_age: frames a confirmed track is kept without a match (predicted), then removed.
+        tentative_max_age: the same for a tentative track (0: removed when missed once).
+        ego_motion: keep tracks in world coordinates using the ego poses (ego-motion
+            compensation); False tracks in each frame's camera coordinates.
+        output_box: report the Kalman-updated box ("kalman", as AB3DMOT) or the matched
+            detection ("detection").
+        *_std: Kalman noise standard deviations (metres, radians, per frame): position, yaw
+            and size for the initial state, the process and the measurement; velocities for
+            the initial state and the process.
+        alpha, beta_p: the gated fusion's prior weight of the trajectory cost and its
+            appearance-similarity floor (section "Integration into MOT Benchmarks: Adaptive
+            Gated Fusion"); they only matter when an appearance cue is available.
+        min_crop_width, min_crop_height: projected boxes smaller than this (pixels) have no
+            valid appearance (gamma_p = 0).
+        fusion2d: the second setting (2D + 3D detections).
+    """
+
+    cost: str = "dist"
+    dist_gate: float = 2.0
+    iou_min: float = 0.01
+    high_score: float = 2.0
+    low_score: float = -2.5
+    new_track_score: float = 2.0
+    match_thresh: float = 1.0
+    min_hits: int = 2
+    confirm_on_first_frame: bool = True
+    max_age: int = 10
+    tentative_max_age: int = 0
+    ego_motion: bool = True
+    output_box: str = "kalman"
+    init_position_std: float = 1.0
+    init_yaw_std: float = 0.5
+    init_size_std: float = 0.5
+    init_velocity_std: float = 3.0
+    process_position_std: float = 0.1
+    process_yaw_std: float = 0.05
+    process_size_std: float = 0.02
+    process_velocity_std: float = 0.2
+    measurement_position_std: float = 0.3
+    measurement_yaw_std: float = 0.3
+    measurement_size_std: float = 0.2
+    alpha: float = 0.5
+    beta_p: float = 0.5
+    min_crop_width: float = 8.0
+    min_crop_height: float = 16.0
+    fusion2d: Fusion2DConfig = field(default_factory=Fusion2DConfig)
+
+    def __post_init__(self) -> None:
+        if self.cost not in COST_NAMES:
+            raise PolyceptaError(f"cost must be one of {', '.join(COST_NAMES)}: {self.cost!r}")
+        if self.output_box not in OUTPUT_BOXES_3D:
+            raise PolyceptaError(f"output_box must be kalman or detection: {self.output_box!r}")
+        if self.low_score > self.high_score:
+            raise PolyceptaError(
+                f"low_score ({self.low_score}) must not exceed high_score ({self.high_score})"
+            )
+        if self.dist_gate <= 0 or not 0 <= self.iou_min < 1:
+            raise PolyceptaError("dist_gate must be > 0 and iou_min in [0, 1)")
+        if self.min_hits < 1 or self.max_age < 0 or self.tentative_max_age < 0:
+            raise PolyceptaError("min_hits must be >= 1, max_age and tentative_max_age >= 0")
+
+    @property
+    def beta_k(self) -> float:
+        """The trajectory-cost ceiling of the fusion: the gate in the cost's own units."""
+        return self.dist_gate if self.cost == "dist" else 1.0 - self.iou_min
+
+    def fusion(self) -> FusionConfig:
+        """The 2D tracker's :class:`FusionConfig` for this cost: C~_k = min(C_k, beta_k) /
+        beta_k, pairs beyond the gate forbidden (motion_gate), one alpha at every rate."""
+        return FusionConfig(
+            alpha=self.alpha, beta_p=self.beta_p, beta_k=self.beta_k, alpha_high=None
+        )

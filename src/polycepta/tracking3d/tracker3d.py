@@ -1,0 +1,281 @@
+"""Online 3D multi-object tracker: 3D Kalman motion, ByteTrack's two score stages, the paper's
+gated fusion with appearance when it is available, and 2D detections as a second sensor.
+
+Tracks live in parallel arrays (means, covariances, ids, counters), so prediction, costs and
+updates run once per frame over all tracks. Life cycle: a new track is *tentative* and is
+confirmed after ``min_hits`` matched frames (at once in the first frame); a track without a
+match for more than ``max_age`` frames (``tentative_max_age`` while tentative) is removed.
+Ids start at 1 per instance (and after :meth:`Tracker3D.reset`) and are never reused.
+
+Host: RobMOT-like motion-only 3D tracking; the appearance term follows section "Integration
+into MOT Benchmarks: Adaptive Gated Fusion": gamma_p = 0 where a detection has no usable crop
+(no image, projected box outside the image or too small), and the cost is then the
+trajectory cost alone.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from polycepta.tracking.assignment import linear_assignment
+from polycepta.tracking.cost import FORBIDDEN, appearance_similarity, fuse_costs, iou_matrix
+from polycepta.tracking.cues import AppearanceCue, NoAppearance
+from polycepta.tracking3d.boxes import BOX_DIM, FrameView
+from polycepta.tracking3d.config3d import Tracker3DConfig
+from polycepta.tracking3d.cost3d import trajectory_cost
+from polycepta.tracking3d.kalman3d import KalmanFilter3D, states_to_boxes
+
+TENTATIVE, CONFIRMED = 0, 1
+
+
+@dataclass
+class Frame3D:
+    """One frame's input, n 3D detections in the tracker's coordinates.
+
+    Attributes:
+        boxes: (n, 7) ``x, y, z, l, w, h, yaw`` in the tracking frame (world or camera).
+        scores: (n,) raw detector scores.
+        view: how tracking-frame boxes project into this frame's image (needed for the 2D
+            keep-alive); None without calibration.
+        box2d: (n, 4) projected detection boxes for appearance crops, or None.
+        box2d_valid: (n,) bool, the projection lies in the image.
+        confirmed: (n,) bool, a 2D detection confirms the 3D one (second setting), or None.
+        free_2d: (k, 4) 2D detections that confirm no 3D detection, or None.
+        image: (H, W, 3) uint8 RGB, only when the appearance cue needs pixels.
+    """
+
+    boxes: np.ndarray
+    scores: np.ndarray
+    view: FrameView | None = None
+    box2d: np.ndarray | None = None
+    box2d_valid: np.ndarray | None = None
+    confirmed: np.ndarray | None = None
+    free_2d: np.ndarray | None = None
+    image: np.ndarray | None = None
+
+
+@dataclass
+class Output3D:
+    """Reported tracks of one frame, k rows sorted by id.
+
+    Attributes:
+        track_id: (k,) int64. boxes: (k, 7) tracking-frame boxes. score: (k,) score of the
+        last matched detection. det_index: (k,) row of the matched 3D detection, -1 when only
+        a 2D detection kept the track. box2d: (k, 4) that 2D detection's box, NaN otherwise.
+    """
+
+    track_id: np.ndarray
+    boxes: np.ndarray
+    score: np.ndarray
+    det_index: np.ndarray
+    box2d: np.ndarray
+
+
+def _gated(cost: np.ndarray, beta_k: float) -> np.ndarray:
+    """C~_k = C_k / beta_k inside the gate, FORBIDDEN beyond (motion-only stages)."""
+    return np.where(cost < beta_k, cost / beta_k, FORBIDDEN)
+
+
+class Tracker3D:
+    """Online 3D tracker (see the module doc).
+
+    Args:
+        config: thresholds and life cycle.
+        appearance: an appearance cue of :mod:`polycepta.tracking.cues` fed with crops of the
+            projected boxes; None (or NoAppearance): motion only, gamma_p = 0 everywhere.
+    """
+
+    _ARRAYS = ("_mean", "_cov", "_id", "_state", "_hits", "_last", "_seen", "_score", "_det")
+
+    def __init__(
+        self, config: Tracker3DConfig | None = None, appearance: AppearanceCue | None = None
+    ):
+        self.config = config or Tracker3DConfig()
+        self.appearance = appearance if appearance is not None else NoAppearance()
+        c = self.config
+        self.kalman = KalmanFilter3D(
+            np.array([c.init_position_std] * 3 + [c.init_yaw_std] + [c.init_size_std] * 3),
+            c.init_velocity_std,
+            np.array([c.process_position_std] * 3 + [c.process_yaw_std] + [c.process_size_std] * 3),
+            c.process_velocity_std,
+            np.array(
+                [c.measurement_position_std] * 3
+                + [c.measurement_yaw_std]
+                + [c.measurement_size_std] * 3
+            ),
+        )
+        self.fusion = c.fusion()
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every track (and the appearance states); ids start again at 1."""
+        self.frame_count = 0
+        self._next_id = 1
+        self._mean = np.zeros((0, 10))
+        self._cov = np.zeros((0, 10, 10))
+        self._id = np.zeros(0, np.int64)
+        self._state = np.zeros(0, np.int64)
+        self._hits = np.zeros(0, np.int64)
+        self._last = np.zeros(0, np.int64)  # frame of the last 3D match
+        self._seen = np.zeros(0, np.int64)  # frame of the last 3D or 2D match
+        self._score = np.zeros(0)
+        self._det = np.zeros(0, np.int64)  # 3D detection matched this frame, -1 if none
+        self.appearance.reset()
+
+    def __len__(self) -> int:
+        return len(self._id)
+
+    @property
+    def track_boxes(self) -> np.ndarray:
+        """(m, 7) current (predicted or updated) boxes of all kept tracks."""
+        return states_to_boxes(self._mean)
+
+    def _appearance(self, frame: Frame3D, high: np.ndarray):
+        """Embeddings (h, d) and gamma_p (h,) of the high detections."""
+        cfg = self.config
+        if frame.box2d is None or isinstance(self.appearance, NoAppearance):
+            return np.zeros((len(high), 0), np.float32), np.zeros(len(high), bool)
+        box2d = frame.box2d[high]
+        image = frame.image if self.appearance.needs_image else None
+        emb, valid = self.appearance.observe(image, box2d)
+        size = box2d[:, 2:] - box2d[:, :2]
+        valid = valid & (size[:, 0] >= cfg.min_crop_width) & (size[:, 1] >= cfg.min_crop_height)
+        if frame.box2d_valid is not None:
+            valid &= frame.box2d_valid[high]
+        return emb, valid
+
+    def _match_fused(self, track_boxes, boxes, high, det_emb, det_valid):
+        """Stage 1: every track vs the high detections with the fused cost C_fuse."""
+        cost_k = trajectory_cost(self.config.cost, track_boxes, boxes[high])
+        sim = np.zeros_like(cost_k)
+        exists = np.zeros(len(self._id), bool)
+        if len(self._id) and det_valid.any():
+            track_emb, exists = self.appearance.track_appearance(self._id)
+            if exists.any():
+                sim = appearance_similarity(track_emb, det_emb)
+        motion_valid = np.ones(len(self._id), bool)  # a Kalman estimate always exists here
+        fused = fuse_costs(cost_k, sim, motion_valid, det_valid, exists, self.fusion)
+        return linear_assignment(fused, self.config.match_thresh)
+
+    def _match_low(self, track_boxes, rows, boxes, low, now):
+        """Stage 2: tracks matched last frame but not in stage 1 vs the low detections."""
+        rows = rows[self._last[rows] == now - 1]
+        cost = _gated(
+            trajectory_cost(self.config.cost, track_boxes[rows], boxes[low]), self.config.beta_k
+        )
+        matches, _, _ = linear_assignment(cost, self.config.match_thresh)
+        return rows[matches[:, 0]], low[matches[:, 1]]
+
+    def _keep_alive(self, frame: Frame3D, unmatched: np.ndarray, now: int) -> np.ndarray:
+        """Second setting: confirmed unmatched tracks vs free 2D boxes; (m, 4) kept 2D boxes
+        (NaN rows for tracks not kept)."""
+        kept = np.full((len(self._id), 4), np.nan)
+        f2 = self.config.fusion2d
+        if not f2.keep_alive or frame.free_2d is None or frame.view is None:
+            return kept
+        rows = unmatched[self._state[unmatched] == CONFIRMED]
+        if len(rows) == 0 or len(frame.free_2d) == 0:
+            return kept
+        projected, valid = frame.view.to_image(states_to_boxes(self._mean[rows]))
+        cost = 1.0 - iou_matrix(projected, frame.free_2d)
+        cost[~valid] = FORBIDDEN
+        matches, _, _ = linear_assignment(cost, 1.0 - f2.keep_alive_iou)
+        hit = rows[matches[:, 0]]
+        self._seen[hit] = now
+        kept[hit] = frame.free_2d[matches[:, 1]]
+        return kept
+
+    def update(self, frame: Frame3D) -> Output3D:
+        """Advance one frame (see :class:`Frame3D`); returns the confirmed tracks matched now."""
+        cfg = self.config
+        boxes = np.asarray(frame.boxes, dtype=np.float64).reshape(-1, BOX_DIM)
+        scores = np.asarray(frame.scores, dtype=np.float64).reshape(-1)
+        self.frame_count += 1
+        now = self.frame_count
+        usable = np.isfinite(boxes).all(axis=1) & np.isfinite(scores)
+        if len(self._id):
+            self._mean, self._cov = self.kalman.predict(self._mean, self._cov)
+        track_boxes = states_to_boxes(self._mean)
+
+        is_high = scores > cfg.high_score
+        if frame.confirmed is not None and cfg.fusion2d.confirmed_is_high:
+            is_high |= np.asarray(frame.confirmed, bool)
+        high = np.flatnonzero(usable & is_high)
+        low = np.flatnonzero(usable & ~is_high & (scores > cfg.low_score))
+        det_emb, det_valid = self._appearance(frame, high)
+
+        m1, u_tracks, u_high = self._match_fused(track_boxes, boxes, high, det_emb, det_valid)
+        t2, d2 = self._match_low(track_boxes, u_tracks, boxes, low, now)
+        matched = np.concatenate([m1[:, 0], t2])
+        matched_det = np.concatenate([high[m1[:, 1]], d2])
+
+        self._det = np.full(len(self._id), -1, np.int64)
+        if len(matched):
+            self._mean[matched], self._cov[matched] = self.kalman.update(
+                self._mean[matched], self._cov[matched], boxes[matched_det]
+            )
+            self._hits[matched] += 1
+            self._last[matched] = self._seen[matched] = now
+            self._score[matched] = scores[matched_det]
+            self._det[matched] = matched_det
+        self._state[self._hits >= cfg.min_hits] = CONFIRMED
+        self.appearance.on_matched(self._id[m1[:, 0]], det_emb[m1[:, 1]], det_valid[m1[:, 1]])
+        unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
+        kept = self._keep_alive(frame, unmatched, now)
+
+        age = now - self._seen
+        limit = np.where(self._state == CONFIRMED, cfg.max_age, cfg.tentative_max_age)
+        removed = age > limit
+        self._drop(removed)
+        kept = kept[~removed]
+
+        new = u_high[scores[high[u_high]] >= cfg.new_track_score]
+        n_old = len(self._id)
+        self._start_tracks(boxes, scores, high[new], now)
+        self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
+        kept = np.concatenate([kept, np.full((len(self._id) - n_old, 4), np.nan)])
+        return self._output(boxes, kept, now)
+
+    def _start_tracks(self, boxes, scores, det_idx, now) -> None:
+        k = len(det_idx)
+        if k == 0:
+            return
+        mean, cov = self.kalman.initiate(boxes[det_idx])
+        first = now == 1 and self.config.confirm_on_first_frame
+        confirmed = self.config.min_hits <= 1 or first
+        self._mean = np.concatenate([self._mean, mean])
+        self._cov = np.concatenate([self._cov, cov])
+        self._id = np.concatenate([self._id, np.arange(self._next_id, self._next_id + k)])
+        self._next_id += k
+        self._state = np.concatenate([self._state, np.full(k, int(confirmed), np.int64)])
+        self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
+        self._last = np.concatenate([self._last, np.full(k, now, np.int64)])
+        self._seen = np.concatenate([self._seen, np.full(k, now, np.int64)])
+        self._score = np.concatenate([self._score, scores[det_idx]])
+        self._det = np.concatenate([self._det, det_idx])
+
+    def _drop(self, removed: np.ndarray) -> None:
+        if not removed.any():
+            return
+        self.appearance.on_removed(self._id[removed])
+        for name in self._ARRAYS:
+            setattr(self, name, getattr(self, name)[~removed])
+
+    def _output(self, boxes: np.ndarray, kept: np.ndarray, now: int) -> Output3D:
+        """Confirmed tracks matched now by a 3D detection, or kept by a 2D one (when
+        ``fusion2d.output_kept``); kept (m, 4) holds the keeping 2D boxes (NaN: none)."""
+        by_3d = self._last == now
+        by_2d = ~np.isnan(kept[:, 0]) & self.config.fusion2d.output_kept
+        shown = np.flatnonzero((self._state == CONFIRMED) & (by_3d | by_2d))
+        shown = shown[np.argsort(self._id[shown], kind="stable")]
+        det = np.where(by_3d[shown], self._det[shown], -1)
+        if self.config.output_box == "detection":
+            out_boxes = states_to_boxes(self._mean[shown])
+            out_boxes[det >= 0] = boxes[det[det >= 0]]
+        else:
+            out_boxes = states_to_boxes(self._mean[shown])
+        return Output3D(
+            self._id[shown].copy(), out_boxes, self._score[shown].copy(), det, kept[shown]
+        )
