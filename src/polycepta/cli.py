@@ -14,7 +14,7 @@ import sys
 from polycepta.structures import PolyceptaError
 
 # Order is the order of `polycepta --help`.
-COMMANDS = ("demo", "track", "train", "eval", "study", "bench", "export")
+COMMANDS = ("demo", "track", "track3d", "train", "eval", "study", "bench", "export")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -22,6 +22,7 @@ class EvalCommand:
     benchmark: str = "auto"  # protocol per sequence from its gt columns
     metrics: tuple[str, ...] = METRIC_CHOICES
     kitti_class: str = "car"  # KITTI's headline class
+    seqmap: Path | None = None  # KITTI: score only the sequences of this seqmap
     allow_missing: bool = False  # a missing result file is an error, not an empty result
     csv: Path | None = None
     json: Path | None = None
@@ -88,6 +89,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="class scored with --benchmark KITTI (default: car)",
     )
     p.add_argument(
+        "--seqmap",
+        type=Path,
+        metavar="FILE",
+        help="KITTI: score only the sequences listed in this TrackEval seqmap (e.g. "
+        "evaluate_tracking.seqmap.val); default every label file",
+    )
+    p.add_argument(
         "--allow-missing",
         action="store_true",
         help="score a sequence without a result file as an empty result (default: error)",
@@ -104,6 +112,7 @@ def run(args: argparse.Namespace) -> int:
         benchmark=args.benchmark,
         metrics=tuple(args.metrics),
         kitti_class=args.kitti_class,
+        seqmap=args.seqmap,
         allow_missing=args.allow_missing,
         csv=args.csv,
         json=args.json,
@@ -117,8 +126,10 @@ def execute(command: EvalCommand) -> int:
     from polycepta.structures import PolyceptaError
 
     is_kitti = command.benchmark == KITTI
+    if command.seqmap is not None and not is_kitti:
+        raise PolyceptaError("--seqmap selects KITTI sequences: use it with --benchmark KITTI")
     result = evaluate(
-        find_gt_sequences(command.gt, kitti=is_kitti),
+        find_gt_sequences(command.gt, kitti=is_kitti, seqmap=command.seqmap),
         name_result_sets(command.results),
         benchmark=command.benchmark,
         kitti=is_kitti,

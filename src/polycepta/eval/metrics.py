@@ -264,17 +264,29 @@ def evaluate_tables(
         return evaluate([folder], files, benchmark, metrics=metrics)
 
 
-def find_gt_sequences(path: Path | str, kitti: bool = False) -> list[Path]:
+def find_gt_sequences(
+    path: Path | str, kitti: bool = False, seqmap: Path | str | None = None
+) -> list[Path]:
     """What to pass as ``gt_sequences``: the sequences at or below ``path`` that have gt.
 
     MOTChallenge: sequence folders (with ``seqinfo.ini``) holding ``gt/gt.txt``, sorted. KITTI:
-    ``path`` itself if it is a label file, else the ``*.txt`` in ``path/label_02`` or ``path``.
+    ``path`` itself if it is a label file, else the ``*.txt`` in ``path/label_02`` or ``path``;
+    with ``seqmap`` (a TrackEval seqmap, ``SSSS empty 000000 NNNNNN`` lines) only the
+    sequences it lists, e.g. KITTI's val split.
     """
     path = Path(path)
     if kitti:
         if path.is_file():
             return [path]
         folder = path / _KITTI_LABEL_DIR if (path / _KITTI_LABEL_DIR).is_dir() else path
+        if seqmap is not None:
+            from polycepta.io.kitti3d import read_seqmap
+
+            labels = [folder / f"{name}.txt" for name in read_seqmap(seqmap)]
+            missing = [p for p in labels if not p.is_file()]
+            if missing:
+                raise InputError(missing[0], f"listed in {seqmap} but not found")
+            return labels
         labels = sorted(folder.glob("*.txt")) if folder.is_dir() else []
         if not labels:
             raise InputError(path, f"no KITTI label files ({_KITTI_LABEL_DIR}/<SEQ>.txt) here")

@@ -1,0 +1,152 @@
+"""`polycepta track3d`: 3D tracking on KITTI tracking (LiDAR 3D detections, optional 2D ones
+and images), writing KITTI result files that `polycepta eval --benchmark KITTI` scores."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from polycepta.commands.common import add_backbone_args
+
+SPLITS = ("val", "training")
+# Tracker3DConfig fields that have a fixed set of values.
+_CHOICES = {"cost": ("dist", "iou_bev", "iou_3d"), "output_box": ("kalman", "detection")}
+
+
+def _config_options(p: argparse.ArgumentParser, cls, prefix: str = "") -> None:
+    """One option per scalar field of a config dataclass (``--max-age``, ``--fusion2d-...``),
+    default None (= the dataclass default, shown in the help)."""
+    for f in dataclasses.fields(cls):
+        default = f.default
+        if isinstance(default, bool):
+            kind = {"action": argparse.BooleanOptionalAction}
+        elif isinstance(default, (int, float, str)):
+            kind = {"type": type(default), "choices": _CHOICES.get(f.name)}
+        else:
+            continue  # nested configs get their own prefixed options
+        name = f"--{prefix}{f.name.replace('_', '-')}"
+        p.add_argument(
+            name, dest=f"cfg_{prefix}{f.name}", default=None, **kind, help=f"(default {default})"
+        )
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
+
+    p = sub.add_parser(
+        "track3d",
+        help="3D tracking on KITTI tracking (LiDAR detections, optional 2D detections/images)",
+        description=(
+            "Track cars in 3D on a KITTI tracking root (calib/SSSS.txt, pose/SSSS.txt, "
+            "gt/evaluate_tracking.seqmap.SPLIT) with a 3D Kalman filter in world coordinates "
+            "and the paper's gated fusion. Writes OUT/data/SSSS.txt in KITTI tracking format "
+            "(2D box = projected 3D box, clipped to the image). Without --images the "
+            "appearance term is off (gamma_p = 0). Every Tracker3DConfig field is an option."
+        ),
+    )
+    p.add_argument("root", type=Path, metavar="KITTI_ROOT")
+    p.add_argument(
+        "--det3d",
+        type=Path,
+        required=True,
+        metavar="DIR",
+        help="3D detections, DIR/SSSS.txt (frame type -1 -1 alpha x1 y1 x2 y2 h w l "
+        "x y z ry score)",
+    )
+    p.add_argument(
+        "--det2d",
+        type=Path,
+        metavar="DIR",
+        help="2D detections DIR/SSSS.txt (frame,x1,y1,x2,y2,score): the 2D+3D setting",
+    )
+    p.add_argument(
+        "--images",
+        type=Path,
+        metavar="DIR",
+        help="images DIR/image_02/SSSS/NNNNNN.png: crops of the projected boxes feed "
+        "the appearance cue",
+    )
+    p.add_argument("--split", choices=SPLITS, default="val", help="seqmap to run (default val)")
+    p.add_argument("--out", type=Path, default=Path("results3d"), help="result folder")
+    p.add_argument(
+        "--cue",
+        choices=("polycepta", "reid", "none"),
+        default="polycepta",
+        help="appearance cue when --images is given (default polycepta)",
+    )
+    p.add_argument("--model", type=Path, help="Polycepta checkpoint for --cue polycepta")
+    add_backbone_args(p)
+    _config_options(p, Tracker3DConfig)
+    _config_options(p, Fusion2DConfig, prefix="fusion2d-")
+    p.add_argument("--quiet", action="store_true", help="no per-sequence lines")
+    p.set_defaults(run=run)
+
+
+def config_from(args: argparse.Namespace):
+    """Tracker3DConfig from the options that were given (the rest keep their defaults)."""
+    from polycepta.structures import PolyceptaError
+    from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
+
+    def given(cls, prefix: str) -> dict:
+        names = (f.name for f in dataclasses.fields(cls))
+        values = {n: getattr(args, f"cfg_{prefix}{n}", None) for n in names}
+        return {n: v for n, v in values.items() if v is not None}
+
+    try:
+        fusion2d = Fusion2DConfig(**given(Fusion2DConfig, "fusion2d-"))
+        return Tracker3DConfig(**given(Tracker3DConfig, ""), fusion2d=fusion2d)
+    except (TypeError, ValueError) as exc:
+        raise PolyceptaError(f"bad tracker option: {exc}") from None
+
+
+def seqmap_path(root: Path, split: str) -> Path:
+    """``ROOT/gt/evaluate_tracking.seqmap.SPLIT`` (or directly under ROOT)."""
+    name = f"evaluate_tracking.seqmap.{split}"
+    for candidate in (root / "gt" / name, root / name):
+        if candidate.is_file():
+            return candidate
+    from polycepta.structures import InputError
+
+    raise InputError(root / "gt" / name, "seqmap not found")
+
+
+def build_cue(args: argparse.Namespace):
+    """The appearance cue: none without --images; else the one --cue names, wired by the 2D
+    tracker's builder (one place decides how a cue is assembled)."""
+    from polycepta.tracking.cues import NoAppearance
+
+    if args.images is None or args.cue == "none":
+        return NoAppearance()
+    from polycepta.tracking.build import AppearanceOptions, build_tracker
+    from polycepta.tracking.config import TrackerConfig
+
+    options = AppearanceOptions(
+        cue=args.cue, model=args.model, weights=args.weights, backend=args.backend
+    )
+    return build_tracker(TrackerConfig(), options).appearance
+
+
+def run(args: argparse.Namespace) -> int:
+    from polycepta.io.kitti3d import read_seqmap
+    from polycepta.structures import InputError
+    from polycepta.tracking3d.sequence3d import load_sequence3d, run_sequence, write_lines
+    from polycepta.tracking3d.tracker3d import Tracker3D
+
+    config = config_from(args)
+    if not args.det3d.is_dir():
+        raise InputError(args.det3d, "3D detection folder not found")
+    tracker = Tracker3D(config, build_cue(args))
+    seconds, frames = 0.0, 0
+    for name in read_seqmap(seqmap_path(args.root, args.split)):
+        seq = load_sequence3d(args.root, args.det3d, name, args.det2d, args.images)
+        lines, spent, n = run_sequence(seq, tracker)
+        seconds, frames = seconds + spent, frames + n
+        out = args.out / "data" / f"{name}.txt"
+        write_lines(out, lines)
+        if not args.quiet:
+            ids = len({line.split()[1] for line in lines})
+            print(f"{name}: {n} frames, {len(lines)} boxes, {ids} tracks -> {out}")
+    rate = frames / seconds if seconds > 0 else float("inf")
+    print(f"tracker alone: {frames} frames in {seconds:.3f} s = {rate:.0f} frames/s")
+    return 0
