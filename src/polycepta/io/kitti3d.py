@@ -159,7 +159,10 @@ def read_calibration(path: str | Path) -> Calibration:
             raise InputError(
                 path, f"{key} needs {shape[0] * shape[1]} numbers, got {len(fields)}", number
             )
-        values = parse_rows(path, " ".join(fields), (len(fields),), delimiter=None).values[0]
+        # Padded with empty lines so that a bad number is reported at its own line (its
+        # column counts the numbers after the key).
+        text = "\n" * (number - 1) + " ".join(fields)
+        values = parse_rows(path, text, (len(fields),), delimiter=None).values[0]
         found[key] = values.reshape(shape)
     missing = [k for k in _CALIB_SHAPES if k not in found]
     if missing:
