@@ -31,6 +31,8 @@ class Fusion2DConfig:
         min_score_2d: 2D detections below this score are ignored (RRC scores are in 0.1..1).
         confirmed_is_high: a confirmed 3D detection joins the first (high-score) stage
             whatever its 3D score: two sensors agreeing is better evidence than one score.
+        confirmed_starts_tracks: a confirmed 3D detection may start a track whatever its 3D
+            score (else ``new_track_score`` applies to it as to any detection).
         keep_alive: an unconfirmed 2D box may match (2D IoU >= ``keep_alive_iou``) the
             projection of a 3D track that no 3D detection matched; the track's age is then
             reset (not its 3D state: a 2D box carries no depth).
@@ -42,6 +44,7 @@ class Fusion2DConfig:
     match_iou: float = 0.5
     min_score_2d: float = 0.0
     confirmed_is_high: bool = True
+    confirmed_starts_tracks: bool = True
     keep_alive: bool = True
     keep_alive_iou: float = 0.5
     output_kept: bool = True

@@ -231,7 +231,10 @@ class Tracker3D:
         self._drop(removed)
         kept = kept[~removed]
 
-        new = u_high[scores[high[u_high]] >= cfg.new_track_score]
+        starts = scores >= cfg.new_track_score
+        if frame.confirmed is not None and cfg.fusion2d.confirmed_starts_tracks:
+            starts |= np.asarray(frame.confirmed, bool)
+        new = u_high[starts[high[u_high]]]
         n_old = len(self._id)
         self._start_tracks(boxes, scores, high[new], now)
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
