@@ -3,6 +3,7 @@ an end-to-end run on KITTI's val split."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import cv2
@@ -206,3 +207,25 @@ def test_end_to_end_on_a_kitti_val_sequence(shared_data, tmp_path):
     scores = evaluate([root / "gt" / "label_02" / "0001.txt"], {"r": result_dir}, kitti=True)
     combined = scores.combined("r")
     assert combined["HOTA"] > 60 and combined["IDSW"] < 30
+
+
+def test_eval_scores_track3d_results_with_a_seqmap(tmp_path, capsys):
+    root = write_kitti_root(tmp_path / "kitti")
+    out = tmp_path / "out"
+    assert main(["track3d", str(root), "--det3d", str(root / "det"), "--out", str(out)]) == 0
+    results = (out / "data" / "0000.txt").read_text().splitlines()
+    labels = root / "gt" / "label_02"
+    labels.mkdir()
+    # the results as ground truth (17 columns: no score); 0001 is not in the val seqmap
+    (labels / "0000.txt").write_text("".join(" ".join(r.split()[:17]) + "\n" for r in results))
+    (labels / "0001.txt").write_text(results[0].rsplit(" ", 1)[0] + "\n")
+    seqmap = root / "gt" / "evaluate_tracking.seqmap.val"
+    args = ["eval", str(root / "gt"), str(out / "data"), "--benchmark", "KITTI"]
+    capsys.readouterr()
+    assert main([*args, "--seqmap", str(seqmap), "--json", str(tmp_path / "s.json")]) == 0
+    scores = json.loads((tmp_path / "s.json").read_text())
+    assert "0001" not in capsys.readouterr().out
+    assert list(scores["protocols"]) == ["0000"]
+    assert scores["results"]["data"]["COMBINED"]["HOTA"] == pytest.approx(100.0)
+    assert main(args) == 2  # without the seqmap, 0001 has no result file
+    assert main([*args[:2], str(out / "data"), "--seqmap", str(seqmap)]) == 2  # KITTI only
