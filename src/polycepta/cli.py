@@ -15,7 +15,8 @@ from polycepta.structures import PolyceptaError
 
 # Order is the order of `polycepta --help`.
 COMMANDS = (
-    "demo", "track", "track3d", "train", "train-reid", "eval", "eval-reid", "study", "bench", "export",
+    "demo", "track", "track3d", "train", "train-reid", "eval", "eval-reid", "study", "bench",
+    "export",
 )  # fmt: skip
 
 
