@@ -135,9 +135,7 @@ def build_tracker(
         if options.reid_model is not None:
             head, _ = load_reid(options.reid_model)
             embedder = HeadEmbedder(embedder, head)
-        cue = make_cue(
-            "reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim
-        )
+        cue = make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim)
     elif options.cue == "polycepta":
         model, meta, _ = load_polycepta_with_backbone(options.model)
         expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
