@@ -568,3 +568,31 @@ def test_arbitrary_text_never_crashes(text):
             except InputError as err:
                 assert str(err).startswith(f"{path}:")
                 assert err.line is not None and 1 <= err.line <= text.count("\n") + 1
+
+
+def test_auto_score_rule_recognises_flags_and_saturated_margins():
+    flags = auto_score_rule(np.array([0.0, 1.0, 1.0, 0.0]))
+    assert flags == ScoreRule(None, "constant") and "flags" in flags.describe()
+    assert auto_score_rule(np.array([1.0, 1.0])).transform == "constant"
+    acf = np.array([0.5, 20.0, 40.0, 60.0, 120.0])  # 4 of 5 rows map above 0.99 at scale 1
+    rule = auto_score_rule(acf)
+    assert rule.transform == "logistic" and rule.scale == pytest.approx(40.0 / np.log(9.0))
+    table = BoxTable(
+        frame=np.ones(5, np.int64), track_id=-np.ones(5, np.int64), box=np.tile([0, 0, 1, 1], (5, 1)),
+        score=acf, cls=-np.ones(5, np.int64), visibility=np.ones(5),
+    )  # fmt: skip
+    mapped = apply_score_rule(table, rule).score
+    assert mapped[2] == pytest.approx(0.9) and np.all(np.diff(mapped) > 0)
+    assert (apply_score_rule(table, flags).score == 1.0).all()
+    dpm = np.array([-0.5, -0.4, 0.3, 2.1, 4.6])  # DPM-like margins stay at scale 1
+    assert auto_score_rule(dpm) == ScoreRule(None, "logistic")
+
+
+def test_track_prints_the_score_rule_it_used(tmp_path, synthetic_sequence, capsys):
+    from polycepta.cli import main
+
+    assert (
+        main(["track", str(synthetic_sequence), "--cue", "none", "--out", str(tmp_path), "--quiet"])
+        == 0
+    )
+    assert "detection scores: no score cut; scores unchanged" in capsys.readouterr().out

@@ -153,6 +153,7 @@ class Sequence:
     gt: BoxTable | None = None
     det: BoxTable | None = None
     source_format: str = "mot"  # "mot" or "kitti"
+    score_rule: str = ""  # how the detections' raw scores were mapped, in words
 
 
 class TrackRows:

@@ -52,10 +52,18 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--score-map",
-        choices=("auto", "identity", "logistic"),
+        choices=("auto", "identity", "logistic", "constant"),
         default="auto",
-        help="map raw detection scores to [0, 1] (auto: identity when they already "
-        "lie in [0, 1], else a cut at 0 and a logistic)",
+        help="map raw detection scores to [0, 1] (default auto: identity when they already "
+        "lie in [0, 1]; constant 1 when they only take the values 0 and 1 (flags); else a "
+        "logistic, divided by a scale that sends the median to 0.9 when the plain logistic "
+        "would saturate, as for ACF margins). The rule used is printed per sequence.",
+    )
+    p.add_argument(
+        "--score-scale",
+        type=float,
+        default=1.0,
+        help="with --score-map logistic: the logistic takes score / scale (default 1)",
     )
 
 
@@ -150,7 +158,7 @@ def score_rule_from(args: argparse.Namespace):
     if args.score_map == "auto" and args.min_score is None:
         return "auto"
     transform = "identity" if args.score_map == "auto" else args.score_map
-    return ScoreRule(min_score=args.min_score, transform=transform)
+    return ScoreRule(min_score=args.min_score, transform=transform, scale=args.score_scale)
 
 
 def _read_det_file(args, info):
@@ -160,7 +168,7 @@ def _read_det_file(args, info):
     det = read_detections(args.det, info)
     rule = score_rule_from(args)
     rule = auto_score_rule(det.score) if rule == "auto" else rule
-    return apply_score_rule(det, rule)
+    return apply_score_rule(det, rule), rule.describe()
 
 
 def _load_video_sequence(args):
@@ -177,7 +185,8 @@ def _load_video_sequence(args):
         width=video.width,
         height=video.height,
     )
-    return Sequence(info=info, root=args.source.parent, det=_read_det_file(args, info)), video
+    det, rule = _read_det_file(args, info)
+    return Sequence(info=info, root=args.source.parent, det=det, score_rule=rule), video
 
 
 @contextlib.contextmanager
@@ -224,7 +233,8 @@ def run(args: argparse.Namespace) -> int:
                 folder, with_gt=False, with_det=args.det is None, score_rule=score_rule_from(args)
             )
             if args.det is not None:
-                seq.det = _read_det_file(args, seq.info)
+                seq.det, seq.score_rule = _read_det_file(args, seq.info)
+            print(f"{seq.info.name}: detection scores: {seq.score_rule}")
             if options.cue != "none" and seq.info.image_dir is None:
                 raise InputError(
                     folder, "no image folder: the appearance cue needs frames (or use --cue none)"

@@ -160,6 +160,13 @@ def write_seqinfo(path: str | Path, info: SequenceInfo) -> None:
 # --------------------------------------------------------------------------- detection scores
 
 
+SCORE_TRANSFORMS = ("identity", "logistic", "constant")
+# A logistic that sends more than this share of the rows above SATURATED leaves the tracker's
+# two score stages nothing to separate (ACF margins reach ~127: 98% of the rows map above 0.99).
+_SATURATED, _SATURATED_SHARE = 0.99, 0.5
+_MEDIAN_TARGET_LOGIT = float(np.log(9.0))  # the median margin maps to 0.9
+
+
 @dataclass(frozen=True)
 class ScoreRule:
     """How raw detection scores become scores in [0, 1].
@@ -171,14 +178,16 @@ class ScoreRule:
             boundary (raw 0) to 0.5.
         scale: the logistic takes raw / scale. Detectors whose margins run far past a few
             units (ACF reaches ~127) saturate at 1 with scale 1 and lose their ranking.
+        "constant" sets every kept row's score to 1: for files whose scores are flags (only
+            0 and 1, or a single value), not confidences.
     """
 
     min_score: float | None = None
-    transform: Literal["identity", "logistic"] = "identity"
+    transform: Literal["identity", "logistic", "constant"] = "identity"
     scale: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.transform not in ("identity", "logistic"):
+        if self.transform not in SCORE_TRANSFORMS:
             raise ValueError(f"unknown score transform {self.transform!r}")
         if not self.scale > 0:
             raise ValueError(f"score scale must be > 0, got {self.scale}")
@@ -192,11 +201,11 @@ class ScoreRule:
         """One line for reports, e.g. ``raw score >= 0; score -> 1/(1+exp(-score))``."""
         cut = "no score cut" if self.min_score is None else f"raw score >= {self.min_score:g}"
         divided = "score" if self.scale == 1.0 else f"score/{self.scale:g}"
-        mapping = (
-            "scores unchanged"
-            if self.transform == "identity"
-            else f"score -> 1/(1+exp(-{divided}))"
-        )
+        mapping = {
+            "identity": "scores unchanged",
+            "constant": "every score set to 1 (the file's scores are flags, not confidences)",
+            "logistic": f"score -> 1/(1+exp(-{divided}))",
+        }[self.transform]
         return f"{cut}; {mapping}"
 
 
@@ -210,10 +219,24 @@ def auto_score_rule(scores: np.ndarray) -> ScoreRule:
     motion only on the training halves of the shared sequences (bench/tune_tracker.py):
     keeping every row gave HOTA 39.6 / IDF1 51.2 against 39.2 / 50.7 for the peers' rule
     (``ScoreRule(min_score=0, transform="logistic")``, see ``shared/benchmarks/peers.md``).
+
+    Two cases are recognised on top: scores that take at most two values among 0 and 1 are
+    flags, not confidences (all rows would otherwise fall below the low-score threshold or
+    above the high one together): every row is kept with score 1. And margins the logistic
+    saturates (more than half the rows above 0.99, as ACF's) are divided by a scale that
+    sends their median to 0.9, so that the score stages still separate weak from strong rows.
     """
     scores = np.asarray(scores, dtype=np.float64)
-    if scores.size == 0 or (scores.min() >= 0.0 and scores.max() <= 1.0):
+    if scores.size == 0:
+        return ScoreRule()
+    if set(np.unique(scores).tolist()) <= {0.0, 1.0}:
+        return ScoreRule(transform="constant")
+    if scores.min() >= 0.0 and scores.max() <= 1.0:
         return ScoreRule(min_score=None, transform="identity")
+    saturated = np.mean(1.0 / (1.0 + np.exp(-scores)) > _SATURATED) > _SATURATED_SHARE
+    if saturated:
+        scale = float(np.median(scores)) / _MEDIAN_TARGET_LOGIT
+        return ScoreRule(min_score=None, transform="logistic", scale=max(scale, 1.0))
     return ScoreRule(min_score=None, transform="logistic")
 
 
@@ -224,6 +247,8 @@ def apply_score_rule(table: BoxTable, rule: ScoreRule) -> BoxTable:
     if rule.transform == "logistic":
         logistic = 1.0 / (1.0 + np.exp(-table.score / rule.scale))
         table = replace(table, score=logistic, _frame_index=None)
+    elif rule.transform == "constant":
+        table = replace(table, score=np.ones_like(table.score), _frame_index=None)
     return table
 
 
@@ -524,10 +549,13 @@ def load_sequence(
     elif info.image_dir is not None and not info.image_dir.is_dir():
         info = replace(info, image_dir=None)
     gt = read_gt(folder / "gt" / "gt.txt", info) if with_gt else None
-    det = None
+    det, described = None, ""
     if with_det:
         det = read_detections(folder / "det" / "det.txt", info)
         rule = auto_score_rule(det.score) if score_rule == "auto" else score_rule
         if rule is not None:
             det = apply_score_rule(det, rule)
-    return Sequence(info=info, root=folder, gt=gt, det=det, source_format="mot")
+            described = rule.describe()
+    return Sequence(
+        info=info, root=folder, gt=gt, det=det, source_format="mot", score_rule=described
+    )
