@@ -577,9 +577,10 @@ def test_auto_score_rule_recognises_flags_and_saturated_margins():
     acf = np.array([0.5, 20.0, 40.0, 60.0, 120.0])  # 4 of 5 rows map above 0.99 at scale 1
     rule = auto_score_rule(acf)
     assert rule.transform == "logistic" and rule.scale == pytest.approx(40.0 / np.log(9.0))
+    ones = np.ones(5, np.int64)
     table = BoxTable(
-        frame=np.ones(5, np.int64), track_id=-np.ones(5, np.int64), box=np.tile([0, 0, 1, 1], (5, 1)),
-        score=acf, cls=-np.ones(5, np.int64), visibility=np.ones(5),
+        frame=ones, track_id=-ones, box=np.tile([0.0, 0.0, 1.0, 1.0], (5, 1)),
+        score=acf, cls=-ones, visibility=np.ones(5),
     )  # fmt: skip
     mapped = apply_score_rule(table, rule).score
     assert mapped[2] == pytest.approx(0.9) and np.all(np.diff(mapped) > 0)
