@@ -132,6 +132,11 @@ class BoxTable:
             }
         return self._frame_index.get(int(frame), np.zeros(0, np.int64))
 
+    def detections(self, frame: int) -> np.ndarray:
+        """(n, 6) x1, y1, x2, y2, score, class of one frame: what ``Tracker.update`` takes."""
+        rows = self.rows_at(frame)
+        return np.column_stack([self.box[rows], self.score[rows], self.cls[rows]])
+
     def at(self, frame: int) -> BoxTable:
         """The rows of one frame."""
         return self.select(self.rows_at(frame))

@@ -153,8 +153,17 @@ class Tracker:
         if dets.ndim != 2 or dets.shape[1] not in (5, 6):
             raise ValueError(f"detections must be (n, 5) or (n, 6), got shape {dets.shape}")
         has_cls = dets.shape[1] == 6
+        scores = dets[:, 4]
+        finite = np.isfinite(scores)
+        if ((scores[finite] < 0.0) | (scores[finite] > 1.0)).any():
+            raise PolyceptaError(
+                "detection scores must lie in [0, 1] (got "
+                f"{scores[finite].min():g}..{scores[finite].max():g}): map raw detector scores "
+                "first, e.g. with polycepta.io.mot.apply_score_rule(table, auto_score_rule(...)) "
+                "as the CLI does, or load the sequence with polycepta.io.load_sequence"
+            )
         cls = dets[:, 5].astype(np.int64) if has_cls else np.full(len(dets), -1, np.int64)
-        return dets[:, :4], dets[:, 4], cls, has_cls
+        return dets[:, :4], scores, cls, has_cls
 
     def _class_mask(self, cost: np.ndarray, track_idx: np.ndarray, det_idx: np.ndarray, cls):
         if self.config.per_class and cost.size:
@@ -553,30 +562,47 @@ def track_sequence(
     else:
         numbers = range(1, info.length + 1) if frames is None else frames
         pairs = ((f, None) for f in numbers)
-    chunks: list[np.ndarray] = []
-    out_frames: list[np.ndarray] = []
+    history = TrackHistory()
     total = info.length if frames is None else None
     for frame, image in tqdm(
         pairs, desc=info.name, unit="frame", disable=not progress, total=total
     ):
-        rows = det.rows_at(frame)
-        dets = np.column_stack([det.box[rows], det.score[rows], det.cls[rows]])
-        if image is None and needs_image and len(rows):
+        dets = det.detections(frame)
+        if image is None and needs_image and len(dets):
             image = _read_frame(info, frame)
         out = tracker.update(dets, image if needs_image else None)
         if diagnostics is not None:
             assoc = tracker.last_association
             diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))
-        chunks.append(out)
-        out_frames.append(np.full(len(out), frame, np.int64))
-    if not chunks or not sum(len(c) for c in chunks):
-        return BoxTable.empty()
-    out = np.concatenate(chunks)
-    return BoxTable(
-        frame=np.concatenate(out_frames),
-        track_id=out[:, COL_TRACK_ID].astype(np.int64),
-        box=out[:, COL_BOX],
-        score=out[:, COL_SCORE],
-        cls=out[:, COL_CLASS].astype(np.int64),
-        visibility=np.ones(len(out)),
-    )
+        history.add(frame, out)
+    return history.table()
+
+
+class TrackHistory:
+    """The outputs of :meth:`Tracker.update`, frame by frame, gathered into a BoxTable (what
+    :func:`polycepta.io.mot.write_results` writes)."""
+
+    def __init__(self) -> None:
+        self._chunks: list[np.ndarray] = []
+        self._frames: list[np.ndarray] = []
+
+    def add(self, frame: int, tracks: np.ndarray) -> None:
+        """tracks: (k, 7) or (k, 8) rows returned by ``update`` for 1-based ``frame``."""
+        tracks = np.asarray(tracks, dtype=np.float64)
+        if tracks.shape[1] == 7:  # no class column: class -1, as for detections without one
+            tracks = np.insert(tracks, COL_CLASS, -1.0, axis=1)
+        self._chunks.append(tracks)
+        self._frames.append(np.full(len(tracks), frame, np.int64))
+
+    def table(self) -> BoxTable:
+        if not sum(len(c) for c in self._chunks):
+            return BoxTable.empty()
+        out = np.concatenate(self._chunks)
+        return BoxTable(
+            frame=np.concatenate(self._frames),
+            track_id=out[:, COL_TRACK_ID].astype(np.int64),
+            box=out[:, COL_BOX],
+            score=out[:, COL_SCORE],
+            cls=out[:, COL_CLASS].astype(np.int64),
+            visibility=np.ones(len(out)),
+        )
