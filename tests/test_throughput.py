@@ -14,7 +14,6 @@ from polycepta.appearance.model import Polycepta
 from polycepta.cli import main
 from polycepta.data.synthetic import SyntheticConfig, write_sequence
 from polycepta.embedding.crops import CropConfig
-from polycepta.embedding.weights import WeightsNotFoundError
 from polycepta.eval import throughput as tp
 from polycepta.io.mot import load_sequence
 from polycepta.structures import PolyceptaError
@@ -151,19 +150,6 @@ def test_too_few_frames_for_the_warmup(sequence):
     config = tp.ThroughputConfig(max_frames=3, warmup_frames=3, random_backbone=True)
     with pytest.raises(PolyceptaError, match="warm-up"):
         tp.measure_throughput(sequence, config)
-
-
-def test_missing_weights_is_a_clear_error(monkeypatch, tmp_path):
-    monkeypatch.delenv("POLYCEPTA_BACKBONE_WEIGHTS", raising=False)
-    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
-    monkeypatch.setenv("POLYCEPTA_DATA", str(tmp_path / "data"))
-    monkeypatch.delenv("POLYCEPTA_ALLOW_DOWNLOAD", raising=False)
-    with pytest.raises(WeightsNotFoundError, match="--weights"):
-        tp.bench_weights(None)
-    shared = tmp_path / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt"
-    shared.parent.mkdir()
-    shared.write_bytes(b"")
-    assert tp.bench_weights(None) == shared
 
 
 def test_cli_reports_missing_weights(sequence_dir, tmp_path, capsys):

@@ -32,11 +32,12 @@ CUES = (
     ("reid-ema", "reid", "ema"),
     ("polycepta", "polycepta", "ema"),
 )
-WEIGHTS_HINT = (
-    "put torchvision's MobileNetV3-small ImageNet weights (mobilenet_v3_small-047dcff4.pth, "
-    "or the features-only file) in ~/.cache/polycepta/, or pass --weights FILE, or set "
-    "$POLYCEPTA_BACKBONE_WEIGHTS"
-)
+CUE_WORDS = {
+    "none": "motion only (Kalman filter + IoU, ByteTrack's association)",
+    "reid-last": "appearance: the track's last embedding",
+    "reid-ema": "appearance: the moving average of the track's embeddings",
+    "polycepta": "appearance: the Polycepta state's predicted appearance",
+}
 
 
 @dataclass(frozen=True)
@@ -90,7 +91,7 @@ def _prepare_data(config: DemoConfig) -> tuple[Path, Path]:
 def _embedder(config: DemoConfig):
     """The backbone named by ``config.weights``, else the person-ReID one shipped in the
     package: the demo always runs with learned appearance features."""
-    return make_embedder("auto", config.weights, threads=2), True
+    return make_embedder("auto", config.weights, threads=2)
 
 
 def run_demo(config: DemoConfig) -> dict:
@@ -98,7 +99,7 @@ def run_demo(config: DemoConfig) -> dict:
     config.out.mkdir(parents=True, exist_ok=True)
     _log(f"[1/5] data -> {config.out / 'data'}")
     train_folder, test_folder = _prepare_data(config)
-    embedder, real_weights = _embedder(config)
+    embedder = _embedder(config)
     cache_dir = config.out / "cache"
 
     _log(f"[2/5] training Polycepta for {config.epochs} epochs on {train_folder.name}")
@@ -129,9 +130,7 @@ def run_demo(config: DemoConfig) -> dict:
     precomputed = PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
     result_dirs, tables = {}, {}
     for name, cue, mode in CUES:
-        options = AppearanceOptions(
-            cue=cue, reid_mode=mode, model=model_path, random_backbone=not real_weights
-        )
+        options = AppearanceOptions(cue=cue, reid_mode=mode, model=model_path)
         tracker = build_tracker(
             TrackerConfig(), options, test.info.frame_rate, embedder=precomputed
         )
@@ -145,6 +144,8 @@ def run_demo(config: DemoConfig) -> dict:
     write_csv(result, config.out / "metrics.csv")
     _plot(result, config.out / "metrics.png")
     _log(table)
+    for line in verdict_lines(result):
+        _log(line)
 
     if config.render:
         _log("[5/5] rendering")
@@ -160,7 +161,6 @@ def run_demo(config: DemoConfig) -> dict:
     summary = {
         "seconds": time.perf_counter() - started,
         "train_seconds": train_seconds,
-        "real_weights": real_weights,
         "metrics": {n: result.combined(n) for n in result_dirs},
     }
     (config.out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
@@ -168,9 +168,32 @@ def run_demo(config: DemoConfig) -> dict:
         f"done in {summary['seconds']:.0f} s: {config.out}/metrics.csv, metrics.png"
         + (", tracks.gif" if config.render else "")
     )
-    if not real_weights:
-        _log(f"note: random backbone weights were used; {WEIGHTS_HINT}")
     return summary
+
+
+def verdict_lines(result) -> list[str]:
+    """One sentence per cue: what it did against motion only, in HOTA and identity switches."""
+    base = result.combined("none")
+    lines = ["", "What each cue did on the held-out part (against motion only):"]
+    for name in result.result_sets:
+        c = result.combined(name)
+        if name == "none":
+            lines.append(
+                f"- {CUE_WORDS[name]}: HOTA {c['HOTA']:.1f}, {c['IDSW']} identity switches "
+                "(the reference)."
+            )
+            continue
+        d_hota, d_sw = c["HOTA"] - base["HOTA"], c["IDSW"] - base["IDSW"]
+        effect = "better" if d_hota > 0.05 else "worse" if d_hota < -0.05 else "no change"
+        lines.append(
+            f"- {CUE_WORDS.get(name, name)}: HOTA {c['HOTA']:.1f} ({d_hota:+.1f}, {effect}), "
+            f"{c['IDSW']} identity switches ({d_sw:+d})."
+        )
+    lines.append(
+        "Identity switches are where a track jumps to another person: at the crossings, "
+        "motion alone must guess, an appearance cue can tell the people apart."
+    )
+    return lines
 
 
 def _plot(result, path: Path) -> None:

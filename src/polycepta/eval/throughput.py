@@ -52,7 +52,6 @@ from polycepta.embedding.embedder import (
     cached_onnx_embedder,
     onnxruntime_available,
 )
-from polycepta.embedding.weights import FEATURES_FILE_NAME, require_weights, resolve_weights
 from polycepta.io.frames import read_image
 from polycepta.structures import PolyceptaError, Sequence
 from polycepta.tracking.build import PrecomputedEmbedder
@@ -131,7 +130,7 @@ class ThroughputConfig:
         threads: intra-op threads of torch, onnxruntime and OpenCV (the tracking issue's 2 cores).
         backend: "auto" measures torch eager, torch channels_last and onnxruntime (full system
             with onnxruntime and torch); "torch" or "onnx" measures only that runtime.
-        weights: backbone weights file; None resolves it (see :func:`bench_weights`).
+        weights: backbone file; None: the shipped backbone (see ``load_backbone``).
         random_backbone: random backbone weights instead of a file (same cost, no meaning).
         model: Polycepta checkpoint; None: the shipped default model, or an untrained
             (identity-initialised) ``Polycepta()`` when the package ships none.
@@ -284,22 +283,6 @@ def data_root() -> Path:
 def default_sequence_dir() -> Path:
     """MOT16-09 (train) below :func:`data_root`."""
     return data_root() / DEFAULT_SEQUENCE
-
-
-def bench_weights(weights: Path | None = None) -> Path:
-    """The backbone weights to benchmark with: ``weights``; else the usual resolution
-    (``$POLYCEPTA_BACKBONE_WEIGHTS``, the user cache dir); else the shared weights file next to
-    the data root. Raises WeightsNotFoundError listing where it looked."""
-    found = resolve_weights(weights)
-    if found is not None:
-        return found
-    shared = data_root().parent / "weights" / FEATURES_FILE_NAME
-    if shared.is_file():
-        return shared
-    try:
-        return require_weights(None)
-    except PolyceptaError as exc:
-        raise type(exc)(f"{exc}\nAlso looked for {shared}; or pass --weights FILE.") from None
 
 
 def resolve_model(path: Path | None) -> tuple[Polycepta, str, dict]:
@@ -647,7 +630,7 @@ def measure_throughput(
         raise PolyceptaError(
             f"{len(frames.numbers)} frames leave none to time after {warmup} warm-up frames"
         )
-    weights = None if config.random_backbone else bench_weights(config.weights)
+    weights = None if config.random_backbone else config.weights
     model, model_description, meta = resolve_model(config.model)
     load_before = load_average()
     frame_rate = sequence.info.frame_rate
