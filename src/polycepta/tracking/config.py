@@ -54,6 +54,12 @@ class FusionConfig:
             and 30 fps; README, Results): 0.9 at 25 fps and above, the paper's 0.5 at 10 fps
             and below.
         frame_rates: (low, high) frames per second where ``alpha`` and ``alpha_high`` apply.
+        ambiguity_margin: appearance weight per pair scaled by its reliability (ours, not the
+            paper's): r = min(1, |M_p(i, j) - max_{k != i} M_p(k, j)| / margin), how clearly
+            detection j looks more (or less) like track i than like any other candidate
+            track. A near tie (two similar-looking people) says nothing about who is who, so
+            the pair falls back towards motion: weights (1 - (1 - alpha) r, (1 - alpha) r).
+            0 turns it off (the paper's fixed weights).
     """
 
     alpha: float = 0.5
@@ -63,6 +69,7 @@ class FusionConfig:
     center: float = 0.0
     alpha_high: float | None = 0.9
     frame_rates: tuple[float, float] = (10.0, 25.0)
+    ambiguity_margin: float = 0.0
 
     def __post_init__(self) -> None:
         rates = tuple(float(v) for v in self.frame_rates)
@@ -79,6 +86,10 @@ class FusionConfig:
             raise PolyceptaError(f"fusion alpha must be in [0, 1], got {self.alpha}")
         if not -1.0 <= self.beta_p < 1.0:
             raise PolyceptaError(f"fusion beta_p must be in [-1, 1), got {self.beta_p}")
+        if not self.ambiguity_margin >= 0.0:
+            raise PolyceptaError(
+                f"fusion ambiguity_margin must be >= 0, got {self.ambiguity_margin}"
+            )
         if not self.beta_k > 0.0:
             raise PolyceptaError(f"fusion beta_k must be > 0, got {self.beta_k}")
 
