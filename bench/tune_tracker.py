@@ -1,6 +1,6 @@
 """Choose tracker and fusion defaults on the *training* halves of the shared sequences.
 
-    python bench/tune_tracker.py --data ../shared/data --grid GRID.json [--split train]
+    python bench/tune_tracker.py --data ../shared/data --grid GRID.json [--split train] [--weights W]
 
 Every sequence with images is cut into its first half (train, where defaults are chosen) and
 second half (validation, reported only). Detection embeddings are computed once per half
@@ -85,7 +85,7 @@ def main() -> None:
     )
     parser.add_argument("--grid", type=Path, required=True)
     parser.add_argument("--split", choices=("train", "val"), default="train")
-    parser.add_argument("--weights", type=Path, required=True)
+    parser.add_argument("--weights", type=Path, help="backbone (default: the shipped one)")
     parser.add_argument("--cache-dir", type=Path, default=None)
     parser.add_argument("--halves-dir", type=Path, default=Path(tempfile.gettempdir()) / "halves")
     parser.add_argument("--json", type=Path, help="write the table as JSON lines")
