@@ -305,3 +305,24 @@ def test_track_runs_an_onnx_reid_cue(tmp_path, synthetic_sequence):
     assert main(argv) == 0
     assert (out / f"{synthetic_sequence.name}.txt").stat().st_size > 0
     assert main([*argv[:3], "none", *argv[4:]]) == 2  # --reid-onnx belongs to --cue reid
+
+
+def test_train_reid_runs_under_torchrun(tmp_path, imagenet_like):
+    import os
+    import subprocess
+    import sys
+
+    write_reid_folder(tmp_path / "m", identities=10)
+    out = tmp_path / "ddp.pt"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [
+        sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+        "--master_port", str(29000 + os.getpid() % 1000), "-m", "polycepta.cli", "train-reid",
+        str(tmp_path / "m"), "--out", str(out), "--weights", str(imagenet_like),
+        "--validation-fraction", "0.2", "--input-size", "32", "16", "--identities", "4",
+        "--epochs", "1", "--no-progress",
+    ]  # fmt: skip
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    log = out.with_suffix(".log.jsonl").read_text().splitlines()
+    assert len(log) == 1 and load_backbone(out).metadata["epochs_trained"] == 1
