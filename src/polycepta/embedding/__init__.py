@@ -6,56 +6,44 @@ Modules, each importing only those above it:
     backbone  the network and ``load_backbone``
     embedder  torch / onnxruntime embedders and ``make_embedder``
     cache     embeddings of every box of a sequence, computed once
-"""
 
-from polycepta.embedding.backbone import FEATURE_DIM, Backbone, backbone_fingerprint, load_backbone
-from polycepta.embedding.cache import (
-    CachedEmbeddings,
-    CacheError,
-    CorruptCacheError,
-    EmbeddingTable,
-    StaleCacheError,
-    build_cache,
-    load_cache,
-)
-from polycepta.embedding.crops import IMAGENET_MEAN, IMAGENET_STD, CropConfig, crop_batch
-from polycepta.embedding.embedder import (
-    Embedder,
-    OnnxEmbedder,
-    TorchEmbedder,
-    export_backbone_onnx,
-    make_embedder,
-)
-from polycepta.embedding.weights import (
-    WeightsNotFoundError,
-    resolve_weights,
-    user_cache_dir,
-    weights_sha256,
-)
+Names are imported lazily, on first use."""
 
-__all__ = [
-    "FEATURE_DIM",
-    "IMAGENET_MEAN",
-    "IMAGENET_STD",
-    "Backbone",
-    "CacheError",
-    "CachedEmbeddings",
-    "CorruptCacheError",
-    "CropConfig",
-    "Embedder",
-    "EmbeddingTable",
-    "OnnxEmbedder",
-    "StaleCacheError",
-    "TorchEmbedder",
-    "WeightsNotFoundError",
-    "backbone_fingerprint",
-    "build_cache",
-    "crop_batch",
-    "export_backbone_onnx",
-    "load_backbone",
-    "load_cache",
-    "make_embedder",
-    "resolve_weights",
-    "user_cache_dir",
-    "weights_sha256",
-]
+from __future__ import annotations
+
+import importlib
+
+_PUBLIC = {
+    "FEATURE_DIM": "polycepta.embedding.backbone",
+    "Backbone": "polycepta.embedding.backbone",
+    "backbone_fingerprint": "polycepta.embedding.backbone",
+    "load_backbone": "polycepta.embedding.backbone",
+    "CachedEmbeddings": "polycepta.embedding.cache",
+    "CacheError": "polycepta.embedding.cache",
+    "CorruptCacheError": "polycepta.embedding.cache",
+    "EmbeddingTable": "polycepta.embedding.cache",
+    "StaleCacheError": "polycepta.embedding.cache",
+    "build_cache": "polycepta.embedding.cache",
+    "load_cache": "polycepta.embedding.cache",
+    "IMAGENET_MEAN": "polycepta.embedding.crops",
+    "IMAGENET_STD": "polycepta.embedding.crops",
+    "CropConfig": "polycepta.embedding.crops",
+    "crop_batch": "polycepta.embedding.crops",
+    "Embedder": "polycepta.embedding.embedder",
+    "OnnxEmbedder": "polycepta.embedding.embedder",
+    "TorchEmbedder": "polycepta.embedding.embedder",
+    "export_backbone_onnx": "polycepta.embedding.embedder",
+    "make_embedder": "polycepta.embedding.embedder",
+    "WeightsNotFoundError": "polycepta.embedding.weights",
+    "resolve_weights": "polycepta.embedding.weights",
+    "user_cache_dir": "polycepta.embedding.weights",
+    "weights_sha256": "polycepta.embedding.weights",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'polycepta.embedding' has no attribute {name!r}")

@@ -2,72 +2,49 @@
 
 Every reader turns bad input into an :class:`~polycepta.structures.InputError` that names the
 file and, for text files, the 1-based line.
-"""
 
-from polycepta.io.frames import (
-    FrameSource,
-    ImageFolderSource,
-    VideoSource,
-    check_images,
-    list_images,
-    open_frames,
-    read_image,
-)
-from polycepta.io.kitti import (
-    KITTI_CLASSES,
-    KITTI_DISTRACTORS,
-    KittiLabels,
-    kitti_ignore_mask,
-    load_kitti_sequence,
-    parse_kitti_labels,
-    read_kitti_labels,
-)
-from polycepta.io.mot import (
-    BoxesOutsideImageWarning,
-    ScoreRule,
-    apply_score_rule,
-    auto_score_rule,
-    clip_to_image,
-    find_sequences,
-    load_sequence,
-    read_detections,
-    read_gt,
-    read_results,
-    read_seqinfo,
-    write_detections,
-    write_gt,
-    write_results,
-    write_seqinfo,
-)
+Names are imported lazily, on first use."""
 
-__all__ = [
-    "KITTI_CLASSES",
-    "KITTI_DISTRACTORS",
-    "BoxesOutsideImageWarning",
-    "FrameSource",
-    "ImageFolderSource",
-    "KittiLabels",
-    "ScoreRule",
-    "VideoSource",
-    "apply_score_rule",
-    "auto_score_rule",
-    "check_images",
-    "clip_to_image",
-    "find_sequences",
-    "kitti_ignore_mask",
-    "list_images",
-    "load_kitti_sequence",
-    "load_sequence",
-    "open_frames",
-    "parse_kitti_labels",
-    "read_detections",
-    "read_gt",
-    "read_image",
-    "read_kitti_labels",
-    "read_results",
-    "read_seqinfo",
-    "write_detections",
-    "write_gt",
-    "write_results",
-    "write_seqinfo",
-]
+from __future__ import annotations
+
+import importlib
+
+_PUBLIC = {
+    "FrameSource": "polycepta.io.frames",
+    "ImageFolderSource": "polycepta.io.frames",
+    "VideoSource": "polycepta.io.frames",
+    "check_images": "polycepta.io.frames",
+    "list_images": "polycepta.io.frames",
+    "open_frames": "polycepta.io.frames",
+    "read_image": "polycepta.io.frames",
+    "KITTI_CLASSES": "polycepta.io.kitti",
+    "KITTI_DISTRACTORS": "polycepta.io.kitti",
+    "KittiLabels": "polycepta.io.kitti",
+    "kitti_ignore_mask": "polycepta.io.kitti",
+    "load_kitti_sequence": "polycepta.io.kitti",
+    "parse_kitti_labels": "polycepta.io.kitti",
+    "read_kitti_labels": "polycepta.io.kitti",
+    "BoxesOutsideImageWarning": "polycepta.io.mot",
+    "ScoreRule": "polycepta.io.mot",
+    "apply_score_rule": "polycepta.io.mot",
+    "auto_score_rule": "polycepta.io.mot",
+    "clip_to_image": "polycepta.io.mot",
+    "find_sequences": "polycepta.io.mot",
+    "load_sequence": "polycepta.io.mot",
+    "read_detections": "polycepta.io.mot",
+    "read_gt": "polycepta.io.mot",
+    "read_results": "polycepta.io.mot",
+    "read_seqinfo": "polycepta.io.mot",
+    "write_detections": "polycepta.io.mot",
+    "write_gt": "polycepta.io.mot",
+    "write_results": "polycepta.io.mot",
+    "write_seqinfo": "polycepta.io.mot",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name: str):
+    if name in _PUBLIC:
+        return getattr(importlib.import_module(_PUBLIC[name]), name)
+    raise AttributeError(f"module 'polycepta.io' has no attribute {name!r}")
