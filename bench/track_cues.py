@@ -4,8 +4,8 @@
         [--sequences MOT16-09 PETS09-S2L1 TUD-Campus TUD-Stadtmitte] [--markdown OUT]
 
 Each setting is a list of `polycepta track` options (public detections, every other option at
-its default); TrackEval scores every sequence with its own protocol (MOT17 for MOT16-09, MOT15
-for the others). Without --setting: motion only, and the reid cue on the shipped backbone.
+its default); TrackEval scores every sequence with its own protocol (MOT17 for the MOT16
+sequences, MOT15 for the others); the six 30-frame MOT16 cuts are scored combined. Without --setting: motion only, and the reid cue on the shipped backbone.
 """
 
 from __future__ import annotations
@@ -19,11 +19,15 @@ from polycepta.cli import main as cli
 from polycepta.eval.metrics import evaluate
 
 REPO = Path(__file__).resolve().parents[1]
+# Each entry is one row per setting; a group of sequences is scored combined.
 SEQUENCES = {
-    "MOT16-09": "MOT16/train/MOT16-09",
-    "PETS09-S2L1": "MOT15/train-first500/PETS09-S2L1",
-    "TUD-Campus": "MOT15/train/TUD-Campus",
-    "TUD-Stadtmitte": "MOT15/train/TUD-Stadtmitte",
+    "MOT16-09": ["MOT16/train/MOT16-09"],
+    "PETS09-S2L1": ["MOT15/train-first500/PETS09-S2L1"],
+    "TUD-Campus": ["MOT15/train/TUD-Campus"],
+    "TUD-Stadtmitte": ["MOT15/train/TUD-Stadtmitte"],
+    "MOT16 30-frame cuts": [
+        f"MOT16/train-first30/MOT16-{n}" for n in ("02", "04", "05", "10", "11", "13")
+    ],
 }
 COLUMNS = ("HOTA", "AssA", "IDF1", "IDSW", "MOTA")
 
@@ -43,15 +47,16 @@ def main() -> None:
     print("\n".join(lines), flush=True)
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.sequences:
-            seq = args.data / SEQUENCES[name]
+            seqs = [args.data / rel for rel in SEQUENCES[name]]
             outs = {}
             for label, options in settings:
-                out = Path(tmp) / f"{name}-{len(outs)}"
-                argv = ["track", str(seq), *shlex.split(options), "--out", str(out), "--quiet"]
-                if cli(argv) != 0:
-                    raise SystemExit(f"polycepta {' '.join(argv)} failed")
+                out = Path(tmp) / f"{name}-{len(outs)}".replace(" ", "_")
+                for seq in seqs:
+                    argv = ["track", str(seq), *shlex.split(options), "--out", str(out), "--quiet"]
+                    if cli(argv) != 0:
+                        raise SystemExit(f"polycepta {' '.join(argv)} failed")
                 outs[label] = out
-            result = evaluate([seq], outs)
+            result = evaluate(seqs, outs)
             for label in outs:
                 c = result.combined(label)
                 cells = [f"{c[k]:.1f}" if k != "IDSW" else f"{c[k]}" for k in COLUMNS]
