@@ -5,7 +5,8 @@
 
 Each setting is a list of `polycepta track` options (public detections, every other option at
 its default); TrackEval scores every sequence with its own protocol (MOT17 for the MOT16
-sequences, MOT15 for the others); the six 30-frame MOT16 cuts are scored combined. Without --setting: motion only, and the reid cue on the shipped backbone.
+sequences, MOT15 for the others); the six 30-frame MOT16 cuts are scored combined.
+Without --setting: motion only, and the reid cue on the shipped backbone.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Choose tracker and fusion defaults on the *training* halves of the shared sequences.
 
-    python bench/tune_tracker.py --data ../shared/data --grid GRID.json [--split train] [--weights W]
+    python bench/tune_tracker.py --grid GRID.json [--split train|val] [--weights W]
 
 Every sequence with images is cut into its first half (train, where defaults are chosen) and
 second half (validation, reported only). Detection embeddings are computed once per half
