@@ -119,3 +119,29 @@ def test_track_rows_find_assign_release():
     np.testing.assert_array_equal(freed, [first[0]])
     assert rows.assign(np.array([50]))[0] == first[0]  # the freed row is reused
     np.testing.assert_array_equal(rows.ids(), [10, 20, 40, 50])
+
+
+@pytest.mark.parametrize("memory", ["none", "gated"])
+def test_bank_runtimes_agree_with_the_eager_cell(memory):
+    pytest.importorskip("onnxruntime")
+    from polycepta.appearance.model import PolyceptaConfig
+
+    torch.manual_seed(3)
+    model = Polycepta(PolyceptaConfig(memory=memory)).eval()
+    with torch.no_grad():
+        model.proj_x.weight.normal_(std=0.05)  # a cell whose estimate is not the identity
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(3, 6, 576)).astype(np.float32)
+    banks = {r: AppearanceStateBank(model, runtime=r) for r in ("eager", "torchscript", "onnx")}
+    ids = np.arange(6)
+    for bank in banks.values():
+        bank.add(ids)
+        for t in range(3):
+            bank.update(ids, x[t])
+    want, _ = banks["eager"].predict(ids)
+    for name in ("torchscript", "onnx"):
+        got, _ = banks[name].predict(ids)
+        np.testing.assert_allclose(got, want, atol=1e-5, err_msg=name)
+        np.testing.assert_allclose(banks[name].states(ids), banks["eager"].states(ids), atol=1e-5)
+    with pytest.raises(ValueError, match="runtime"):
+        AppearanceStateBank(model, runtime="gpu")

@@ -30,6 +30,46 @@ class _Step(nn.Module):
         return self.cell.step(x, h)
 
 
+class _StepWithGate(nn.Module):
+    """forward(x (n, d_f), h (n, w)) -> (x_hat, h, gate): the bank's step as a graph."""
+
+    def __init__(self, cell: Polycepta):
+        super().__init__()
+        self.cell = cell
+
+    def forward(self, x: torch.Tensor, h: torch.Tensor):
+        return self.cell.step_with_gate(x, h)
+
+
+def onnx_step_session(model: Polycepta, threads: int = 1):
+    """An onnxruntime session of ``step_with_gate`` (inputs x, h; outputs x_hat, h_new, gate).
+
+    The step is some sixty small operators: onnxruntime dispatches them with less overhead
+    than TorchScript at tracking batch sizes (bench/bench_states.py).
+    """
+    import io
+
+    import onnxruntime as ort
+
+    cfg = model.config
+    buffer = io.BytesIO()
+    torch.onnx.export(
+        _StepWithGate(_dft_twin(model)),
+        (torch.randn(4, cfg.d_feature), torch.zeros(4, cfg.state_width)),
+        buffer,
+        input_names=["x", "h"],
+        output_names=["x_hat", "h_new", "gate"],
+        dynamic_axes={name: {0: "n"} for name in ("x", "h", "x_hat", "h_new", "gate")},
+        opset_version=ONNX_OPSET,
+        dynamo=False,
+    )
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    return ort.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+
+
 def _atomic_path(path: Path) -> Path:
     return temp_beside(path)
 

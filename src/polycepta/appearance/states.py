@@ -19,6 +19,25 @@ from polycepta.structures import TrackRows
 _INITIAL_CAPACITY = 64
 
 
+def _onnx_step(model: Polycepta):
+    """The step as an onnxruntime session wrapped to take and return tensors, or None where
+    onnxruntime (or the export) is unavailable."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the legacy exporter's deprecation notices
+            from polycepta.appearance.export import onnx_step_session
+
+            session = onnx_step_session(model)
+    except Exception:  # onnxruntime is optional: any failure falls back to TorchScript
+        return None
+
+    def step(x: torch.Tensor, h: torch.Tensor):
+        outputs = session.run(None, {"x": x.numpy(), "h": h.contiguous().numpy()})
+        return tuple(torch.from_numpy(o) for o in outputs)
+
+    return step
+
+
 def _scripted_step(model: Polycepta):
     """The TorchScript step_with_gate, or the eager one where scripting is unavailable."""
     try:
@@ -37,13 +56,31 @@ class AppearanceStateBank:
     removing some tracks never changes another track's state.
     """
 
-    def __init__(self, model: Polycepta, capacity: int = _INITIAL_CAPACITY, script: bool = True):
+    def __init__(
+        self,
+        model: Polycepta,
+        capacity: int = _INITIAL_CAPACITY,
+        runtime: str = "torchscript",
+    ):
+        """runtime of the step: "torchscript" (falls back to eager where scripting fails),
+        "onnx" (onnxruntime; about 1 s to export per bank) or "eager"."""
         self.model = model.eval()
-        # The step is a few dozen small operators: TorchScript runs it ~1.6x faster than eager
-        # at tracking batch sizes (bench/bench_states.py), with the same numbers.
-        self._step = _scripted_step(self.model) if script else model.step_with_gate
+        self._step = self._make_step(runtime)
         self._initial_capacity = capacity
         self._clear()
+
+    def _make_step(self, runtime: str):
+        # The step is a few dozen small operators: TorchScript runs it ~1.6-2x faster than eager
+        # at tracking batch sizes, onnxruntime 1.1x (n = 64) to 3x (n = 1) faster again
+        # (bench/bench_states.py, docs/results.md); all agree to 1e-5.
+        if runtime not in ("onnx", "torchscript", "eager"):
+            raise ValueError(f"unknown state-bank runtime {runtime!r}")
+        if runtime == "onnx":
+            step = _onnx_step(self.model)
+            if step is None:
+                raise RuntimeError("onnxruntime is not available for the state bank")
+            return step
+        return _scripted_step(self.model) if runtime == "torchscript" else self.model.step_with_gate
 
     def _clear(self) -> None:
         capacity, cfg = self._initial_capacity, self.model.config
