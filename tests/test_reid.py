@@ -326,3 +326,39 @@ def test_train_reid_runs_under_torchrun(tmp_path, imagenet_like):
     assert done.returncode == 0, done.stderr[-2000:]
     log = out.with_suffix(".log.jsonl").read_text().splitlines()
     assert len(log) == 1 and load_backbone(out).metadata["epochs_trained"] == 1
+
+
+def test_train_reid_is_reproducible_and_resumes_exactly(tmp_path, imagenet_like, monkeypatch):
+    import polycepta.train.reid_backbone as reid_backbone
+
+    write_reid_folder(tmp_path / "m", identities=8)
+
+    def run(out, *extra):
+        argv = [
+            "train-reid", str(tmp_path / "m"), "--out", str(out), "--weights", str(imagenet_like),
+            "--validation-fraction", "0.25", "--input-size", "32", "16", "--identities", "3",
+            "--epochs", "2", "--warmup-epochs", "1", "--no-progress", "--threads", "1", *extra,
+        ]  # fmt: skip
+        return main(argv)
+
+    assert run(tmp_path / "a.pt") == 0 and run(tmp_path / "b.pt") == 0
+    straight, again = (load_backbone(tmp_path / n).state_dict() for n in ("a.pt", "b.pt"))
+    # A kill during epoch 2: the epoch-1 checkpoint is all that is left.
+    validate, calls = reid_backbone.validate, []
+
+    def killed_in_epoch_two(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise KeyboardInterrupt
+        return validate(*args)
+
+    monkeypatch.setattr(reid_backbone, "validate", killed_in_epoch_two)
+    assert run(tmp_path / "c.pt") == 130
+    assert load_backbone(tmp_path / "c.pt").metadata["epochs_trained"] == 1
+    monkeypatch.setattr(reid_backbone, "validate", validate)
+    assert run(tmp_path / "c.pt", "--resume") == 0
+    resumed = load_backbone(tmp_path / "c.pt")
+    assert resumed.metadata["epochs_trained"] == 2
+    for name, tensor in straight.items():
+        torch.testing.assert_close(again[name], tensor, rtol=0, atol=0)
+        torch.testing.assert_close(resumed.state_dict()[name], tensor, rtol=0, atol=0)
