@@ -54,15 +54,22 @@ def add_parser(sub) -> None:
     p.set_defaults(run=run)
 
 
+def _label(path: Path, paths: list[Path]) -> str:
+    """The file name, or folder/name where two files share a name (run1/backbone.pt)."""
+    clash = sum(p.name == path.name for p in paths) > 1
+    return f"{path.parent.name}/{path.name}" if clash else path.name
+
+
 def _models(args) -> list[tuple[str, object]]:
     models: list[tuple[str, object]] = []
     if args.shipped or not (args.weights or args.reid_onnx):
         models.append(("shipped backbone", load_backbone()))
-    models += [(path.name, load_backbone(path)) for path in args.weights]
+    paths = [*args.weights, *args.reid_onnx]
+    models += [(_label(path, paths), load_backbone(path)) for path in args.weights]
     if args.reid_onnx:
         from polycepta.embedding.onnx_reid import OnnxReidEmbedder
 
-        models += [(path.name, OnnxReidEmbedder(path)) for path in args.reid_onnx]
+        models += [(_label(p, paths), OnnxReidEmbedder(p)) for p in args.reid_onnx]
     return models
 
 
@@ -101,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{'model':<40} {'input':>8} {'Rank-1':>7} {'Rank-5':>7} {'Rank-10':>7} {'mAP':>6}")
     for name, (size, s) in results.items():
         print(
-            f"{name:<40} {size[0]:>4}x{size[1]:<3} {100 * s.rank(1):>7.1f} {100 * s.rank(5):>7.1f} "
+            f"{name[-40:]:<40} {size[0]:>4}x{size[1]:<3} {100 * s.rank(1):>7.1f} {100 * s.rank(5):>7.1f} "
             f"{100 * s.rank(10):>7.1f} {100 * s.mean_ap:>6.1f}"
         )
     if args.plot:
