@@ -107,10 +107,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"{len(split.query)} queries, {len(split.gallery)} gallery images")
     print(f"{'model':<40} {'input':>8} {'Rank-1':>7} {'Rank-5':>7} {'Rank-10':>7} {'mAP':>6}")
     for name, (size, s) in results.items():
-        print(
-            f"{name[-40:]:<40} {size[0]:>4}x{size[1]:<3} {100 * s.rank(1):>7.1f} {100 * s.rank(5):>7.1f} "
-            f"{100 * s.rank(10):>7.1f} {100 * s.mean_ap:>6.1f}"
-        )
+        ranks = " ".join(f"{100 * s.rank(k):>7.1f}" for k in (1, 5, 10))
+        print(f"{name[-40:]:<40} {size[0]:>4}x{size[1]:<3} {ranks} {100 * s.mean_ap:>6.1f}")
     if args.plot:
         print(f"wrote {plot_cmc(args.plot, {n: r[1] for n, r in results.items()})}")
     if args.json:
