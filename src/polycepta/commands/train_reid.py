@@ -147,7 +147,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"training on {summary['train_identities']} identities ({summary['train_images']} "
         f"images) + {summary['mot_identities']} MOT objects ({summary['mot_images']} crops); "
-        "validating on {len(summary['validation_identities'])} held-out identities "
+        f"validating on {len(summary['validation_identities'])} held-out identities "
         f"({summary['validation_queries']} queries)"
     )
     history = train_reid_backbone(
