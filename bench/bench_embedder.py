@@ -7,7 +7,7 @@ of real MOT16-09 detection crops (random pixels when the data is absent) for: to
 convolutions (the TorchEmbedder default), and onnxruntime; plus ``crop_batch`` (cropping and
 normalising from decoded frames) for the same boxes. Variants run round-robin.
 
-    python bench/bench_embedder.py [--threads 2] [--seconds 4] [--weights PATH]
+    python bench/bench_embedder.py [--threads 2] [--seconds 4] [--weights PATH] [--sizes 128x64]
 """
 
 from __future__ import annotations
@@ -26,7 +26,6 @@ import torch
 from polycepta.embedding.backbone import load_backbone
 from polycepta.embedding.crops import CropConfig, crop_batch
 from polycepta.embedding.embedder import TorchEmbedder, cached_onnx_embedder
-from polycepta.embedding.weights import FEATURES_FILE_NAME, resolve_weights
 
 CROP_SIZES = ((256, 128), (224, 224), (192, 96), (128, 64))
 LARGE_BATCH = 64
@@ -109,17 +108,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--seconds", type=float, default=4.0, help="timing per table row")
-    parser.add_argument("--weights", type=Path, default=None)
+    parser.add_argument("--weights", type=Path, help="backbone (default: the shipped one)")
+    parser.add_argument(
+        "--sizes", nargs="+", default=[f"{h}x{w}" for h, w in CROP_SIZES], help="HxW crop sizes"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
 
-    weights = args.weights or resolve_weights()
-    if weights is None and (shared_root() / "weights" / FEATURES_FILE_NAME).is_file():
-        weights = shared_root() / "weights" / FEATURES_FILE_NAME
-    backbone = load_backbone(weights, random_init=weights is None)
+    weights = args.weights
+    backbone = load_backbone(weights)
     frames, mean_dets, source = load_frames(FRAMES_FOR_CROPS)
     batches = (round(mean_dets), LARGE_BATCH)
-    print(f"crops: {source}; weights: {weights or 'random init'}; threads: {args.threads}")
+    print(f"crops: {source}; weights: {weights or 'shipped'}; threads: {args.threads}")
     print(f"torch {torch.__version__}, {os.cpu_count()} CPUs visible\n")
 
     header = (
@@ -129,7 +129,8 @@ def main() -> None:
     print(header)
     print("|" + "---|" * (header.count("|") - 1))
     with tempfile.TemporaryDirectory() as onnx_dir:
-        for height, width in CROP_SIZES:
+        for size in args.sizes:
+            height, width = (int(v) for v in size.split("x"))
             crop = CropConfig(height, width)
             embedders = {
                 "eager": TorchEmbedder(backbone, crop, channels_last=False, fuse_bn=False),
