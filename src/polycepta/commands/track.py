@@ -17,8 +17,10 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--cue",
         choices=("polycepta", "reid", "none"),
-        default="polycepta",
-        help="appearance cue fused with motion (default polycepta)",
+        default="reid",
+        help="appearance cue fused with motion (default reid: the moving average of each "
+        "track's embeddings from the shipped person-ReID backbone, the best cue measured on "
+        "the training halves; polycepta: the appearance state; none: motion only)",
     )
     p.add_argument(
         "--reid-mode",

@@ -28,12 +28,14 @@ from polycepta.tracking.tracker import Tracker
 class AppearanceOptions:
     """Which appearance cue the tracker fuses with motion.
 
-    cue: "polycepta" (the default model shipped with the package unless ``model`` names one),
-        "reid" (frame-wise embeddings: ``reid_mode`` last or ema; the raw backbone unless
-        ``reid_model`` names a trained ReID head) or "none" (motion only).
+    cue: "reid" (the default: frame-wise embeddings of the shipped person-ReID backbone,
+        ``reid_mode`` ema or last; a trained head if ``reid_model`` names one), "polycepta"
+        (the appearance state; the model shipped with the package unless ``model`` names
+        one) or "none" (motion only). The default is the cue that measured best on the
+        training halves with the shipped backbone (docs/results.md).
     """
 
-    cue: str = "polycepta"
+    cue: str = "reid"
     model: Path | None = None
     reid_mode: str = "ema"
     reid_model: Path | None = None

@@ -31,7 +31,8 @@ class FusionConfig:
     fused as ``alpha * C~_k + (1 - alpha) * C~_p`` when both cues exist for a pair.
 
     Attributes:
-        alpha: weight of the trajectory cost when both cues are available (paper's prior).
+        alpha: weight of the trajectory cost when both cues are available, at
+            ``frame_rates[0]`` fps and below (the paper's single weight; see ``alpha_high``).
         beta_p: appearance-similarity floor; similarities at or below it all cost 1.
         beta_k: trajectory-cost ceiling; costs at or above it all count as 1. The default 1.0
             leaves 1 - IoU (already in [0, 1]) unchanged, so that without appearance the
@@ -50,9 +51,11 @@ class FusionConfig:
             ``alpha`` at every frame rate. Boxes move less between frames the higher the frame
             rate, so IoU is the more reliable cue there: the weight is ``alpha`` at or below
             ``frame_rates[0]``, ``alpha_high`` at or above ``frame_rates[1]``, linear in
-            log(frame rate) between. Default chosen on the training halves (10 halves at 7, 25
-            and 30 fps; README, Results): 0.9 at 25 fps and above, the paper's 0.5 at 10 fps
-            and below.
+            log(frame rate) between. Defaults (alpha 0.3, alpha_high 0.7, beta_p 0) chosen
+            for the shipped person-ReID backbone on the training halves (10 halves at 7, 14,
+            25 and 30 fps; docs/results.md): its matched pairs' cosine sits far above its
+            other pairs', so appearance earns a larger weight than the paper's 0.5 with
+            ImageNet features, and no floor.
         frame_rates: (low, high) frames per second where ``alpha`` and ``alpha_high`` apply.
         ambiguity_margin: appearance weight per pair scaled by its reliability (ours, not the
             paper's): r = min(1, |M_p(i, j) - max_{k != i} M_p(k, j)| / margin), how clearly
@@ -62,12 +65,12 @@ class FusionConfig:
             0 turns it off (the paper's fixed weights).
     """
 
-    alpha: float = 0.5
-    beta_p: float = 0.5
+    alpha: float = 0.3
+    beta_p: float = 0.0
     beta_k: float = 1.0
     motion_gate: bool = True
     center: float = 0.0
-    alpha_high: float | None = 0.9
+    alpha_high: float | None = 0.7
     frame_rates: tuple[float, float] = (10.0, 25.0)
     ambiguity_margin: float = 0.0
 
