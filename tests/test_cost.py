@@ -167,8 +167,8 @@ def test_alpha_follows_the_frame_rate_in_log_scale():
     assert fusion.at_frame_rate(2).alpha == pytest.approx(0.5)  # held below the low rate
     assert fusion.at_frame_rate(60).alpha == pytest.approx(0.9)  # and above the high one
     assert FusionConfig(alpha=0.2, alpha_high=None).at_frame_rate(30).alpha == 0.2
-    defaults = FusionConfig()  # the paper's 0.5 up to 10 fps, 0.9 from 25 fps
-    assert defaults.at_frame_rate(7).alpha == 0.5 and defaults.at_frame_rate(30).alpha == 0.9
+    defaults = FusionConfig()  # chosen for the shipped backbone: 0.3 up to 10 fps, 0.7 from 25
+    assert defaults.at_frame_rate(7).alpha == 0.3 and defaults.at_frame_rate(30).alpha == 0.7
     with pytest.raises(PolyceptaError, match="low < high"):
         FusionConfig(frame_rates=(30, 7))
     with pytest.raises(PolyceptaError, match=r"\[0, 1\]"):
@@ -243,10 +243,12 @@ def test_ambiguous_pairs_fall_back_towards_motion():
     motion = np.array([[0.2], [0.6]])
     sim = np.array([[0.70], [0.72]])  # two look-alikes for one detection
     ones = np.ones(2, bool)
-    paper = fuse_costs(motion, sim, ones, np.ones(1, bool), ones, FusionConfig(alpha=0.5))
+    plain = FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5)
+    paper = fuse_costs(motion, sim, ones, np.ones(1, bool), ones, plain)
     gated = fuse_costs(
-        motion, sim, ones, np.ones(1, bool), ones, FusionConfig(alpha=0.5, ambiguity_margin=0.1)
-    )
+        motion, sim, ones, np.ones(1, bool), ones,
+        FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5, ambiguity_margin=0.1),
+    )  # fmt: skip
     # r = 0.02 / 0.1 = 0.2: appearance weight 0.5 * 0.2 = 0.1 instead of 0.5.
     cost_p = (1 - np.maximum(sim, 0.5)) / 0.5
     np.testing.assert_allclose(paper, 0.5 * motion + 0.5 * cost_p)

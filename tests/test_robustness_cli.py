@@ -165,8 +165,8 @@ def test_damaged_detection_file(case, synthetic_sequence, det_lines, clean, tmp_
     if expected == "same":
         assert code == 0 and err == ""
         assert out.read_bytes() == clean
-    elif expected == "empty":
-        assert code == 0 and err == ""
+    elif expected == "empty":  # tracked (nothing), and said so in one line
+        assert code == 0 and err == "warning: SYN-TEST: the detections file has no rows\n"
         assert out.read_bytes() == b""
     else:
         line, fragment = expected

@@ -100,6 +100,9 @@ class FakeBank:
     def last_update_gate(self, track_ids):
         return np.full(len(track_ids), 0.25)
 
+    def last_memory_gate(self, track_ids):
+        return np.full(len(track_ids), np.nan)  # no memory, as the paper's cell
+
     def __contains__(self, track_id):
         return int(track_id) in self.pred
 
@@ -427,7 +430,7 @@ def test_polycepta_cue_follows_the_track_life_cycle():
     for _ in range(2):
         tracker.update(dets(box(100)), image)
     assert set(bank.pred) == set(tracker.track_ids.tolist()) == {1}
-    np.testing.assert_array_equal(cue.diagnostics(np.array([1])), [0.25])
+    np.testing.assert_array_equal(cue.diagnostics(np.array([1])), [[0.25, np.nan]])
     tracker.reset()
     assert len(bank) == 0
 
@@ -520,9 +523,10 @@ def test_diagnostics_record_similarity_and_gate_with_a_cue():
     np.testing.assert_array_equal(table[:, 1], [1, 2])
     np.testing.assert_allclose(table[:, 5], [1.0, 1.0])  # the colour seen before
     np.testing.assert_allclose(table[:, 7], [0.25, 0.25])  # FakeBank's gate
+    assert np.isnan(table[:, 8]).all()  # FakeBank, like the paper's cell, has no memory gate
     # The paper's fusion with C~_p = 0: alpha * C~_k, beta_k = 1, and the default alpha at the
-    # tracker's 30 fps is 0.9 (FusionConfig.alpha_high).
-    np.testing.assert_allclose(table[:, 6], 0.9 * table[:, 4])
+    # tracker's 30 fps is 0.7 (FusionConfig.alpha_high).
+    np.testing.assert_allclose(table[:, 6], 0.7 * table[:, 4])
 
 
 def test_track_sequence_reads_images_for_cues(tmp_path):

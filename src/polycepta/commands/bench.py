@@ -59,7 +59,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="random backbone weights instead of a file (same cost; for a try without weights)",
     )
     add_common_tracking_args(p)
-    p.set_defaults(run=run)
+    p.set_defaults(run=run, cue="polycepta")  # the pipeline bench measures is Polycepta's
 
 
 def run(args: argparse.Namespace) -> int:

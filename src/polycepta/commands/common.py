@@ -61,4 +61,7 @@ def check_output_file(path: Path, what: str = "--out") -> None:
 
     if path.is_dir():
         raise PolyceptaError(f"{what} {path} is a folder; name a file")
-    check_output_folder(path.parent, what)
+    try:
+        check_output_folder(path.parent, what)
+    except PolyceptaError as exc:
+        raise PolyceptaError(f"cannot write {path}: {exc}") from None

@@ -491,7 +491,7 @@ class MatchDiagnostics:
 
 def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> None:
     """Write the collected matches as CSV with a header row (NaN written as ``nan``)."""
-    fmt = ["%d"] * 4 + ["%.6g"] * 4
+    fmt = ["%d"] * 4 + ["%.6g"] * (len(DIAGNOSTIC_COLUMNS) - 4)
     np.savetxt(
         path,
         diagnostics.table(),
