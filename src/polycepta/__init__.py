@@ -5,7 +5,7 @@ Public names are imported lazily so that ``import polycepta`` (and the CLI's ``-
 
 from __future__ import annotations
 
-import importlib
+from polycepta.lazy import lazy_getattr
 
 __version__ = "0.1.0"
 
@@ -31,8 +31,4 @@ _PUBLIC = {
 
 __all__ = [*sorted(_PUBLIC), "__version__"]
 
-
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        return getattr(importlib.import_module(_PUBLIC[name]), name)
-    raise AttributeError(f"module 'polycepta' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -49,8 +49,6 @@ def onnx_step_session(model: Polycepta, threads: int = 1):
     """
     import io
 
-    import onnxruntime as ort
-
     cfg = model.config
     buffer = io.BytesIO()
     torch.onnx.export(
@@ -63,11 +61,9 @@ def onnx_step_session(model: Polycepta, threads: int = 1):
         opset_version=ONNX_OPSET,
         dynamo=False,
     )
-    options = ort.SessionOptions()
-    options.intra_op_num_threads = threads
-    options.inter_op_num_threads = 1
-    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    return ort.InferenceSession(buffer.getvalue(), options, providers=["CPUExecutionProvider"])
+    from polycepta.embedding.embedder import onnx_session
+
+    return onnx_session(buffer.getvalue(), threads)
 
 
 def _atomic_path(path: Path) -> Path:

@@ -11,7 +11,7 @@ Names are imported lazily, on first use."""
 
 from __future__ import annotations
 
-import importlib
+from polycepta.lazy import lazy_getattr
 
 _PUBLIC = {
     "FEATURE_DIM": "polycepta.embedding.backbone",
@@ -42,8 +42,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        return getattr(importlib.import_module(_PUBLIC[name]), name)
-    raise AttributeError(f"module 'polycepta.embedding' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

@@ -36,6 +36,21 @@ _FINGERPRINT_CHARS = 16  # of the sha256 in cache file names: collisions are not
 _BACKENDS = ("auto", "torch", "onnx")
 
 
+def onnx_session(model: str | Path | bytes, threads: int | None = None):
+    """An onnxruntime CPU session whose threads do not spin between calls: by default they
+    spin after each call, stealing the cores from the torch work (Polycepta step, tracker)
+    that follows in the same frame."""
+    import onnxruntime as ort  # optional dependency
+
+    options = ort.SessionOptions()
+    options.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    if threads is not None:
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+    source = model if isinstance(model, bytes) else str(model)
+    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+
+
 def crop_for(backbone: nn.Module) -> CropConfig:
     """The crop a backbone's weights were trained for (its ``input_size``, default 256x128)."""
     size = getattr(backbone, "input_size", None)
@@ -143,19 +158,8 @@ class OnnxEmbedder:
         threads: int | None = None,
         fingerprint: str | None = None,
     ):
-        import onnxruntime as ort  # optional dependency
-
-        options = ort.SessionOptions()
-        # onnxruntime's threads spin after each call by default, stealing the cores from the
-        # torch work (Polycepta step, tracker) that follows in the same frame.
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        if threads is not None:
-            options.intra_op_num_threads = threads
-            options.inter_op_num_threads = 1
         try:
-            self.session = ort.InferenceSession(
-                str(onnx_path), options, providers=["CPUExecutionProvider"]
-            )
+            self.session = onnx_session(onnx_path, threads)
         except Exception as exc:  # onnxruntime raises its own, unexported exception types
             raise PolyceptaError(f"cannot load ONNX model {onnx_path}: {exc}") from exc
         shape = self.session.get_inputs()[0].shape

@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from polycepta.embedding.crops import CropConfig, crop_batch
+from polycepta.embedding.embedder import onnx_session
 from polycepta.embedding.weights import weights_sha256
 from polycepta.structures import InputError
 
@@ -25,17 +26,8 @@ class OnnxReidEmbedder:
     def __init__(
         self, onnx_path: str | Path, threads: int | None = None, crop: CropConfig | None = None
     ):
-        import onnxruntime as ort  # optional dependency
-
-        options = ort.SessionOptions()
-        options.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        if threads is not None:
-            options.intra_op_num_threads = threads
-            options.inter_op_num_threads = 1
         try:
-            self.session = ort.InferenceSession(
-                str(onnx_path), options, providers=["CPUExecutionProvider"]
-            )
+            self.session = onnx_session(onnx_path, threads)
         except Exception as exc:  # onnxruntime raises its own, unexported exception types
             raise InputError(onnx_path, f"cannot be loaded as an ONNX model: {exc}") from None
         model_input = self.session.get_inputs()[0]

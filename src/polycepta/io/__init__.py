@@ -7,7 +7,7 @@ Names are imported lazily, on first use."""
 
 from __future__ import annotations
 
-import importlib
+from polycepta.lazy import lazy_getattr
 
 _PUBLIC = {
     "FrameSource": "polycepta.io.frames",
@@ -43,8 +43,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        return getattr(importlib.import_module(_PUBLIC[name]), name)
-    raise AttributeError(f"module 'polycepta.io' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _PUBLIC)

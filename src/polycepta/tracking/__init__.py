@@ -5,7 +5,7 @@ Names are imported lazily: ``polycepta.tracking.config`` (configuration only) lo
 
 from __future__ import annotations
 
-import importlib
+from polycepta.lazy import lazy_getattr
 
 _PUBLIC = {
     "FusionConfig": "polycepta.tracking.config",
@@ -19,8 +19,4 @@ _PUBLIC = {
 
 __all__ = sorted(_PUBLIC)
 
-
-def __getattr__(name: str):
-    if name in _PUBLIC:
-        return getattr(importlib.import_module(_PUBLIC[name]), name)
-    raise AttributeError(f"module 'polycepta.tracking' has no attribute {name!r}")
+__getattr__ = lazy_getattr(__name__, _PUBLIC)
