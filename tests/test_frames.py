@@ -224,3 +224,19 @@ def test_open_frames_dispatch(tmp_path):
         error_of(open_frames, tmp_path / "x.txt")
     )
     assert "no such file" in str(error_of(open_frames, tmp_path / "missing.avi"))
+
+
+def test_broken_video_gives_one_line_and_no_ffmpeg_log(tmp_path):
+    import subprocess
+    import sys
+
+    video = tmp_path / "broken.mp4"
+    video.write_bytes(b"not a video at all")
+    code = (
+        "from polycepta.io.frames import VideoSource\n"
+        f"try:\n    VideoSource({str(video)!r})\nexcept Exception as exc:\n    print(exc)\n"
+    )
+    env = {k: v for k, v in __import__("os").environ.items() if k != "OPENCV_FFMPEG_LOGLEVEL"}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert "cannot open this video" in done.stdout
+    assert done.stderr == ""  # FFmpeg's "moov atom not found" would land here

@@ -12,6 +12,7 @@ naming the file. Damage in the middle of a file that keeps its end marker is not
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Protocol
@@ -24,6 +25,7 @@ from polycepta.structures import InputError, SequenceInfo
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp")
 VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".mpg", ".mpeg")
+FFMPEG_LOG_VARIABLE, FFMPEG_QUIET = "OPENCV_FFMPEG_LOGLEVEL", "-8"  # AV_LOG_QUIET
 _JPEG_START = b"\xff\xd8"
 _JPEG_END = b"\xff\xd9"
 _PNG_START = b"\x89PNG\r\n\x1a\n"
@@ -126,6 +128,9 @@ class VideoSource:
         self.path = Path(path)
         if not self.path.is_file():
             raise InputError(self.path, "video file not found")
+        # FFmpeg writes its own log lines ("moov atom not found") straight to stderr, ahead of
+        # our one-line error; quiet unless the user chose a level.
+        os.environ.setdefault(FFMPEG_LOG_VARIABLE, FFMPEG_QUIET)
         capture = cv2.VideoCapture(str(self.path))
         opened = capture.isOpened()
         if opened:
