@@ -16,15 +16,18 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "second with every appearance cue (none, reid-last, reid-ema, polycepta), scores "
             "them with TrackEval, and writes metrics.csv, metrics.png and tracks.gif. With "
             "--data SEQ it trains on the first half of a real sequence and tracks the second. "
-            "Nothing is downloaded; without backbone weights it runs with a random backbone "
-            "and says how to get the real one."
+            "Nothing is downloaded: the person-ReID backbone ships with the package."
         ),
     )
     p.add_argument("--data", type=Path, help="a real MOTChallenge sequence folder instead")
-    p.add_argument("--out", type=Path, default=Path("polycepta-demo"), help="output folder")
-    p.add_argument("--weights", type=Path, help="MobileNetV3-small weights (.pt/.pth)")
-    p.add_argument("--epochs", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--out", type=Path, default=Path("polycepta-demo"), help="output folder (./polycepta-demo)"
+    )
+    p.add_argument(
+        "--weights", type=Path, help="backbone file (default: the shipped person-ReID backbone)"
+    )
+    p.add_argument("--epochs", type=int, default=5, help="Polycepta training epochs (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the data and training (0)")
     p.add_argument("--no-render", action="store_true", help="skip the GIF")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)
