@@ -89,8 +89,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--out",
         type=Path,
         default=Path("results"),
-        help="result folder (<SEQ>.txt each), or a .txt file for one sequence "
-        "(default: ./results)",
+        help="result folder (<SEQ>.txt each), or a .txt file for one sequence (default: ./results)",
     )
     p.add_argument(
         "--render",
