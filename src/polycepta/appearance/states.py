@@ -60,26 +60,29 @@ class AppearanceStateBank:
         self,
         model: Polycepta,
         capacity: int = _INITIAL_CAPACITY,
-        runtime: str = "torchscript",
+        runtime: str = "auto",
     ):
-        """runtime of the step: "torchscript" (falls back to eager where scripting fails),
-        "onnx" (onnxruntime; about 1 s to export per bank) or "eager"."""
+        """runtime of the step: "auto" (onnxruntime when it is installed, else TorchScript),
+        "onnx" (about 1 s to export the step when the bank is made), "torchscript" (falls
+        back to eager where scripting fails) or "eager"."""
         self.model = model.eval()
         self._step = self._make_step(runtime)
         self._initial_capacity = capacity
         self._clear()
 
     def _make_step(self, runtime: str):
-        # The step is a few dozen small operators: TorchScript runs it ~1.6-2x faster than eager
-        # at tracking batch sizes, onnxruntime 1.1x (n = 64) to 3x (n = 1) faster again
-        # (bench/bench_states.py, docs/results.md); all agree to 1e-5.
-        if runtime not in ("onnx", "torchscript", "eager"):
+        # The step is a few dozen small operators: TorchScript runs it ~1.5-2x faster than eager
+        # at tracking batch sizes, onnxruntime 1.4x (n = 64: 5,200 steps/s) to 2.2x (n = 1)
+        # faster again on one thread (bench/bench_states.py, docs/results.md); all agree to
+        # 1e-5.
+        if runtime not in ("auto", "onnx", "torchscript", "eager"):
             raise ValueError(f"unknown state-bank runtime {runtime!r}")
-        if runtime == "onnx":
+        if runtime in ("auto", "onnx"):
             step = _onnx_step(self.model)
-            if step is None:
+            if step is not None:
+                return step
+            if runtime == "onnx":
                 raise RuntimeError("onnxruntime is not available for the state bank")
-            return step
         return _scripted_step(self.model) if runtime == "torchscript" else self.model.step_with_gate
 
     def _clear(self) -> None:
