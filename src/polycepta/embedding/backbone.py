@@ -21,14 +21,19 @@ from torch import nn
 from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
-from polycepta.embedding.weights import ENV_WEIGHTS, read_features_state, require_weights
+from polycepta.embedding.weights import (
+    ENV_WEIGHTS,
+    features_state,
+    load_state_file,
+    require_weights,
+)
 from polycepta.io.files import atomic_torch_save
 from polycepta.structures import InputError
 
 FEATURE_DIM = 576  # d_f: channels of the last features layer
 BACKBONE_FORMAT = "polycepta-backbone"
 BACKBONE_FORMAT_VERSION = 1
-# The person-ReID backbone shipped in the package (models/REID_BACKBONE_CARD.md).
+# The person-ReID backbone shipped in the package (card: models/REID_BACKBONE.md).
 SHIPPED_BACKBONE = Path(__file__).resolve().parent.parent / "models" / "reid_mobilenetv3_small.pt"
 RANDOM_INIT_SEED = 0
 # torchvision's values for this model (the checkpoint's BatchNorm statistics assume them).
@@ -214,8 +219,9 @@ class Backbone(nn.Module):
         return torch.flatten(F.adaptive_avg_pool2d(self.features(x), 1), 1)
 
 
-def load_backbone(weights: str | Path | None = None, *, random_init: bool = False,
-                  seed: int = RANDOM_INIT_SEED) -> Backbone:  # fmt: skip
+def load_backbone(
+    weights: str | Path | None = None, *, random_init: bool = False, seed: int = RANDOM_INIT_SEED
+) -> Backbone:
     """The backbone, in eval mode, on CPU: by default the person-ReID MobileNetV3-small shipped
     with the package (:data:`SHIPPED_BACKBONE`, see its model card).
 
@@ -240,9 +246,10 @@ def load_backbone(weights: str | Path | None = None, *, random_init: bool = Fals
     if weights is None and not os.environ.get(ENV_WEIGHTS):
         return read_backbone_file(SHIPPED_BACKBONE)
     path = require_weights(weights)
-    if _is_backbone_file(path):
-        return read_backbone_file(path)
-    return _imagenet(path)
+    raw = load_state_file(path)  # read once: either layout is told apart by its content
+    if isinstance(raw, dict) and raw.get("format") == BACKBONE_FORMAT:
+        return _backbone_from(raw, path)
+    return _imagenet(raw, path)
 
 
 def load_imagenet_backbone(
@@ -251,12 +258,13 @@ def load_imagenet_backbone(
     """torchvision's ImageNet MobileNetV3-small, found as :mod:`polycepta.embedding.weights`
     describes (argument, ``$POLYCEPTA_BACKBONE_WEIGHTS``, user cache folder, then a download
     only when allowed); the starting point of ``train-reid``."""
-    return _imagenet(require_weights(weights, allow_download=allow_download))
+    path = require_weights(weights, allow_download=allow_download)
+    return _imagenet(load_state_file(path), path)
 
 
-def _imagenet(path: Path) -> Backbone:
+def _imagenet(raw, path: Path) -> Backbone:
     model = Backbone()
-    model.load_state_dict(read_features_state(path, model.state_dict()), strict=True)
+    model.load_state_dict(features_state(raw, model.state_dict(), path), strict=True)
     return model.eval()
 
 
@@ -278,8 +286,11 @@ def save_backbone_file(path: str | Path, backbone: Backbone, metadata: dict | No
 def read_backbone_file(path: str | Path) -> Backbone:
     """A backbone written by :func:`save_backbone_file`, in eval mode; its metadata dict is
     ``.metadata``."""
-    payload = _read_payload(path)
-    if payload.get("format") != BACKBONE_FORMAT:
+    return _backbone_from(load_state_file(path), path)
+
+
+def _backbone_from(payload, path: str | Path) -> Backbone:
+    if not isinstance(payload, dict) or payload.get("format") != BACKBONE_FORMAT:
         raise InputError(path, "is not a polycepta backbone file (train one with train-reid)")
     if payload.get("version") != BACKBONE_FORMAT_VERSION:
         raise InputError(path, f"backbone file version {payload.get('version')} is not supported")
@@ -294,27 +305,6 @@ def read_backbone_file(path: str | Path) -> Backbone:
         raise InputError(path, f"damaged backbone file: {exc}") from None
     model.metadata = payload.get("metadata", {})
     return model.eval()
-
-
-def _read_payload(path: str | Path) -> dict:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except FileNotFoundError:
-        raise InputError(path, "backbone file not found") from None
-    except Exception as exc:  # torch.load raises many types for a bad file; all mean the same
-        message = f"cannot be read as a backbone file ({type(exc).__name__}): corrupt or truncated?"
-        raise InputError(path, message) from None
-    if not isinstance(payload, dict):
-        raise InputError(path, "is not a backbone file")
-    return payload
-
-
-def _is_backbone_file(path: Path) -> bool:
-    try:
-        payload = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception:  # not ours; read_features_state reports what is wrong with it
-        return False
-    return isinstance(payload, dict) and payload.get("format") == BACKBONE_FORMAT
 
 
 def fuse_batchnorm(backbone: nn.Module) -> nn.Module:

@@ -140,8 +140,19 @@ def read_features_state(path: str | Path, expected: Mapping[str, torch.Tensor]) 
     Raises:
         InputError: unreadable/corrupt file, missing or unexpected keys, or shape mismatches.
     """
+    return features_state(load_state_file(path), expected, path)
+
+
+def load_state_file(path: str | Path):
+    """``torch.load`` of a weights file (tensors and plain values only, never code).
+
+    Raises:
+        InputError: missing, unreadable, corrupt or truncated file.
+    """
     try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise InputError(path, "weights file not found") from None
     except Exception as exc:  # torch.load raises many types for a bad file; all mean the same
         # torch's message advises weights_only=False, which would run code from the file.
         raise InputError(
@@ -149,6 +160,11 @@ def read_features_state(path: str | Path, expected: Mapping[str, torch.Tensor]) 
             f"cannot be read as a PyTorch state dict of tensors ({type(exc).__name__}): a "
             "corrupt or truncated file, or not a weights file",
         ) from None
+
+
+def features_state(raw, expected: Mapping[str, torch.Tensor], path: str | Path) -> dict:
+    """A loaded checkpoint (either layout) as a ``features.*`` state dict with exactly the keys
+    of ``expected``; ``path`` names the file in errors (see :func:`read_features_state`)."""
     if not isinstance(raw, Mapping) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
         raise InputError(path, "is not a state dict of tensors")
 
