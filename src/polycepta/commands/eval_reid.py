@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from polycepta.embedding.backbone import load_backbone
-from polycepta.embedding.reid_eval import embed_crops, plot_cmc, query_gallery_split, reid_scores
+from polycepta.embedding.reid_eval import plot_cmc, score_split
 from polycepta.io.reid_folders import find_reid_split, find_train_folder, read_reid_folder
 from polycepta.structures import PolyceptaError
-from polycepta.train.reid_data import MARKET_VALIDATION_FRACTION, load_crops, validation_identities
+from polycepta.train.reid_data import MARKET_VALIDATION_FRACTION, held_out_split, load_crops
 
 
 def add_parser(sub) -> None:
@@ -78,9 +78,10 @@ def _split(args):
         return find_reid_split(args.data, args.gallery)
     if args.gallery is not None:
         raise PolyceptaError("--held-out takes one training folder, not a gallery")
-    images = read_reid_folder(find_train_folder(args.data))
-    held_out = validation_identities(images.identities(), MARKET_VALIDATION_FRACTION)
-    return query_gallery_split(images.subset(np.isin(images.person, held_out)))
+    _, split = held_out_split(
+        read_reid_folder(find_train_folder(args.data)), MARKET_VALIDATION_FRACTION
+    )
+    return split
 
 
 def run(args: argparse.Namespace) -> int:
@@ -99,11 +100,7 @@ def run(args: argparse.Namespace) -> int:
                 load_crops(split.query.paths, size, progress),
                 load_crops(split.gallery.paths, size, progress),
             )
-        query, gallery = (embed_crops(model, c, progress) for c in crops[size])
-        results[name] = (size, reid_scores(
-            query, split.query.person, split.query.camera,
-            gallery, split.gallery.person, split.gallery.camera,
-        ))  # fmt: skip
+        results[name] = (size, score_split(model, split, *crops[size], progress=progress))
     print(f"{len(split.query)} queries, {len(split.gallery)} gallery images")
     print(f"{'model':<40} {'input':>8} {'Rank-1':>7} {'Rank-5':>7} {'Rank-10':>7} {'mAP':>6}")
     for name, (size, s) in results.items():

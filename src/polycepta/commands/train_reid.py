@@ -11,7 +11,6 @@ import torch
 
 from polycepta.commands.options import add_config_args, config_from_args
 from polycepta.embedding.backbone import backbone_fingerprint, load_imagenet_backbone
-from polycepta.embedding.reid_eval import query_mask
 from polycepta.io.mot import find_sequences
 from polycepta.io.reid_folders import find_train_folder, read_reid_folder
 from polycepta.structures import PolyceptaError
@@ -19,9 +18,9 @@ from polycepta.train.reid_backbone import ReidData, ReidTrainConfig, train_reid_
 from polycepta.train.reid_data import (
     MARKET_VALIDATION_FRACTION,
     IdentityLabels,
+    held_out_split,
     load_crops,
     mot_identity_crops,
-    validation_identities,
 )
 
 
@@ -84,11 +83,8 @@ def read_training_data(
 ) -> tuple[ReidData, dict]:
     """Crops and labels of a ReID folder split into training and held-out identities, plus
     the identities of MOT sequences' training halves when ``mot`` names any."""
-    images = read_reid_folder(find_train_folder(folder))
-    images = images.subset(images.person > 0)
-    held_out = validation_identities(images.identities(), validation_fraction)
-    is_val = np.isin(images.person, held_out)
-    train, val = images.subset(~is_val), images.subset(is_val)
+    train, val = held_out_split(read_reid_folder(find_train_folder(folder)), validation_fraction)
+    held_out = np.unique(val.query.person)
     if max_identities is not None:
         keep = train.identities()[:max_identities]
         train = train.subset(np.isin(train.person, keep))
@@ -97,7 +93,6 @@ def read_training_data(
             f"{folder}: need at least 2 training and 2 validation identities, got "
             f"{len(train.identities())} and {len(held_out)}"
         )
-    is_query = query_mask(val)
     labels = IdentityLabels.from_images(train).label
     crops = load_crops(train.paths, size, progress)
     mot_names: list[str] = []
@@ -109,10 +104,9 @@ def read_training_data(
     data = ReidData(
         crops=crops,
         labels=labels,
-        val_crops=load_crops(val.paths, size, progress),
-        val_person=val.person,
-        val_camera=val.camera,
-        val_is_query=is_query,
+        val=val,
+        val_query_crops=load_crops(val.query.paths, size, progress),
+        val_gallery_crops=load_crops(val.gallery.paths, size, progress),
     )
     summary = {
         "data": str(folder),
@@ -121,8 +115,8 @@ def read_training_data(
         "mot_identities": len(mot_names),
         "mot_images": len(labels) - len(train),
         "validation_identities": [int(i) for i in held_out],
-        "validation_images": len(val),
-        "validation_queries": int(is_query.sum()),
+        "validation_images": len(val.query) + len(val.gallery),
+        "validation_queries": len(val.query),
     }
     return data, summary
 

@@ -109,15 +109,16 @@ def embed_crops(
 
 
 def score_split(
-    backbone: torch.nn.Module,
+    model,
     split: ReidSplit,
     query_crops: np.ndarray,
     gallery_crops: np.ndarray,
     progress: bool = False,
 ) -> ReidScores:
-    """Embed a split's crops with ``backbone`` and score them."""
-    q = embed_crops(backbone, query_crops, progress, "query")
-    g = embed_crops(backbone, gallery_crops, progress, "gallery")
+    """Embed a split's crops (N, H, W, 3) uint8 with ``model`` (see :func:`embed_crops`) and
+    score them."""
+    q = embed_crops(model, query_crops, progress, "query")
+    g = embed_crops(model, gallery_crops, progress, "gallery")
     return reid_scores(
         q,
         split.query.person,

@@ -30,9 +30,11 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
-from polycepta.appearance.checkpoint import atomic_torch_save
 from polycepta.embedding.backbone import Backbone, save_backbone_file
-from polycepta.embedding.reid_eval import ReidScores, reid_scores
+from polycepta.embedding.reid_eval import ReidScores, score_split
+from polycepta.io.files import atomic_torch_save
+from polycepta.io.mot import write_text_atomic
+from polycepta.io.reid_folders import ReidSplit
 from polycepta.structures import PolyceptaError
 from polycepta.train.distributed import World
 from polycepta.train.losses import contrastive_loss
@@ -133,26 +135,18 @@ def reid_loss(
 @dataclass
 class ReidData:
     """What training reads: crops (N, H, W, 3) uint8 and their labels (N,) int64 in 0..C-1;
-    validation crops and their identities/cameras with their query mask (Market protocol)."""
+    the held-out identities' query / gallery split and its crops (Market protocol)."""
 
     crops: np.ndarray
     labels: np.ndarray
-    val_crops: np.ndarray
-    val_person: np.ndarray
-    val_camera: np.ndarray
-    val_is_query: np.ndarray
+    val: ReidSplit
+    val_query_crops: np.ndarray
+    val_gallery_crops: np.ndarray
 
 
 def validate(backbone: Backbone, data: ReidData) -> ReidScores:
     """Rank-k and mAP of ``backbone`` on the validation identities."""
-    from polycepta.embedding.reid_eval import embed_crops
-
-    emb = embed_crops(backbone, data.val_crops)
-    q, g = data.val_is_query, ~data.val_is_query
-    return reid_scores(
-        emb[q], data.val_person[q], data.val_camera[q], emb[g], data.val_person[g],
-        data.val_camera[g],
-    )  # fmt: skip
+    return score_split(backbone, data.val, data.val_query_crops, data.val_gallery_crops)
 
 
 def make_backbone(config: ReidTrainConfig, imagenet: Backbone) -> Backbone:
@@ -262,8 +256,6 @@ def _save(out: Path, network, optimizer, config, history, metadata) -> None:
         _resume_path(out),
     )
     text = "".join(json.dumps(entry) + "\n" for entry in history)
-    from polycepta.io.mot import write_text_atomic
-
     write_text_atomic(out.with_suffix(".log.jsonl"), text)
     plot_reid_history(out.with_suffix(".png"), history)
 
@@ -277,10 +269,11 @@ def _restore(out: Path, network, optimizer, config: ReidTrainConfig) -> tuple[in
     if not path.is_file():
         return 0, []  # nothing to resume: a fresh start, as the user asked for the same run
     state = torch.load(path, map_location="cpu", weights_only=False)
-    saved = state["config"]
+    # Through JSON, so that tuples and lists of the same values compare equal.
+    saved = json.loads(json.dumps(state["config"]))
     wanted = json.loads(json.dumps(dataclasses.asdict(config)))
-    if json.loads(json.dumps(saved)) != wanted:
-        differ = sorted(k for k in wanted if wanted[k] != json.loads(json.dumps(saved)).get(k))
+    if saved != wanted:
+        differ = sorted(k for k in wanted if wanted[k] != saved.get(k))
         raise PolyceptaError(
             f"{path}: was trained with other settings ({', '.join(differ)}); "
             "resume with the same options or choose another --out"

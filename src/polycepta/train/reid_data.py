@@ -21,8 +21,9 @@ import torch
 from tqdm import tqdm
 
 from polycepta.embedding.crops import normalise
+from polycepta.embedding.reid_eval import query_gallery_split
 from polycepta.io.frames import read_image
-from polycepta.io.reid_folders import ReidImages
+from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, ReidSplit
 
 # Held-out validation identities of Market-1501's training split: 100 of its 751, at sorted
 # positions round(7.51 i), i = 0..99 (every 7th or 8th, spread over the whole id range and so
@@ -39,6 +40,15 @@ def validation_identities(identities: np.ndarray, fraction: float) -> np.ndarray
         return ids[:0]
     positions = np.unique(np.round(np.arange(count) * (len(ids) / count)).astype(int))
     return ids[positions[positions < len(ids)]]
+
+
+def held_out_split(images: ReidImages, fraction: float) -> tuple[ReidImages, ReidSplit]:
+    """The training images (every identity but the held-out ones; distractors dropped) and
+    the query / gallery split of the held-out identities (:func:`validation_identities`)."""
+    images = images.subset(images.person > DISTRACTOR_ID)
+    held_out = validation_identities(images.identities(), fraction)
+    is_val = np.isin(images.person, held_out)
+    return images.subset(~is_val), query_gallery_split(images.subset(is_val))
 
 
 def load_crops(
