@@ -41,6 +41,28 @@ class _StepWithGate(nn.Module):
         return self.cell.step_with_gate(x, h)
 
 
+_STEP_OUTPUTS = ("x_hat", "h_new")
+_GATE_OUTPUT = "gate"
+
+
+def _write_onnx_step(model: Polycepta, target, with_gate: bool) -> None:
+    """The step (spectra as matrices) as an ONNX graph with inputs x (n, d_f), h (n, w) and
+    outputs x_hat, h_new[, gate], the batch axis dynamic; ``target`` a path or a buffer."""
+    cfg = model.config
+    module = _StepWithGate(_dft_twin(model)) if with_gate else _Step(_dft_twin(model))
+    outputs = [*_STEP_OUTPUTS, _GATE_OUTPUT] if with_gate else list(_STEP_OUTPUTS)
+    torch.onnx.export(
+        module,
+        (torch.randn(4, cfg.d_feature), torch.zeros(4, cfg.state_width)),
+        target,
+        input_names=["x", "h"],
+        output_names=outputs,
+        dynamic_axes={name: {0: "n"} for name in ("x", "h", *outputs)},
+        opset_version=ONNX_OPSET,
+        dynamo=False,
+    )
+
+
 def onnx_step_session(model: Polycepta, threads: int = 1):
     """An onnxruntime session of ``step_with_gate`` (inputs x, h; outputs x_hat, h_new, gate).
 
@@ -49,20 +71,10 @@ def onnx_step_session(model: Polycepta, threads: int = 1):
     """
     import io
 
-    cfg = model.config
-    buffer = io.BytesIO()
-    torch.onnx.export(
-        _StepWithGate(_dft_twin(model)),
-        (torch.randn(4, cfg.d_feature), torch.zeros(4, cfg.state_width)),
-        buffer,
-        input_names=["x", "h"],
-        output_names=["x_hat", "h_new", "gate"],
-        dynamic_axes={name: {0: "n"} for name in ("x", "h", "x_hat", "h_new", "gate")},
-        opset_version=ONNX_OPSET,
-        dynamo=False,
-    )
     from polycepta.embedding.embedder import onnx_session
 
+    buffer = io.BytesIO()
+    _write_onnx_step(model, buffer, with_gate=True)
     return onnx_session(buffer.getvalue(), threads)
 
 
@@ -95,23 +107,11 @@ def _dft_twin(model: Polycepta) -> Polycepta:
 
 
 def export_onnx(model: Polycepta, path: str | Path) -> Path:
-    """Write an ONNX graph with inputs (x (n, d_f), h (n, d_s)) and outputs (x_hat, h_new)."""
+    """Write an ONNX graph with inputs (x (n, d_f), h (n, w)) and outputs (x_hat, h_new)."""
     path = Path(path)
-    cfg = model.config
-    x = torch.randn(4, cfg.d_feature)
-    h = torch.zeros(4, cfg.state_width)
     tmp = _atomic_path(path)
     try:
-        torch.onnx.export(
-            _Step(_dft_twin(model)),
-            (x, h),
-            str(tmp),
-            input_names=["x", "h"],
-            output_names=["x_hat", "h_new"],
-            dynamic_axes={name: {0: "n"} for name in ("x", "h", "x_hat", "h_new")},
-            opset_version=ONNX_OPSET,
-            dynamo=False,
-        )
+        _write_onnx_step(model, str(tmp), with_gate=False)
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
