@@ -1,6 +1,7 @@
 """Command-line options derived from a config dataclass, so defaults are written once.
 
-Every field becomes ``--field-name`` with the field's default shown in ``--help``; a tuple
+Every field becomes ``--field-name`` with the field's ``metadata["help"]`` (and
+``metadata["choices"]``) and its default shown in ``--help``; a tuple
 field takes as many values as its default has (``--input-size 256 128``), or any number when
 its default is an empty or variable-length tuple of floats.
 """
@@ -11,8 +12,6 @@ import argparse
 import dataclasses
 from typing import Any
 
-_FIELD_HELP = "(config field {name})"
-
 
 def _option(name: str) -> str:
     return "--" + name.replace("_", "-")
@@ -22,7 +21,6 @@ def add_config_args(
     parser: argparse.ArgumentParser,
     config_type: type,
     skip: set[str] | frozenset[str] = frozenset(),
-    help_texts: dict[str, str] | None = None,
 ) -> None:
     """One option per field of ``config_type`` (a dataclass) not in ``skip``."""
     defaults = config_type()
@@ -31,8 +29,9 @@ def add_config_args(
         if field.name in skip:
             continue
         default = getattr(defaults, field.name)
-        text = (help_texts or {}).get(field.name, _FIELD_HELP.format(name=field.name))
+        text = field.metadata.get("help", field.name.replace("_", " "))
         text = f"{text} (default: {_shown(default)})"
+        choices = field.metadata.get("choices")
         if isinstance(default, bool):
             group.add_argument(
                 _option(field.name), type=_boolean, default=default, metavar="{yes,no}", help=text
@@ -44,7 +43,10 @@ def add_config_args(
                 _option(field.name), type=kind, nargs=nargs, default=list(default), help=text
             )
         else:
-            group.add_argument(_option(field.name), type=type(default), default=default, help=text)
+            group.add_argument(
+                _option(field.name), type=type(default), default=default, choices=choices,
+                help=text,
+            )  # fmt: skip
 
 
 def config_from_args(

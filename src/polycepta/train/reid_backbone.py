@@ -45,32 +45,35 @@ _CLASSIFIER_INIT_STD = 0.001  # Luo et al.: a near-zero classifier keeps early g
 _WARMUP_START = 0.1  # learning rate at step 0, as a fraction of lr
 
 
+def _field(default, help_text: str, choices: tuple[str, ...] | None = None):
+    """A config field with the help (and choices) its command-line option shows."""
+    return field(default=default, metadata={"help": help_text, "choices": choices})
+
+
 @dataclass(frozen=True)
 class ReidTrainConfig:
-    """A ReID training run. Defaults are the shipped backbone's recipe (docs/reid.md).
+    """A ReID training run. Defaults are the shipped backbone's recipe (docs/reid.md); each
+    field's ``help`` is its ``train-reid`` option's help."""
 
-    input_size: (H, W) crops. last_stride: 1 for the finer last feature map (free at 128x64).
-    identities, images: P and K of a batch (``paper`` uses K = 2 whatever is given).
-    warmup_epochs: linear warm-up from 0.1 lr; decay_at: epochs (as fractions of ``epochs``)
-    where the learning rate is multiplied by ``decay``.
-    tau_f: the paper's L_f temperature (``paper`` only).
-    """
-
-    objective: str = "bnneck"
-    input_size: tuple[int, int] = (128, 64)
-    last_stride: int = 1
-    epochs: int = 60
-    identities: int = 16
-    images: int = 4
-    lr: float = 3.5e-4
-    weight_decay: float = 5e-4
-    warmup_epochs: int = 10
-    decay_at: tuple[float, ...] = (0.6, 0.85)
-    decay: float = 0.1
-    label_smoothing: float = 0.1
-    margin: float = 0.3
-    tau_f: float = 0.1
-    seed: int = 0
+    objective: str = _field(
+        "bnneck", "bnneck (ID loss + batch-hard triplet) or paper (L_f on pairs)", OBJECTIVES
+    )
+    input_size: tuple[int, int] = _field((128, 64), "crop height and width")
+    last_stride: int = _field(1, "stride of the last strided block (1: a finer last map)")
+    epochs: int = _field(60, "training epochs (each sees every image about once)")
+    identities: int = _field(16, "P: identities per batch")
+    images: int = _field(4, "K: images per identity in a batch (paper: always 2)")
+    lr: float = _field(3.5e-4, "Adam learning rate after the warm-up")
+    weight_decay: float = _field(5e-4, "Adam weight decay")
+    warmup_epochs: int = _field(10, "linear warm-up from 0.1 lr over this many epochs")
+    decay_at: tuple[float, ...] = _field(
+        (0.6, 0.85), "fractions of the epochs where the learning rate is multiplied by --decay"
+    )
+    decay: float = _field(0.1, "learning-rate factor at each --decay-at")
+    label_smoothing: float = _field(0.1, "label smoothing of the identity loss")
+    margin: float = _field(0.3, "batch-hard triplet margin")
+    tau_f: float = _field(0.1, "temperature of the paper's L_f (--objective paper)")
+    seed: int = _field(0, "seed of the classifier, sampling and augmentation")
     augment: AugmentConfig = field(default_factory=AugmentConfig)
 
     def __post_init__(self) -> None:
