@@ -222,34 +222,3 @@ def test_assignment_matches_scipy_extension(m, n, seed):
         _objective(cost, scipy_matches, threshold)
     )
 
-
-def test_appearance_reliability_by_hand():
-    from polycepta.tracking.cost import appearance_reliability
-
-    sim = np.array([[0.8, 0.1], [0.75, 0.6], [0.2, 0.3]])
-    r = appearance_reliability(sim, np.ones((3, 2), bool), 0.2)
-    # Column 0: tracks 0 and 1 are a near tie (0.05 apart): 0.05 / 0.2; track 2 stands out.
-    np.testing.assert_allclose(r, [[0.25, 1.0], [0.25, 1.0], [1.0, 1.0]])
-    assert (appearance_reliability(sim, np.ones((3, 2), bool), 0.0) == 1.0).all()
-    unavailable = np.array([[True, True], [False, True], [True, True]])
-    r = appearance_reliability(sim, unavailable, 0.2)  # track 1 is no candidate for column 0
-    assert r[0, 0] == 1.0 and r[2, 0] == 1.0
-
-
-def test_ambiguous_pairs_fall_back_towards_motion():
-    from polycepta.tracking.config import FusionConfig
-    from polycepta.tracking.cost import fuse_costs
-
-    motion = np.array([[0.2], [0.6]])
-    sim = np.array([[0.70], [0.72]])  # two look-alikes for one detection
-    ones = np.ones(2, bool)
-    plain = FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5)
-    paper = fuse_costs(motion, sim, ones, np.ones(1, bool), ones, plain)
-    gated = fuse_costs(
-        motion, sim, ones, np.ones(1, bool), ones,
-        FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5, ambiguity_margin=0.1),
-    )  # fmt: skip
-    # r = 0.02 / 0.1 = 0.2: appearance weight 0.5 * 0.2 = 0.1 instead of 0.5.
-    cost_p = (1 - np.maximum(sim, 0.5)) / 0.5
-    np.testing.assert_allclose(paper, 0.5 * motion + 0.5 * cost_p)
-    np.testing.assert_allclose(gated, 0.9 * motion + 0.1 * cost_p)

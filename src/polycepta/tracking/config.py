@@ -57,12 +57,6 @@ class FusionConfig:
             other pairs', so appearance earns a larger weight than the paper's 0.5 with
             ImageNet features, and no floor.
         frame_rates: (low, high) frames per second where ``alpha`` and ``alpha_high`` apply.
-        ambiguity_margin: appearance weight per pair scaled by its reliability (ours, not the
-            paper's): r = min(1, |M_p(i, j) - max_{k != i} M_p(k, j)| / margin), how clearly
-            detection j looks more (or less) like track i than like any other candidate
-            track. A near tie (two similar-looking people) says nothing about who is who, so
-            the pair falls back towards motion: weights (1 - (1 - alpha) r, (1 - alpha) r).
-            0 turns it off (the paper's fixed weights).
     """
 
     alpha: float = 0.3
@@ -72,7 +66,6 @@ class FusionConfig:
     center: float = 0.0
     alpha_high: float | None = 0.7
     frame_rates: tuple[float, float] = (10.0, 25.0)
-    ambiguity_margin: float = 0.0
 
     def __post_init__(self) -> None:
         rates = tuple(float(v) for v in self.frame_rates)
@@ -89,10 +82,6 @@ class FusionConfig:
             raise PolyceptaError(f"fusion alpha must be in [0, 1], got {self.alpha}")
         if not -1.0 <= self.beta_p < 1.0:
             raise PolyceptaError(f"fusion beta_p must be in [-1, 1), got {self.beta_p}")
-        if not self.ambiguity_margin >= 0.0:
-            raise PolyceptaError(
-                f"fusion ambiguity_margin must be >= 0, got {self.ambiguity_margin}"
-            )
         if not self.beta_k > 0.0:
             raise PolyceptaError(f"fusion beta_k must be > 0, got {self.beta_k}")
 

@@ -80,27 +80,6 @@ def appearance_similarity(
     return a @ b.T
 
 
-def appearance_reliability(
-    appearance_sim: np.ndarray, available: np.ndarray, margin: float
-) -> np.ndarray:
-    """(m, n) r in [0, 1]: how clearly each detection's similarity to a track stands out from
-    its similarity to the best other available track, ``|M(i, j) - max_{k != i} M(k, j)| /
-    margin`` capped at 1 (see ``FusionConfig.ambiguity_margin``); all ones when ``margin``
-    is 0 or a detection has a single candidate track."""
-    m, n = appearance_sim.shape
-    if margin <= 0.0 or m < 2:
-        return np.ones((m, n))
-    sim = np.where(available, appearance_sim, -np.inf)  # (m, n)
-    order = np.argsort(-sim, axis=0, kind="stable")
-    best = np.take_along_axis(sim, order[:1], axis=0)  # (1, n)
-    second = np.take_along_axis(sim, order[1:2], axis=0)  # (1, n)
-    is_best = np.arange(m)[:, None] == order[:1]
-    other = np.where(is_best, second, best)  # best over the other tracks, (m, n)
-    with np.errstate(invalid="ignore"):
-        gap = np.abs(sim - other) / margin
-    return np.where(np.isfinite(gap), np.minimum(gap, 1.0), 1.0)
-
-
 def fuse_costs(
     motion_cost: np.ndarray,
     appearance_sim: np.ndarray,
@@ -144,13 +123,10 @@ def fuse_costs(
     with np.errstate(invalid="ignore"):
         cost_p = (1.0 - np.maximum(appearance_sim, beta_p)) / (1.0 - beta_p)
 
-    weight_p = (1.0 - alpha) * appearance_reliability(
-        appearance_sim, gamma_p, config.ambiguity_margin
-    )
     # np.where (not 0 * cost) so that a NaN in an unavailable cue cannot leak into the sum.
     fused = np.where(
         gamma_k & gamma_p,
-        (1.0 - weight_p) * cost_k + weight_p * cost_p,
+        alpha * cost_k + (1.0 - alpha) * cost_p,
         np.where(gamma_k, cost_k, np.where(gamma_p, cost_p, FORBIDDEN)),
     )
     if config.motion_gate:
