@@ -17,8 +17,8 @@ from polycepta.structures import PolyceptaError
 from polycepta.train.reid_backbone import ReidData, ReidTrainConfig, train_reid_backbone
 from polycepta.train.reid_data import (
     MARKET_VALIDATION_FRACTION,
-    IdentityLabels,
     held_out_split,
+    identity_labels,
     load_crops,
     mot_identity_crops,
 )
@@ -93,7 +93,7 @@ def read_training_data(
             f"{folder}: need at least 2 training and 2 validation identities, got "
             f"{len(train.identities())} and {len(held_out)}"
         )
-    labels = IdentityLabels.from_images(train).label
+    labels = identity_labels(train)
     crops = load_crops(train.paths, size, progress)
     mot_names: list[str] = []
     if mot:

@@ -81,9 +81,12 @@ class Embedder(Protocol):
         ...
 
 
-def _embed_boxes(
-    embedder: Embedder, image: np.ndarray, boxes: np.ndarray, channels_last: bool
+def embed_boxes(
+    embedder: Embedder, image: np.ndarray, boxes: np.ndarray, channels_last: bool = False
 ) -> tuple[np.ndarray, np.ndarray]:
+    """Crop every box of a frame and embed the valid ones with ``embedder.embed_crops``:
+    image (H, W, 3) uint8 RGB, boxes (n, 4) -> ((n, dim) float32, zero where not valid;
+    (n,) bool valid)."""
     batch, valid = crop_batch(image, boxes, embedder.crop, channels_last=channels_last)
     embeddings = np.zeros((len(valid), embedder.dim), dtype=np.float32)
     if valid.any():
@@ -128,7 +131,7 @@ class TorchEmbedder:
 
     def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """image: (H, W, 3) uint8 RGB, boxes: (n, 4) -> ((n, 576) float32, (n,) bool valid)."""
-        return _embed_boxes(self, image, boxes, self.channels_last)
+        return embed_boxes(self, image, boxes, self.channels_last)
 
     def embed_crops(self, batch: torch.Tensor) -> np.ndarray:
         """batch: (n, 3, h, w) float32 normalised -> (n, 576) float32."""
@@ -174,7 +177,7 @@ class OnnxEmbedder:
 
     def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """image: (H, W, 3) uint8 RGB, boxes: (n, 4) -> ((n, 576) float32, (n,) bool valid)."""
-        return _embed_boxes(self, image, boxes, channels_last=False)
+        return embed_boxes(self, image, boxes, channels_last=False)
 
     def embed_crops(self, batch: torch.Tensor) -> np.ndarray:
         """batch: (n, 3, h, w) float32 normalised -> (n, 576) float32."""

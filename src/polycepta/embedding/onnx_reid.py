@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.embedding.crops import CropConfig, crop_batch
-from polycepta.embedding.embedder import onnx_session
+from polycepta.embedding.crops import CropConfig
+from polycepta.embedding.embedder import embed_boxes, onnx_session
 from polycepta.embedding.weights import weights_sha256
 from polycepta.structures import InputError
 
@@ -46,11 +46,7 @@ class OnnxReidEmbedder:
 
     def __call__(self, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """image: (H, W, 3) uint8 RGB, boxes: (n, 4) -> ((n, d) float32, (n,) bool valid)."""
-        batch, valid = crop_batch(image, boxes, self.crop)
-        embeddings = np.zeros((len(valid), self.dim), dtype=np.float32)
-        if valid.any():
-            embeddings[valid] = self.embed_crops(batch[torch.from_numpy(valid)])
-        return embeddings, valid
+        return embed_boxes(self, image, boxes)
 
     def embed_crops(self, batch: torch.Tensor) -> np.ndarray:
         """batch: (n, 3, H, W) float32 normalised -> (n, d) float32."""

@@ -32,8 +32,8 @@ MARKET_VALIDATION_FRACTION = 100 / 751
 
 
 def validation_identities(identities: np.ndarray, fraction: float) -> np.ndarray:
-    """The identities held out for validation: positions round(i / fraction) of the sorted list
-    (for Market-1501's 751 and 100/751, the 100 at round(7.51 i))."""
+    """The identities held out for validation: round(fraction * len) of them, at sorted
+    positions round(i * len / count) (for Market-1501's 751 and 100/751: round(7.51 i))."""
     ids = np.sort(np.asarray(identities))
     count = max(1, round(len(ids) * fraction)) if fraction > 0 else 0
     if count == 0:
@@ -66,21 +66,9 @@ def load_crops(
     return out
 
 
-@dataclass(frozen=True)
-class IdentityLabels:
-    """Training labels: ``label`` (N,) int64 in 0..C-1 for C identities, ``camera`` (N,)."""
-
-    label: np.ndarray
-    camera: np.ndarray
-
-    @property
-    def classes(self) -> int:
-        return int(self.label.max()) + 1 if len(self.label) else 0
-
-    @classmethod
-    def from_images(cls, images: ReidImages) -> IdentityLabels:
-        _, label = np.unique(images.person, return_inverse=True)
-        return cls(label.astype(np.int64), images.camera.copy())
+def identity_labels(images: ReidImages) -> np.ndarray:
+    """(N,) int64 class of every image: its identity's rank, 0..C-1 for C identities."""
+    return np.unique(images.person, return_inverse=True)[1].astype(np.int64).reshape(-1)
 
 
 class IdentitySampler:
