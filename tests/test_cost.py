@@ -221,4 +221,3 @@ def test_assignment_matches_scipy_extension(m, n, seed):
     assert _objective(cost, matches, threshold) == pytest.approx(
         _objective(cost, scipy_matches, threshold)
     )
-
