@@ -3,13 +3,17 @@
     python bench/make_default_model.py [--data ../shared/data] [--weights FILE] [--epochs 5]
 
 Half-val protocol: every sequence's first half of frames trains, its second half validates;
-the best epoch on validation (fewest appearance-only switches at gaps 1 and 30) is kept.
+the best epoch on validation (fewest appearance-only switches at gaps 1 and 30) is kept. The
+appearance memory (ours) is then fitted over that cell on the training halves alone
+(``train/memory_fit.py``, a fixed number of steps). ``--cell FILE`` starts from a trained
+cell instead of training one.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shutil
 import time
 from pathlib import Path
 
@@ -17,9 +21,13 @@ import torch
 
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
 from polycepta.embedding.embedder import make_embedder
 from polycepta.train.dataset import DataConfig, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
+from polycepta.train.memory_fit import MemoryFitConfig, add_memory_to_checkpoint
+
+GAPS = (1, 15, 30)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -35,7 +43,8 @@ def model_card(path: Path, seconds: float) -> str:
     lines = [
         "# Model card: polycepta_mot_halfval.pt",
         "",
-        "The Polycepta cell (paper defaults: d_f 576, d_s 24, d_l 6, VRR and U-gate on) trained "
+        "The Polycepta cell (paper defaults: d_f 576, d_s 24, d_l 6, VRR and U-gate on) with our "
+        "appearance memory, trained "
         "with `bench/make_default_model.py` on the ground-truth pedestrian tracks of the shared "
         "MOTChallenge sequences (MOT16-09, the 30-frame MOT16 cuts, PETS09-S2L1 first 500 "
         "frames, TUD-Campus, TUD-Stadtmitte; ADL-Rundle-6 is MOT16-09's footage and has no "
@@ -63,18 +72,28 @@ def model_card(path: Path, seconds: float) -> str:
         "switches.",
         "",
     ]
-    for gap in ("gap1", "gap30"):
+    memory = meta["memory_fit"]
+    lines += [
+        'The appearance memory (ours, not the paper\'s; `memory="gated"`) was then fitted over '
+        f"the trained cell on the training halves: {memory['steps']} full-batch Adam steps "
+        f"(lr {memory['lr']}, temperature {memory['tau']}, gaps {memory['gaps']}), the cell "
+        "frozen. Tracking reads it for the frames since a track's last match; the paper's cell "
+        "(the same weights, memory off) is its own row.",
+        "",
+    ]
+    for gap in (f"gap{g}" for g in GAPS):
         lines += [
             f"**k = {gap[3:]}**",
             "",
             "| estimate | similarity | margin | switches / pairs |",
             "| --- | --- | --- | --- |",
-            _row("Polycepta (this model)", meta["validation"][gap]),
-            _row("MobileNetV3 raw, frame t", meta["baselines"]["raw"][gap]),
-            _row("MobileNetV3 EMA (0.9)", meta["baselines"]["ema"][gap]),
+            _row("Polycepta with memory (this model)", meta["validation_readout"][gap]),
+            _row("Polycepta, paper's cell (memory off)", meta["validation_paper"][gap]),
+            _row("backbone raw, frame t", meta["gap_baselines"]["raw"][gap]),
+            _row("backbone EMA (0.9)", meta["gap_baselines"]["ema"][gap]),
             "",
         ]
-    lines.append(_verdict(meta["validation"], meta["baselines"]["raw"]))
+    lines.append(_verdict(meta["validation_readout"], meta["gap_baselines"]))
     return "\n".join(lines) + "\n"
 
 
@@ -84,21 +103,29 @@ def _backbone_name(meta: dict) -> str:
     return f"MobileNetV3-small from {Path(meta['backbone']).name}"
 
 
-def _verdict(model: dict, raw: dict) -> str:
-    """One sentence: on which figures the model beats the raw embedding, per gap."""
+def _verdict(model: dict, baselines: dict) -> str:
+    """One sentence: per gap, whether the model switches less than the raw embedding and EMA."""
     parts = []
-    for gap in ("gap1", "gap30"):
-        better = [
+    for gap in (f"gap{g}" for g in GAPS):
+        fewer = [
             name
-            for name, wins in (
-                ("similarity", model[gap]["similarity"] > raw[gap]["similarity"]),
-                ("margin", model[gap]["margin"] > raw[gap]["margin"]),
-                ("switches", model[gap]["switches"] < raw[gap]["switches"]),
-            )
-            if wins
+            for name in ("raw", "ema")
+            if model[gap]["switches"] < baselines[name][gap]["switches"]
         ]
-        parts.append(f"k = {gap[3:]}: {', '.join(better) or 'nothing'}")
-    return "Beats the raw embedding of frame t on: " + "; ".join(parts) + "."
+        parts.append(f"k = {gap[3:]}: {' and '.join(fewer) or 'neither'}")
+    return "Fewer appearance-only switches than: " + "; ".join(parts) + "."
+
+
+def _add_gap_baselines(path: Path, objects) -> None:
+    """Raw and EMA figures at every gap of the card, into the checkpoint's metadata."""
+    from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
+
+    model, meta = load_polycepta(path)
+    meta["gap_baselines"] = {
+        "raw": quality_report(objects, raw_estimates(objects), GAPS),
+        "ema": quality_report(objects, ema_estimates(objects), GAPS),
+    }
+    save_checkpoint(path, model, **meta)
 
 
 def main() -> None:
@@ -113,6 +140,7 @@ def main() -> None:
     parser.add_argument("--lr", type=float, default=1e-3)
     parser.add_argument("--prediction-weight", type=float, default=3.0)
     parser.add_argument("--max-gap", type=int, default=5)
+    parser.add_argument("--cell", type=Path, help="a trained cell to start from (no training)")
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", args.weights, threads=2)
@@ -137,9 +165,14 @@ def main() -> None:
     }
     torch.manual_seed(config.seed)  # the cell's random initial weights, before it is built
     started = time.perf_counter()
-    train_polycepta(
-        Polycepta(PolyceptaConfig()), data.train, data.validation, config, args.out, metadata
-    )
+    if args.cell is None:
+        train_polycepta(
+            Polycepta(PolyceptaConfig()), data.train, data.validation, config, args.out, metadata
+        )
+    elif args.cell.resolve() != args.out.resolve():
+        shutil.copyfile(args.cell, args.out)
+    add_memory_to_checkpoint(args.out, data.train, data.validation, MemoryFitConfig())
+    _add_gap_baselines(args.out, data.validation)
     seconds = time.perf_counter() - started
     args.out.with_suffix(".last.pt").unlink(missing_ok=True)  # only the model ships
     if args.out.resolve() != DEFAULT_MODEL.resolve():

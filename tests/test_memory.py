@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
 import torch.nn.functional as F
 
 from polycepta.appearance.export import check_onnx, export_onnx, script_step
-from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.appearance.model import Polycepta, PolyceptaConfig, with_memory, without_memory
+from polycepta.data.sequences import ObjectSequence
+from polycepta.train.memory_fit import MemoryFitConfig, fit_memory, memory_report
 from polycepta.appearance.states import AppearanceStateBank
 
 MEMORY = PolyceptaConfig(memory="gated")
@@ -26,16 +30,60 @@ def test_state_row_is_h_then_memory():
         PolyceptaConfig(memory="lstm")
 
 
-def test_untrained_memory_is_the_moving_average_of_unit_embeddings():
+def test_untrained_memory_is_the_moving_average_and_the_estimate_the_papers():
     cell = _cell()
     x = torch.randn(6, 3, 576)
     with torch.no_grad():
         x_hat, states = cell.forward_sequence(x)
+        paper_hat, _ = without_memory(cell).forward_sequence(x)
     ema = F.normalize(x[0], dim=-1)  # an empty memory takes the first crop whole
     for t in range(1, 6):
         ema = 0.1 * F.normalize(x[t], dim=-1) + 0.9 * ema
-    torch.testing.assert_close(x_hat[-1], ema)  # identity init: D = 1, W_proj = 0
     torch.testing.assert_close(states[-1, :, 24:], ema)
+    torch.testing.assert_close(x_hat, paper_hat)  # the step's estimate is the paper's
+    torch.testing.assert_close(x_hat[-1], x[-1])  # identity init: D = 1, W_proj = 0
+
+
+def test_readout_mixes_estimate_and_memory_by_gap():
+    cell = _cell()
+    x_hat = torch.tensor([[3.0, 0.0, *[0.0] * 574]])
+    memory = torch.tensor([[0.0, 0.5, *[0.0] * 574]])
+    with torch.no_grad():
+        cell.memory_readout.copy_(torch.tensor([2.0, -1.0, 0.5]))
+        for gap in (1.0, 15.0):
+            got = cell.read_memory(x_hat, memory, torch.tensor([gap]))
+            w = 1 / (1 + math.exp(-(2.0 - math.log(gap) + 0.5 * 0.0)))  # cos = 0: orthogonal
+            torch.testing.assert_close(got[0, :2], torch.tensor([w, 1 - w]))
+    assert w < 0.5  # 15 frames on, the memory dominates
+
+
+def test_fit_memory_lowers_the_loss_and_keeps_the_cell(tmp_path):
+    objects = _crossing_objects()
+    cell = _cell()
+    before = {k: v.clone() for k, v in cell.state_dict().items()}
+    losses = fit_memory(cell, objects, MemoryFitConfig(gaps=(1, 4), steps=15), progress=False)
+    assert losses[-1] < losses[0]
+    for name, value in cell.state_dict().items():
+        if not name.startswith("memory_"):
+            torch.testing.assert_close(value, before[name])  # frozen
+    assert not torch.equal(cell.memory_readout, before["memory_readout"])
+    report = memory_report(cell, objects, (1, 4))
+    assert report["gap4"]["pairs"] > 0
+
+
+def _crossing_objects():
+    """Two objects of noisy, distinct appearance (orthogonal means) seen together for 12
+    frames; every third crop of each is its neighbour's appearance (an occlusion)."""
+    rng = np.random.default_rng(0)
+    means = np.eye(576, dtype=np.float32)[:2] * 5.0
+    objects = []
+    for i in range(2):
+        emb = means[i] + rng.normal(0, 1.0, (12, 576)).astype(np.float32)
+        emb[::3] = means[1 - i] + rng.normal(0, 1.0, (4, 576)).astype(np.float32)
+        objects.append(
+            ObjectSequence(scene="s", track_id=i + 1, frames=np.arange(1, 13), embeddings=emb)
+        )
+    return objects
 
 
 def test_step_matches_sequence_form_and_resets_clear_the_memory():
@@ -101,3 +149,55 @@ def test_bank_keeps_the_memory_and_reports_its_gate():
     paper.add(np.array([1]))
     paper.update(np.array([1]), first[:1])
     assert np.isnan(paper.last_memory_gate(np.array([1]))[0])
+
+
+def test_bank_reads_the_memory_for_the_gap_and_the_paper_cell_ignores_gaps():
+    cell = _cell()
+    with torch.no_grad():
+        cell.memory_readout.copy_(torch.tensor([1.0, -2.0, 0.3]))
+    bank = AppearanceStateBank(cell, runtime="eager")
+    rng = np.random.default_rng(1)
+    bank.add(np.array([4, 5]))
+    for _ in range(3):
+        bank.update(np.array([4, 5]), rng.normal(size=(2, 576)).astype(np.float32))
+    step_hat, _ = bank.predict(np.array([4, 5]))
+    got, has = bank.predict(np.array([5, 4]), np.array([30, 1]))
+    assert has.all()
+    memory = torch.from_numpy(bank.states(np.array([5, 4]))[:, 24:])
+    want = cell.read_memory(
+        torch.from_numpy(step_hat[::-1].copy()), memory, torch.tensor([30.0, 1.0])
+    )
+    np.testing.assert_allclose(got, want.detach().numpy(), atol=1e-6)
+    paper = AppearanceStateBank(without_memory(cell), runtime="eager")
+    paper.add(np.array([1]))
+    paper.update(np.array([1]), rng.normal(size=(1, 576)).astype(np.float32))
+    np.testing.assert_array_equal(
+        paper.predict(np.array([1]), np.array([30]))[0], paper.predict(np.array([1]))[0]
+    )
+
+
+def test_with_and_without_memory_keep_the_papers_parameters():
+    paper = _cell(PolyceptaConfig(), seed=3)
+    cell = with_memory(paper)
+    assert cell.use_memory and cell.config.state_width == 600
+    back = without_memory(cell)
+    for name, value in paper.state_dict().items():
+        torch.testing.assert_close(back.state_dict()[name], value)
+    with pytest.raises(ValueError, match="not a paper cell"):  # 16-d state into a 24-d cell
+        with_memory(_cell(PolyceptaConfig(d_state=16)), d_state=24)
+
+
+def test_train_memory_gated_writes_a_memory_cell_that_tracks(synthetic_sequence, tmp_path):
+    from polycepta.appearance.checkpoint import load_polycepta
+    from polycepta.cli import main
+
+    out, cache = tmp_path / "memory.pt", tmp_path / "cache"
+    argv = ["train", synthetic_sequence, "--out", out, "--epochs", 1, "--memory", "gated"]
+    assert main([str(a) for a in [*argv, "--cache-dir", cache, "--quiet"]]) == 0
+    model, meta = load_polycepta(out)
+    assert model.use_memory and meta["memory_fit"]["steps"] == MemoryFitConfig().steps
+    assert set(meta["validation_readout"]) == {f"gap{k}" for k in (1, 3, 8, 15, 30)}
+    result = tmp_path / "tracks.txt"
+    track = ["track", synthetic_sequence, "--cue", "polycepta", "--model", out, "--out", result]
+    assert main([str(a) for a in [*track, "--quiet"]]) == 0
+    assert result.stat().st_size > 0

@@ -85,7 +85,7 @@ class FakeBank:
             self.pred[int(i)] = e if old is None else self.momentum * old + (1 - self.momentum) * e
             self.updates[int(i)] += 1
 
-    def predict(self, track_ids):
+    def predict(self, track_ids, gaps=None):
         x = np.zeros((len(track_ids), DIM), np.float32)
         has = np.zeros(len(track_ids), bool)
         for j, i in enumerate(track_ids):

@@ -58,12 +58,16 @@ class PolyceptaConfig:
     # "none": the paper's cell. "gated" (ours, not the paper's): a full-width memory M of the
     # object's L2-normalised embeddings, M_t = g X_t + (1 - g) M_{t-1}, with a gate g in (0, 1)
     # per object learned from H_t and the agreement cos(X_t, M_{t-1}) (a blurred, occluded or
-    # badly boxed crop disagrees with the memory and can be let in less); the estimate reads it:
-    # X_hat = D * M_t + W_proj Y_t. A 24-d state cannot carry an object's history; the moving
-    # average of raw embeddings beats it at 15-30 frame gaps (docs/experiments.md).
+    # badly boxed crop disagrees with the memory and can be let in less). The step's estimate
+    # stays the paper's (the next frame); an object last seen k frames ago is expected to look
+    # like the readout w_k X_hat + (1 - w_k) M (unit vectors, :meth:`Polycepta.read_memory`),
+    # w_k = sigmoid(r_0 + r_1 log k + r_2 cos(X_hat, M)): one estimate cannot serve every gap
+    # (the last crop is best one frame ahead, the history 15-30 frames ahead; docs/results.md).
     memory: str = "none"
     # Initial memory gate: 0.1 is the moving average (momentum 0.9) the gate starts from.
     memory_gate_init: float = 0.1
+    # Initial readout (r_0, r_1, r_2): w_1 = 0.95, falling with the gap, no agreement term.
+    memory_readout_init: tuple[float, float, float] = (3.0, -1.0, 0.0)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -172,6 +176,7 @@ class Polycepta(nn.Module):
             with torch.no_grad():
                 self.memory_gate.weight.zero_()
                 self.memory_gate.bias.fill_(math.log(init / (1 - init)))
+            self.memory_readout = nn.Parameter(torch.tensor(config.memory_readout_init))  # r
 
         self._init_parameters(config)
 
@@ -290,6 +295,29 @@ class Polycepta(nn.Module):
         g = empty + (1.0 - empty) * g
         return g * x_unit + (1.0 - g) * m_prev, g
 
+    def memory_parameters(self) -> list[nn.Parameter]:
+        """The memory's gate and readout (empty for the paper's cell): fitted after the cell,
+        with the cell frozen (:mod:`polycepta.train.memory_fit`)."""
+        if not self.use_memory:
+            return []
+        return [*self.memory_gate.parameters(), self.memory_readout]
+
+    def read_memory(
+        self, x_hat: torch.Tensor, memory: torch.Tensor, gap: torch.Tensor
+    ) -> torch.Tensor:
+        """Expected appearance of objects last seen ``gap`` (..., ) frames ago (ours, not the
+        paper's): x_hat (..., d_f) the step's estimate, memory (..., d_f) M_t -> (..., d_f).
+
+        w_k X_hat + (1 - w_k) M with both as unit vectors, w_k = sigmoid(r_0 + r_1 log k +
+        r_2 cos(X_hat, M)). Only for the memory cell."""
+        x_unit = F.normalize(x_hat, dim=-1)
+        m_unit = F.normalize(memory, dim=-1)
+        r = self.memory_readout
+        agreement = (x_unit * m_unit).sum(-1, keepdim=True)  # (..., 1)
+        log_gap = torch.log(gap.to(x_hat.dtype).clamp_min(1.0)).unsqueeze(-1)
+        w = torch.sigmoid(r[0] + r[1] * log_gap + r[2] * agreement)
+        return w * x_unit + (1.0 - w) * m_unit
+
     @torch.jit.export
     def step_with_gate(
         self, x: torch.Tensor, state: torch.Tensor
@@ -302,7 +330,7 @@ class Polycepta(nn.Module):
         if not self.use_memory:
             return self.estimate(x, c, h_new), h_new, u
         m_new, g = self.remember(x, h_new, state[:, self.d_state :])
-        x_hat = self.estimate(m_new, c, h_new)
+        x_hat = self.estimate(x, c, h_new)
         return x_hat, torch.cat([h_new, m_new], dim=-1), torch.cat([u, g], dim=-1)
 
     def step(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -328,7 +356,7 @@ class Polycepta(nn.Module):
         steps, n, _ = x.shape
         delta, b_bar, c = self.project(x)  # (T, n, d_s) each
         state = x.new_zeros(n, self.config.state_width) if h0 is None else h0
-        states, reads = [], []
+        states = []
         for t in range(steps):
             if reset is not None:
                 state = state * (~reset[t]).unsqueeze(-1).to(state.dtype)
@@ -336,10 +364,31 @@ class Polycepta(nn.Module):
             if self.use_memory:
                 m, _ = self.remember(x[t], h, state[:, self.d_state :])
                 state = torch.cat([h, m], dim=-1)
-                reads.append(m)
             else:
                 state = h
             states.append(state)
         h_all = torch.stack(states)  # (T, n, w)
-        read = torch.stack(reads) if self.use_memory else x  # what D multiplies, (T, n, d_f)
-        return self.estimate(read, c, h_all[..., : self.d_state]), h_all
+        return self.estimate(x, c, h_all[..., : self.d_state]), h_all
+
+
+def without_memory(model: Polycepta) -> Polycepta:
+    """The paper's cell inside a memory cell (the same H, D, W_proj; no memory), in eval mode."""
+    config = PolyceptaConfig(**{**model.config.to_dict(), "memory": "none"})
+    paper = Polycepta(config)
+    names = set(paper.state_dict())
+    paper.load_state_dict({k: v for k, v in model.state_dict().items() if k in names})
+    return paper.eval()
+
+
+def with_memory(model: Polycepta, **memory_options) -> Polycepta:
+    """A memory cell around a trained paper cell: its parameters copied, the memory at its
+    initial gate and readout (``memory_options``: PolyceptaConfig fields of the memory)."""
+    values = {**model.config.to_dict(), **memory_options, "memory": "gated"}
+    cell = Polycepta(PolyceptaConfig(**values))
+    try:
+        missing, unexpected = cell.load_state_dict(model.state_dict(), strict=False)
+    except RuntimeError as exc:  # shapes that differ
+        raise ValueError(f"not a paper cell of this config: {str(exc).splitlines()[-1]}") from None
+    if unexpected or any(not k.startswith("memory_") for k in missing):
+        raise ValueError(f"not a paper cell: missing {missing}, unexpected {unexpected}")
+    return cell

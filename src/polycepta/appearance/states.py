@@ -166,10 +166,23 @@ class AppearanceStateBank:
         if u.shape[1] > d_s:
             self._memory_gate[rows] = u[:, d_s].numpy()
 
-    def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Estimates of the next appearance: (x_hat (k, d_f) float32, has_estimate (k,) bool)."""
+    def predict(
+        self, track_ids: np.ndarray, gaps: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Expected appearances: (x_hat (k, d_f) float32, has_estimate (k,) bool).
+
+        ``gaps`` (k,): frames since each track's last update. The memory cell then reads its
+        memory for that gap (:meth:`Polycepta.read_memory`, ours); without gaps, or for the
+        paper's cell, the estimate is the last step's (the next frame's)."""
         rows = self._held_rows(track_ids)
-        return self._estimates[torch.from_numpy(rows)].numpy(), self._has_estimate[rows].copy()
+        index = torch.from_numpy(rows)
+        x_hat = self._estimates[index]
+        if gaps is not None and self.model.use_memory:
+            memory = self._states[index, self.model.d_state :]
+            gap = torch.as_tensor(np.asarray(gaps, dtype=np.float32).reshape(len(rows)))
+            with torch.inference_mode():
+                x_hat = self.model.read_memory(x_hat, memory, gap)
+        return x_hat.numpy(), self._has_estimate[rows].copy()
 
     def states(self, track_ids: np.ndarray) -> np.ndarray:
         """Appearance states, (k, w) float32: H (d_s), then the memory M (d_f) if any."""

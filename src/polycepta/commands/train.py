@@ -100,8 +100,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--memory",
         choices=("none", "gated"),
         default="none",
-        help="none: the paper's cell; gated (ours): a learned full-width appearance memory "
-        "beside the state, read by the estimate (default: none)",
+        help="none: the paper's cell; gated (ours): then fit a full-width appearance memory "
+        "beside the trained cell (its gate and gap readout; cell frozen) for association at "
+        "gaps 1-30 (default: none)",
     )
     p.add_argument(
         "--correlation",
@@ -156,6 +157,10 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.finetune_blocks is not None and not args.finetune_backbone:
         raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
+    if args.memory == "gated" and (args.finetune_backbone or args.model == "reid"):
+        raise PolyceptaError(
+            "--memory gated fits a memory over a Polycepta cell on a frozen backbone"
+        )
     progress = not args.quiet
     embedder = make_embedder(
         args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
@@ -214,7 +219,6 @@ def run(args: argparse.Namespace) -> int:
                 use_vrr=not args.no_vrr,
                 use_update_gate=not args.no_gate,
                 vrr_correlation=args.correlation,
-                memory=args.memory,
             )
         )
         history = train_polycepta(
@@ -228,6 +232,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             backbone=backbone,
         )
+        if args.memory == "gated":
+            _fit_memory(args, data, progress)
     best = max(history, key=lambda e: e.score)
     print(
         f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
@@ -237,6 +243,17 @@ def run(args: argparse.Namespace) -> int:
     if best.backbone_raw:
         _print_report("trained backbone's frame-t embedding", best.backbone_raw)
     return 0
+
+
+def _fit_memory(args: argparse.Namespace, data, progress: bool) -> None:
+    """The memory (ours) fitted on the training objects over the best cell, in args.out."""
+    from polycepta.train.memory_fit import MemoryFitConfig, add_memory_to_checkpoint
+
+    report = add_memory_to_checkpoint(
+        args.out, data.train, data.validation, MemoryFitConfig(), progress
+    )
+    if report:
+        _print_report("memory readout for each gap", report)
 
 
 def _print_report(title: str, report: dict) -> None:

@@ -373,7 +373,9 @@ class RecordingBank:
         start = time.perf_counter()
         result = getattr(self.bank, name)(*args)
         self.seconds[-1] += time.perf_counter() - start
-        self.frames[-1].append((name, tuple(np.array(a, copy=True) for a in args)))
+        self.frames[-1].append(
+            (name, tuple(None if a is None else np.array(a, copy=True) for a in args))
+        )
         return result
 
     def add(self, track_ids):
@@ -382,8 +384,8 @@ class RecordingBank:
     def update(self, track_ids, embeddings):
         return self._call("update", track_ids, embeddings)
 
-    def predict(self, track_ids):
-        return self._call("predict", track_ids)
+    def predict(self, track_ids, gaps=None):
+        return self._call("predict", track_ids, gaps)
 
     def remove(self, track_ids):
         return self._call("remove", track_ids)

@@ -29,7 +29,9 @@ class AppearanceStateBankLike(Protocol):
 
     def add(self, track_ids: np.ndarray) -> None: ...
     def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None: ...
-    def predict(self, track_ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+    def predict(
+        self, track_ids: np.ndarray, gaps: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray]: ...
     def remove(self, track_ids: np.ndarray) -> None: ...
     def reset(self) -> None: ...
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
@@ -47,8 +49,10 @@ class AppearanceCue(Protocol):
     def observe(self, image: np.ndarray | None, det_boxes: np.ndarray):
         """-> det embeddings (n, d) float32, valid (n,) bool."""
 
-    def track_appearance(self, track_ids: np.ndarray):
-        """-> expected track embeddings (m, d) float32, exists (m,) bool."""
+    def track_appearance(self, track_ids: np.ndarray, gaps: np.ndarray | None = None):
+        """-> expected track embeddings (m, d) float32, exists (m,) bool; ``gaps`` (m,):
+        frames since each track was last matched (a cue may expect a different appearance
+        after a long absence)."""
 
     def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
     def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
@@ -82,7 +86,7 @@ class NoAppearance:
         n = len(det_boxes)
         return np.zeros((n, 0), np.float32), np.zeros(n, dtype=bool)
 
-    def track_appearance(self, track_ids):
+    def track_appearance(self, track_ids, gaps=None):
         m = len(track_ids)
         return np.zeros((m, 0), np.float32), np.zeros(m, dtype=bool)
 
@@ -154,7 +158,7 @@ class ReidCue(_EmbedderCue):
             self._has = np.concatenate([self._has, np.zeros(extra, dtype=bool)])
         return rows
 
-    def track_appearance(self, track_ids):
+    def track_appearance(self, track_ids, gaps=None):
         rows = self._rows.find(_ids(track_ids))
         known = rows >= 0
         emb = np.zeros((len(rows), self.dim), np.float32)
@@ -217,11 +221,11 @@ class PolyceptaCue(_EmbedderCue):
     def reset(self) -> None:
         self.bank.reset()
 
-    def track_appearance(self, track_ids):
+    def track_appearance(self, track_ids, gaps=None):
         ids = _ids(track_ids)
         if len(ids) == 0:
             return np.zeros((0, self.dim), np.float32), np.zeros(0, dtype=bool)
-        x_hat, has_prediction = self.bank.predict(ids)
+        x_hat, has_prediction = self.bank.predict(ids, gaps)
         return np.asarray(x_hat, np.float32), np.asarray(has_prediction, dtype=bool)
 
     def _update(self, ids: np.ndarray, det_emb, valid) -> None:

@@ -204,7 +204,8 @@ class Tracker:
         sim = None
         track_exists = np.zeros(len(pool), dtype=bool)
         if len(pool) and det_valid.any():
-            track_emb, track_exists = self.appearance.track_appearance(self._id[pool])
+            gaps = now - self._last[pool]  # frames since each track's last match
+            track_emb, track_exists = self.appearance.track_appearance(self._id[pool], gaps)
             if cfg.appearance_lost_only:
                 track_exists = track_exists & (self._state[pool] == LOST)
             if track_exists.any():

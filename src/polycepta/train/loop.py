@@ -210,6 +210,8 @@ def _train(
     log_path = out.with_suffix(".log.jsonl")
     sampler = _sampler(config, train_objects)
     model.d_skip.requires_grad_(config.train_skip)
+    for p in model.memory_parameters():  # the memory is fitted afterwards (memory_fit)
+        p.requires_grad_(False)
     groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
     if backbone is not None:
         trained = [p for p in backbone.trainable.parameters() if p.requires_grad]

@@ -1,0 +1,208 @@
+"""Fitting the appearance memory (ours, not the paper's) on top of a trained cell.
+
+The cell (H, D, W_proj) is frozen; the memory gate and the gap readout of
+:class:`polycepta.appearance.model.Polycepta` are fitted for association itself: for every
+frame t, gap k and object present at t and t + k, the object's readout made at t must be more
+similar to its own embedding at t + k than any other co-present object's readout is
+(softmax cross-entropy over the co-present objects, the appearance-only switch it stands in
+for; :func:`polycepta.data.quality.gap_quality` counts the switches). A few dozen parameters
+learn from every training object at once, so full-batch steps over whole sequences suffice.
+
+Shapes: T steps (an object's appearances), n objects, d = d_f, P co-present pairs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from tqdm import tqdm
+
+from polycepta.appearance.model import Polycepta
+from polycepta.data.quality import _flat_index, _frame_groups, gap_quality
+from polycepta.data.sequences import ObjectSequence
+from polycepta.structures import PolyceptaError
+
+
+@dataclass(frozen=True)
+class MemoryFitConfig:
+    """gaps: frames ahead the readout is fitted for; tau: softmax temperature of the
+    similarities; steps: full-batch Adam steps at learning rate lr (a fixed count: nothing is
+    selected on validation)."""
+
+    gaps: tuple[int, ...] = (1, 3, 8, 15, 30)
+    tau: float = 0.05
+    steps: int = 60
+    lr: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not self.gaps or min(self.gaps) < 1 or self.steps < 0 or self.tau <= 0:
+            raise PolyceptaError("memory fit: gaps >= 1, steps >= 0 and tau > 0 are required")
+
+
+@dataclass
+class _Padded:
+    """Objects as a padded batch: x (T, n, d) embeddings as the cell sees them (zeros after an
+    object's end); at (E, 2) (step, object) of each flat row (the order of
+    :func:`polycepta.data.quality.raw_estimates`)."""
+
+    x: torch.Tensor
+    at: torch.Tensor
+
+    def flat(self, values: torch.Tensor) -> torch.Tensor:
+        """(T, n, ...) -> (E, ...) in flat rows."""
+        return values[self.at[:, 0], self.at[:, 1]]
+
+
+def _pad(objects: list[ObjectSequence]) -> _Padded:
+    steps = max(len(o.frames) for o in objects)
+    x = np.zeros((steps, len(objects), objects[0].embeddings.shape[1]), np.float32)
+    at = []
+    for i, o in enumerate(objects):
+        x[: len(o.frames), i] = o.embeddings
+        at.extend((j, i) for j in range(len(o.frames)))
+    return _Padded(torch.from_numpy(x), torch.tensor(at))
+
+
+def copresent_pairs(objects: list[ObjectSequence], gap: int) -> tuple[torch.Tensor, ...]:
+    """Every (estimate row at t, truth row at t + gap) of objects present at both, with the
+    truth's column id and whether the pair is the same object: four (P,) tensors, and the
+    number of columns. Columns with a single candidate are left out (nothing to confuse)."""
+    _, frame, obj = _flat_index(objects)
+    row_of = {key: r for r, key in enumerate(zip(obj.tolist(), frame.tolist(), strict=True))}
+    est, truth, column, same = [], [], [], []
+    for rows in _frame_groups(objects):
+        later = np.array([row_of.get((o, f + gap), -1) for o, f in zip(obj[rows], frame[rows])])
+        rows, later = rows[later >= 0], later[later >= 0]
+        if len(rows) < 2:
+            continue
+        first = len(set(column))
+        for c, target in enumerate(later):
+            est.extend(rows.tolist())
+            truth.extend([int(target)] * len(rows))
+            column.extend([first + c] * len(rows))
+            same.extend((np.arange(len(rows)) == c).tolist())
+    tensors = [torch.tensor(v, dtype=torch.long) for v in (est, truth, column)]
+    return (*tensors, torch.tensor(same, dtype=torch.bool), len(set(column)))
+
+
+def _memories(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Tensor]:
+    """The frozen cell's estimates and the memory recursion: (x_hat (E, d), M (E, d)) in flat
+    rows; differentiable in the memory's parameters only."""
+    with torch.no_grad():
+        x_hat, states = model.forward_sequence(padded.x)  # (T, n, d), (T, n, w)
+    h = states[..., : model.d_state]
+    memory = padded.x.new_zeros(padded.x.shape[1:])
+    memories = []
+    for t in range(padded.x.shape[0]):  # padded steps after an object's end are never read
+        memory, _ = model.remember(padded.x[t], h[t], memory)
+        memories.append(memory)
+    return padded.flat(x_hat), padded.flat(torch.stack(memories))
+
+
+def _association_loss(readout, truth, pairs, tau: float) -> torch.Tensor:
+    """Cross-entropy of each truth column over the co-present readouts."""
+    est, target, column, same, columns = pairs
+    logits = (F.normalize(readout[est], dim=-1) * truth[target]).sum(-1) / tau  # (P,)
+    top = torch.full((columns,), -torch.inf).scatter_reduce(0, column, logits.detach(), "amax")
+    total = torch.zeros(columns).index_add(0, column, torch.exp(logits - top[column]))
+    positive = torch.zeros(columns).index_add(0, column, logits * same.to(logits.dtype))
+    return (torch.log(total) + top - positive).mean()
+
+
+def fit_memory(
+    model: Polycepta, objects: list[ObjectSequence], config: MemoryFitConfig, progress=True
+) -> list[float]:
+    """Fit the memory gate and readout of ``model`` (a memory cell) in place on ``objects``;
+    the rest of the cell is frozen. Returns the loss of every step."""
+    if not model.use_memory:
+        raise PolyceptaError("fit_memory needs a cell with memory='gated'")
+    if not objects:
+        raise PolyceptaError("fit_memory needs training objects")
+    padded = _pad(objects)
+    truth = F.normalize(padded.flat(padded.x), dim=-1)  # (E, d)
+    pairs = {k: copresent_pairs(objects, k) for k in config.gaps}
+    params = model.memory_parameters()
+    frozen = [p for p in model.parameters() if all(p is not q for q in params)]
+    saved = [p.requires_grad for p in frozen]
+    for p in frozen:
+        p.requires_grad_(False)
+    for p in params:
+        p.requires_grad_(True)
+    optimizer = torch.optim.Adam(params, lr=config.lr)
+    losses = []
+    try:
+        for _ in tqdm(range(config.steps), desc="memory fit", unit="step", disable=not progress):
+            optimizer.zero_grad()
+            x_hat, memory = _memories(model, padded)
+            loss = sum(
+                _association_loss(model.read_memory(x_hat, memory, torch.tensor(float(k))),
+                                  truth, pairs[k], config.tau)
+                for k in config.gaps
+            ) / len(config.gaps)  # fmt: skip
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+    finally:
+        for p, flag in zip(frozen, saved, strict=True):
+            p.requires_grad_(flag)
+    model.eval()
+    return losses
+
+
+def memory_estimates(model: Polycepta, objects: list[ObjectSequence], gap: int) -> np.ndarray:
+    """What a tracker expects of each object ``gap`` frames after each appearance, (E, d_f):
+    the readout for the memory cell, the step's estimate for the paper's cell."""
+    padded = _pad(objects)
+    with torch.no_grad():
+        if not model.use_memory:
+            x_hat, _ = model.forward_sequence(padded.x)
+            return padded.flat(x_hat).numpy()
+        x_hat, memory = _memories(model, padded)
+        return model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy()
+
+
+def memory_report(model: Polycepta, objects: list[ObjectSequence], gaps) -> dict:
+    """Mean similarity, margin, switches and pairs per gap (keyed "gap{k}", as
+    :func:`polycepta.data.quality.quality_report`) of the readout made for that gap."""
+    report = {}
+    for gap in gaps:
+        q = gap_quality(objects, memory_estimates(model, objects, gap), gap)
+        report[f"gap{gap}"] = {
+            "similarity": q.mean_similarity,
+            "margin": q.mean_margin,
+            "switches": q.switches,
+            "pairs": q.pairs,
+        }
+    return report
+
+
+def add_memory_to_checkpoint(
+    path: Path,
+    train_objects: list[ObjectSequence],
+    val_objects: list[ObjectSequence],
+    config: MemoryFitConfig,
+    progress: bool = True,
+) -> dict:
+    """Give the trained paper cell in ``path`` a memory fitted on ``train_objects`` and write
+    it back (the memory cell; its metadata gains ``memory_fit`` and, with validation objects,
+    ``validation_readout`` / ``validation_paper`` per gap). Returns the readout's report."""
+    from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
+    from polycepta.appearance.model import with_memory, without_memory
+
+    trained, metadata = load_polycepta(path)
+    cell = with_memory(without_memory(trained) if trained.use_memory else trained)
+    losses = fit_memory(cell, train_objects, config, progress)
+    metadata = {**metadata, "memory_fit": {**asdict(config), "first_loss": losses[:1],
+                                           "last_loss": losses[-1:]}}  # fmt: skip
+    report = {}
+    if val_objects:
+        gaps = tuple(sorted({1, *config.gaps}))
+        report = memory_report(cell, val_objects, gaps)
+        metadata["validation_readout"] = report
+        metadata["validation_paper"] = memory_report(without_memory(cell), val_objects, gaps)
+    save_checkpoint(path, cell, **metadata)
+    return report
