@@ -11,9 +11,9 @@ import torch.nn.functional as F
 
 from polycepta.appearance.export import check_onnx, export_onnx, script_step
 from polycepta.appearance.model import Polycepta, PolyceptaConfig, with_memory, without_memory
+from polycepta.appearance.states import AppearanceStateBank
 from polycepta.data.sequences import ObjectSequence
 from polycepta.train.memory_fit import MemoryFitConfig, fit_memory, memory_report
-from polycepta.appearance.states import AppearanceStateBank
 
 MEMORY = PolyceptaConfig(memory="gated")
 

@@ -75,7 +75,9 @@ def copresent_pairs(objects: list[ObjectSequence], gap: int) -> tuple[torch.Tens
     row_of = {key: r for r, key in enumerate(zip(obj.tolist(), frame.tolist(), strict=True))}
     est, truth, column, same = [], [], [], []
     for rows in _frame_groups(objects):
-        later = np.array([row_of.get((o, f + gap), -1) for o, f in zip(obj[rows], frame[rows])])
+        later = np.array(
+            [row_of.get((o, f + gap), -1) for o, f in zip(obj[rows], frame[rows], strict=True)]
+        )
         rows, later = rows[later >= 0], later[later >= 0]
         if len(rows) < 2:
             continue
