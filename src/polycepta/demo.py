@@ -4,16 +4,16 @@ cue -> TrackEval -> a table, a plot and a rendered video. No downloads, no argum
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from polycepta.appearance.model import Polycepta
+from polycepta.data.scenes import people_crossing_scenario
 from polycepta.data.sequences import ObjectFilter, half_split
 from polycepta.data.split import write_frame_window
-from polycepta.data.synthetic import SyntheticConfig, crossing_scenario, write_sequence
+from polycepta.data.synthetic import write_sequence
 from polycepta.embedding.cache import build_cache
 from polycepta.embedding.embedder import make_embedder
 from polycepta.eval.metrics import evaluate
@@ -32,6 +32,10 @@ CUES = (
     ("reid-ema", "reid", "ema"),
     ("polycepta", "polycepta", "ema"),
 )
+# The rendered part of the synthetic test sequence (1-based, inclusive): its first five
+# crossings, small enough for a GIF at a width where the ids can be read.
+RENDER_FRAMES = (40, 140)
+RENDER_WIDTH = 800
 CUE_WORDS = {
     "none": "motion only (Kalman filter + IoU, ByteTrack's association)",
     "reid-last": "appearance: the track's last embedding",
@@ -55,29 +59,15 @@ def _log(message: str) -> None:
     print(message, flush=True)
 
 
-def demo_scenario(seed: int, name: str, n_frames: int) -> SyntheticConfig:
-    """Pairs of clearly different objects crossing, with clean detections that are mostly
-    missed at the meeting point: motion alone must guess who is who, appearance can tell
-    (the scenario of the crossing test in tests/test_cli_track.py)."""
-    return dataclasses.replace(
-        crossing_scenario(seed),
-        name=name,
-        n_frames=n_frames,
-        fp_rate=0.0,
-        det_noise_std=0.02,
-        miss_rate=0.02,
-    )
-
-
 def _prepare_data(config: DemoConfig) -> tuple[Path, Path]:
     """(training sequence folder, test sequence folder)."""
     data_dir = config.out / "data"
     if config.data is None:
         train = write_sequence(
-            data_dir, demo_scenario(config.seed + 1, "SYN-TRAIN", 200), overwrite=True
+            data_dir, people_crossing_scenario(config.seed + 1, "SYN-TRAIN", 200), overwrite=True
         )
         test = write_sequence(
-            data_dir, demo_scenario(config.seed + 2, "SYN-TEST", 300), overwrite=True
+            data_dir, people_crossing_scenario(config.seed + 2, "SYN-TEST", 300), overwrite=True
         )
         return train, test
     info = read_seqinfo(Path(config.data) / "seqinfo.ini")
@@ -143,8 +133,9 @@ def run_demo(config: DemoConfig) -> dict:
     table = format_table(result)
     write_csv(result, config.out / "metrics.csv")
     _plot(result, config.out / "metrics.png")
-    _log(table)
-    for line in verdict_lines(result):
+    if config.progress:
+        _log(table)
+    for line in cue_table(result) + reading_guide(config.render):
         _log(line)
 
     if config.render:
@@ -152,11 +143,12 @@ def run_demo(config: DemoConfig) -> dict:
         from polycepta.io.render import RenderConfig, render_comparison
 
         render_comparison(
-            {"motion only": tables["none"], "polycepta": tables["polycepta"]},
+            {"motion only": tables["none"], "reid (default)": tables["reid-ema"]},
             test.info,
             config.out / "tracks.gif",
-            RenderConfig(max_width=480),
+            RenderConfig(max_width=RENDER_WIDTH),
             progress=config.progress,
+            frame_range=RENDER_FRAMES if config.data is None else None,
         )
     summary = {
         "seconds": time.perf_counter() - started,
@@ -171,28 +163,49 @@ def run_demo(config: DemoConfig) -> dict:
     return summary
 
 
-def verdict_lines(result) -> list[str]:
-    """One sentence per cue: what it did against motion only, in HOTA and identity switches."""
+def cue_table(result) -> list[str]:
+    """One row per cue: HOTA, IDF1, identity switches and, in words, what it did against
+    motion only (the full TrackEval table is in metrics.csv)."""
     base = result.combined("none")
-    lines = ["", "What each cue did on the held-out part (against motion only):"]
+    lines = [
+        "",
+        f"{'cue':<11} {'HOTA':>5} {'IDF1':>5} {'IDSW':>4}  what it did (against motion only)",
+    ]
     for name in result.result_sets:
         c = result.combined(name)
         if name == "none":
-            lines.append(
-                f"- {CUE_WORDS[name]}: HOTA {c['HOTA']:.1f}, {c['IDSW']} identity switches "
-                "(the reference)."
+            words = "the reference: " + CUE_WORDS[name]
+        else:
+            d_hota, d_sw = c["HOTA"] - base["HOTA"], c["IDSW"] - base["IDSW"]
+            effect = "better" if d_hota > 0.05 else "worse" if d_hota < -0.05 else "no change"
+            words = (
+                f"HOTA {d_hota:+.1f} ({effect}), {abs(d_sw)} identity switches "
+                f"{'fewer' if d_sw <= 0 else 'more'}; {CUE_WORDS.get(name, name)}"
             )
-            continue
-        d_hota, d_sw = c["HOTA"] - base["HOTA"], c["IDSW"] - base["IDSW"]
-        effect = "better" if d_hota > 0.05 else "worse" if d_hota < -0.05 else "no change"
-        lines.append(
-            f"- {CUE_WORDS.get(name, name)}: HOTA {c['HOTA']:.1f} ({d_hota:+.1f}, {effect}), "
-            f"{c['IDSW']} identity switches ({d_sw:+d})."
-        )
-    lines.append(
-        "Identity switches are where a track jumps to another person: at the crossings, "
-        "motion alone must guess, an appearance cue can tell the people apart."
-    )
+        lines.append(f"{name:<11} {c['HOTA']:5.1f} {c['IDF1']:5.1f} {c['IDSW']:4d}  {words}")
+    return lines
+
+
+def reading_guide(render: bool) -> list[str]:
+    """What the viewer sees in the demo's outputs."""
+    lines = [
+        "",
+        "The scene: pairs of people in different clothes walk towards each other; where they",
+        "meet, the far one is hidden and detections are lost for a frame or two, and half of",
+        "the pairs turn back. Motion alone predicts a pass and gives each track to whoever",
+        "walks on in its direction: for a pair that turned back that swaps the two identities.",
+        "An appearance cue sees the clothes and keeps many of these identities (not all; it",
+        "also at times hands the id of someone who just left to a newcomer close by).",
+        "metrics.png: the scores of each cue as bars (HOTA and IDF1 higher is better, identity",
+        "switches lower).",
+    ]
+    if render:
+        lines += [
+            f"tracks.gif: frames {RENDER_FRAMES[0]}-{RENDER_FRAMES[1]} (five crossings), motion "
+            "only on the left, the",
+            "default reid cue on the right; a box's colour and number are its track id: where a",
+            "colour jumps from one person to the other after a crossing, the tracker swapped them.",
+        ]
     return lines
 
 

@@ -17,7 +17,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("--model", type=Path, help="checkpoint to export (default: the shipped model)")
-    p.add_argument("--format", choices=("torchscript", "onnx"), default="torchscript")
+    p.add_argument(
+        "--format",
+        choices=("torchscript", "onnx"),
+        default="torchscript",
+        help="export format (default torchscript)",
+    )
     p.add_argument("--out", type=Path, help="output file (default: polycepta_step.pt / .onnx)")
     p.add_argument(
         "--no-check", action="store_true", help="skip comparing the export with eager PyTorch"

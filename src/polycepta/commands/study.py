@@ -33,9 +33,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--out", type=Path, default=Path("study"), help="output folder (default: ./study)"
     )
-    p.add_argument("--gaps", type=int, nargs="+", default=[1, 15, 30], help="frame gaps k")
-    p.add_argument("--epochs", type=int, default=5, help="epochs of every trained row")
-    p.add_argument("--seed", type=int, default=0, help="seed of every trained row")
+    p.add_argument(
+        "--gaps", type=int, nargs="+", default=[1, 15, 30], help="frame gaps k (default 1 15 30)"
+    )
+    p.add_argument("--epochs", type=int, default=5, help="epochs of every trained row (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every trained row (default 0)")
     p.add_argument("--rows", default="raw,ema,reid,ablations,learning", help=ROWS_HELP)
     p.add_argument(
         "--select",

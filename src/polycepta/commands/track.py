@@ -26,7 +26,7 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         "--reid-mode",
         choices=("ema", "last"),
         default="ema",
-        help="reid cue: moving average of a track's embeddings, or its last one",
+        help="reid cue: moving average of a track's embeddings (default ema), or its last one",
     )
     p.add_argument(
         "--model",
@@ -81,7 +81,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "--det is required)."
         ),
     )
-    p.add_argument("source", type=Path, metavar="SEQ_OR_DATASET")
+    p.add_argument(
+        "source",
+        type=Path,
+        metavar="SEQ_OR_DATASET",
+        help="a MOTChallenge sequence folder (seqinfo.ini, img1/, det/det.txt), a dataset root "
+        "(every sequence below it) or a video file (.mp4, .avi, .mov, .mkv, .webm) with --det "
+        "or --detector",
+    )
     p.add_argument(
         "--det", type=Path, help="detections file (default: each sequence's det/det.txt)"
     )

@@ -45,7 +45,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "appearance term is off (gamma_p = 0). Every Tracker3DConfig field is an option."
         ),
     )
-    p.add_argument("root", type=Path, metavar="KITTI_ROOT")
+    p.add_argument(
+        "root",
+        type=Path,
+        metavar="KITTI_ROOT",
+        help="KITTI tracking root: calib/, pose/, gt/evaluate_tracking.seqmap.SPLIT",
+    )
     p.add_argument(
         "--det3d",
         type=Path,
@@ -68,7 +73,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "the appearance cue",
     )
     p.add_argument("--split", choices=SPLITS, default="val", help="seqmap to run (default val)")
-    p.add_argument("--out", type=Path, default=Path("results3d"), help="result folder")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("results3d"),
+        help="result folder (default: ./results3d)",
+    )
     p.add_argument(
         "--cue",
         choices=("polycepta", "reid", "none"),

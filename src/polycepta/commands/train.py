@@ -23,14 +23,19 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         ),
     )
     p.add_argument("data", nargs="+", type=Path, metavar="DATA", help="sequence folders or roots")
-    p.add_argument("--out", type=Path, default=Path("polycepta_model.pt"), help="checkpoint")
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("polycepta_model.pt"),
+        help="checkpoint (default: ./polycepta_model.pt)",
+    )
     p.add_argument(
         "--model",
         choices=("polycepta", "reid"),
         default="polycepta",
         help="polycepta (default) or the frame-wise ReID baseline",
     )
-    p.add_argument("--epochs", type=int, default=5)
+    p.add_argument("--epochs", type=int, default=5, help="training epochs (default 5)")
     p.add_argument(
         "--sampler",
         choices=("copresent", "lockstep"),
@@ -38,16 +43,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="batches of co-present objects (default) or the paper's lock-step "
         "batches of objects from anywhere",
     )
-    p.add_argument("--batch-size", type=int, default=32, help="objects per lock-step batch")
-    p.add_argument("--window", type=int, default=8, help="steps of back-propagation through time")
+    p.add_argument(
+        "--batch-size", type=int, default=32, help="objects per lock-step batch (default 32)"
+    )
+    p.add_argument(
+        "--window", type=int, default=8, help="steps of back-propagation through time (8)"
+    )
     p.add_argument(
         "--max-gap",
         type=int,
         default=1,
         help="targets up to this many appearances ahead (1 = next appearance)",
     )
-    p.add_argument("--lr", type=float, default=1e-3)
-    p.add_argument("--tau-f", type=float, default=0.07, help="temperature of L_f")
+    p.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
+    p.add_argument("--tau-f", type=float, default=0.07, help="temperature of L_f (default 0.07)")
     p.add_argument(
         "--symmetric",
         action="store_true",
@@ -91,7 +100,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=[1],
         help="MOTChallenge classes to learn from (default 1, pedestrian; none = all)",
     )
-    p.add_argument("--min-visibility", type=float, default=0.25)
+    p.add_argument(
+        "--min-visibility",
+        type=float,
+        default=0.25,
+        help="ground-truth boxes less visible than this are not trained on (default 0.25)",
+    )
     p.add_argument("--no-erasure", action="store_true", help="ablation: keep states across epochs")
     p.add_argument("--no-orth", action="store_true", help="ablation: no orthogonality loss")
     p.add_argument("--no-vrr", action="store_true", help="ablation: no Visual Relational Reasoning")
@@ -129,7 +143,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--backbone-lr",
         type=float,
         default=1e-4,
-        help="with --finetune-backbone: learning rate of the backbone's weights",
+        help="with --finetune-backbone: learning rate of the backbone's weights (default 1e-4)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)

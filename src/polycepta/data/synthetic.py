@@ -2,12 +2,15 @@
 
 Objects are upright, pedestrian-shaped rectangles (width ~0.4 x height) with their own texture:
 two colours in a stripe, checker or diagonal pattern, a "head" band of a third colour and a dark
-outline, so that an ImageNet CNN tells them apart. They move with constant velocity plus a small
-random acceleration, enter and leave through the image borders, sometimes head for the nearest
-border, and are drawn far to near (taller = nearer), so they occlude one another.
+outline, so that an ImageNet CNN tells them apart; or, with ``figure="person"``, person figures
+(head, shirt, trousers: :mod:`polycepta.data.figures`) with the background around them. They
+move with constant velocity plus a small random acceleration, enter and leave through the image
+borders, sometimes head for the nearest border, and are drawn far to near (taller = nearer), so
+they occlude one another.
 
 Ground truth (MOT16 layout) gives every object whose box meets the image, with ``visibility`` =
-visible pixels / box area (occlusion by nearer objects and the image border both count).
+visible pixels / box area (occlusion by nearer objects' boxes and the image border both count;
+boxes, not figure outlines, as in MOT16's own visibility).
 Detections are noisy copies of the visible objects, with misses and false positives; scores lie
 in [0, 1].
 
@@ -22,7 +25,6 @@ Everything is deterministic given ``seed``: the same config gives byte-identical
 
 from __future__ import annotations
 
-import colorsys
 import shutil
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -32,27 +34,15 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from polycepta.data.figures import block_looks, object_texture, person_figure, random_looks
 from polycepta.io.mot import write_detections, write_gt, write_seqinfo
 from polycepta.structures import BoxTable, InputError, SequenceInfo
 
-# Patterns an object's texture can have (index = SyntheticObjects.pattern).
-PATTERNS = ("horizontal stripes", "vertical stripes", "checker", "diagonal stripes")
-HEAD_FRACTION = 0.18  # top part of an object drawn in its "head" colour (a person's head ~1/6)
-OUTLINE_PX = 2  # dark outline so touching objects stay visually separate
+FIGURES = ("block", "person")
 OFF_SCREEN = -1e6  # a position no box near it meets the image
 MIN_DETECTION_PX = 2.0  # detections smaller than this after clipping are dropped
 # Speed limits relative to the mean speed, so random acceleration never stalls or launches one.
 MIN_SPEED_FACTOR, MAX_SPEED_FACTOR = 0.3, 2.0
-# Looks: hue, saturation and value ranges of the main colour; the second colour is shifted in
-# hue and darker so the pattern always shows; stripe period as a fraction of the height.
-SECOND_HUE_SHIFT = (0.2, 0.4)
-SATURATION_RANGE = (0.6, 1.0)
-VALUE_RANGE = (0.55, 1.0)
-SECOND_COLOUR_SCALE = (0.8, 0.6)  # saturation, value factors
-HEAD_COLOUR_SV = (0.5, 0.9)  # pale heads, like faces and hair differ less than clothes
-PERIOD_RANGE = (0.06, 0.15)
-MIN_PERIOD_PX = 3
-OUTLINE_GREY = 20
 ASPECT_LIMITS = (0.2, 0.8)  # keep sampled aspect ratios upright
 MIN_OBJECT_WIDTH_PX = 4
 # Background: a coarse random colour grid blown up to a smooth field, plus fixed grain.
@@ -112,6 +102,8 @@ class SyntheticConfig:
     crossing_miss_rate: float = 0.6  # detection miss chance close to the meeting point
     crossing_window: int = 3  # frames on each side of the meeting point with that miss rate
     # rendering
+    figure: str = "block"  # "block": striped rectangles; "person": figures (data/figures.py)
+    background_saturation: float = 1.0  # 0: grey like pavement, 1: full random colours
     pixel_noise_std: float = 3.0  # per-frame sensor noise, grey levels
     jpeg_quality: int = 90
 
@@ -122,11 +114,14 @@ class SyntheticConfig:
                 raise ValueError(f"SyntheticConfig.{name} must be > 0")
         if not 0 < self.min_height <= self.max_height < 1:
             raise ValueError("SyntheticConfig needs 0 < min_height <= max_height < 1")
-        for name in ("miss_rate", "bounce_prob", "crossing_miss_rate", "det_min_visibility"):
+        unit = ("miss_rate", "bounce_prob", "crossing_miss_rate", "det_min_visibility")
+        for name in (*unit, "background_saturation"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"SyntheticConfig.{name} must lie in [0, 1]")
         if min(self.n_objects, self.crossings, self.enter_rate, self.fp_rate) < 0:
             raise ValueError("SyntheticConfig counts and rates must be >= 0")
+        if self.figure not in FIGURES:
+            raise ValueError(f"SyntheticConfig.figure must be one of {', '.join(FIGURES)}")
 
     def sequence_info(self, image_dir: Path | None = None) -> SequenceInfo:
         return SequenceInfo(
@@ -173,6 +168,8 @@ class SyntheticObjects:
         visibility: (T, K) float64, visible pixels / box area (0 where not alive).
         depth: (K,) float64, drawing order: larger is nearer, drawn later.
         textures: K arrays (h_k, w_k, 3) uint8 RGB.
+        masks: K arrays (h_k, w_k) bool, the pixels of the box the object covers (all of them
+            for blocks; person figures leave the background showing around them).
         crossing_meet: (K,) int64, 0-based meeting frame of a scripted pair, -1 for the others.
     """
 
@@ -182,6 +179,7 @@ class SyntheticObjects:
     depth: np.ndarray
     textures: list[np.ndarray]
     crossing_meet: np.ndarray
+    masks: list[np.ndarray]
 
 
 class RenderedSequence(NamedTuple):
@@ -214,7 +212,7 @@ class SyntheticFrames:
         image = self.background.copy()
         alive = self.objects.alive[t]
         for k in self._draw_order[alive[self._draw_order]]:
-            _paste(image, self.objects.textures[k], self.objects.box[t, k])
+            _paste(image, self.objects.textures[k], self.objects.masks[k], self.objects.box[t, k])
         # Uniform integer noise with the configured std: a Gaussian draw costs 6x more.
         half_range = round(self.config.pixel_noise_std * np.sqrt(3))
         if half_range > 0:
@@ -307,15 +305,26 @@ def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
     order = order[first_seen[order] < T]
     box, alive, size, meet = box[:, order], alive[:, order], size[order], meet[order]
 
-    look_rng = _rng(config.seed, _STREAM_LOOK)
-    looks = _looks(look_rng, len(order), partner=_partners(meet))
-    textures = [
-        object_texture(int(h), int(w), *look) for (w, h), look in zip(size, looks, strict=True)
-    ]
+    textures, masks = _appearances(config, size, _partners(meet))
     # Taller objects are nearer; the tiny id term breaks ties deterministically.
     depth = size[:, 1] + 1e-6 * np.arange(len(order))
     visibility = box_visibility(box, alive, depth, config.width, config.height)
-    return SyntheticObjects(box, alive, visibility, depth, textures, meet)
+    return SyntheticObjects(box, alive, visibility, depth, textures, meet, masks)
+
+
+def _appearances(config: SyntheticConfig, size: np.ndarray, partner: np.ndarray):
+    """(textures, masks) of K objects of (K, 2) sizes w, h (see SyntheticObjects)."""
+    look_rng = _rng(config.seed, _STREAM_LOOK)
+    if config.figure == "person":
+        looks = random_looks(look_rng, len(size), partner)
+        pairs = zip(size, looks, strict=True)
+        drawn = [person_figure(int(h), int(w), look) for (w, h), look in pairs]
+        return [t for t, _ in drawn], [m for _, m in drawn]
+    looks = block_looks(look_rng, len(size), partner=partner)
+    textures = [
+        object_texture(int(h), int(w), *look) for (w, h), look in zip(size, looks, strict=True)
+    ]
+    return textures, [np.ones(t.shape[:2], bool) for t in textures]
 
 
 def _sizes(config: SyntheticConfig, rng: np.random.Generator, count: int) -> np.ndarray:
@@ -427,59 +436,6 @@ def _partners(meet: np.ndarray) -> np.ndarray:
     return partner
 
 
-def _looks(rng: np.random.Generator, count: int, partner: np.ndarray) -> list[tuple]:
-    """Per object (body hue, second hue, head hue, saturation, value, pattern, period)."""
-    hue = rng.random(count)
-    pattern = rng.integers(len(PATTERNS), size=count)
-    # The later member of a crossing pair takes the opposite hue and another pattern.
-    for k in np.flatnonzero(partner > np.arange(count)):
-        j = partner[k]
-        hue[j] = (hue[k] + 0.5) % 1.0
-        pattern[j] = (pattern[k] + rng.integers(1, len(PATTERNS))) % len(PATTERNS)
-    second = (hue + rng.uniform(*SECOND_HUE_SHIFT, count)) % 1.0
-    head = rng.random(count)
-    saturation = rng.uniform(*SATURATION_RANGE, count)
-    value = rng.uniform(*VALUE_RANGE, count)
-    period = rng.uniform(*PERIOD_RANGE, count)
-    return list(zip(hue, second, head, saturation, value, pattern, period, strict=True))
-
-
-def _rgb(hue: float, saturation: float, value: float) -> np.ndarray:
-    return np.round(np.array(colorsys.hsv_to_rgb(hue, saturation, value)) * 255).astype(np.uint8)
-
-
-def object_texture(
-    height: int,
-    width: int,
-    hue: float,
-    second_hue: float,
-    head_hue: float,
-    saturation: float,
-    value: float,
-    pattern: int,
-    period: float,
-) -> np.ndarray:
-    """(height, width, 3) uint8 RGB look of one object; ``period`` is a fraction of height."""
-    step = max(MIN_PERIOD_PX, round(period * height))
-    y, x = np.mgrid[:height, :width]
-    if PATTERNS[pattern] == "horizontal stripes":
-        mask = (y // step) % 2 == 0
-    elif PATTERNS[pattern] == "vertical stripes":
-        mask = (x // step) % 2 == 0
-    elif PATTERNS[pattern] == "checker":
-        mask = ((y // step) + (x // step)) % 2 == 0
-    else:
-        mask = ((x + y) // step) % 2 == 0
-    first = _rgb(hue, saturation, value)
-    scale_s, scale_v = SECOND_COLOUR_SCALE
-    second = _rgb(second_hue, saturation * scale_s, value * scale_v)
-    texture = np.where(mask[..., None], first, second)
-    texture[: max(1, round(HEAD_FRACTION * height))] = _rgb(head_hue, *HEAD_COLOUR_SV)
-    texture[:OUTLINE_PX] = texture[-OUTLINE_PX:] = OUTLINE_GREY
-    texture[:, :OUTLINE_PX] = texture[:, -OUTLINE_PX:] = OUTLINE_GREY
-    return texture.astype(np.uint8)
-
-
 def box_visibility(
     box: np.ndarray, alive: np.ndarray, depth: np.ndarray, width: int, height: int
 ) -> np.ndarray:
@@ -512,18 +468,22 @@ def box_visibility(
     return np.divide(visible, area, out=np.zeros((T, K)), where=alive)
 
 
-def _paste(image: np.ndarray, texture: np.ndarray, box: np.ndarray) -> None:
+def _paste(image: np.ndarray, texture: np.ndarray, mask: np.ndarray, box: np.ndarray) -> None:
     H, W = image.shape[:2]
     x1, y1, x2, y2 = box
     cx1, cy1, cx2, cy2 = max(x1, 0), max(y1, 0), min(x2, W), min(y2, H)
     if cx2 > cx1 and cy2 > cy1:
-        image[cy1:cy2, cx1:cx2] = texture[cy1 - y1 : cy2 - y1, cx1 - x1 : cx2 - x1]
+        inside = (slice(cy1 - y1, cy2 - y1), slice(cx1 - x1, cx2 - x1))
+        target = image[cy1:cy2, cx1:cx2]
+        target[mask[inside]] = texture[inside][mask[inside]]
 
 
 def render_background(config: SyntheticConfig) -> np.ndarray:
     """(H, W, 3) uint8 static background: a smooth colour field with a fine fixed texture."""
     rng = _rng(config.seed, _STREAM_BACKGROUND)
     coarse = rng.uniform(*BACKGROUND_LEVELS, (*BACKGROUND_GRID, 3)).astype(np.float32)
+    grey = coarse.mean(axis=2, keepdims=True)
+    coarse = grey + config.background_saturation * (coarse - grey)
     smooth = cv2.resize(coarse, (config.width, config.height), interpolation=cv2.INTER_CUBIC)
     grain = rng.normal(0, BACKGROUND_GRAIN_STD, (config.height, config.width, 1))
     grain = grain.astype(np.float32)

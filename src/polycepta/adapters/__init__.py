@@ -1,0 +1,1 @@
+"""Adapters between the tracker's arrays and other libraries' detection types."""
