@@ -59,3 +59,27 @@ def test_bad_figure_and_background_are_refused():
         SyntheticConfig(figure="robot")
     with pytest.raises(ValueError, match="background_saturation"):
         SyntheticConfig(background_saturation=1.5)
+
+
+@pytest.mark.slow
+def test_appearance_beats_motion_only_on_the_demo_scene(tmp_path):
+    """The claim of `polycepta demo`: on its test scene, the default reid cue on the shipped
+    backbone scores higher HOTA and fewer identity switches than motion only."""
+    from polycepta.data.synthetic import write_sequence
+    from polycepta.eval.metrics import evaluate
+    from polycepta.io.mot import load_sequence, write_results
+    from polycepta.tracking.build import AppearanceOptions, build_tracker
+    from polycepta.tracking.config import TrackerConfig
+    from polycepta.tracking.tracker import track_sequence
+
+    folder = write_sequence(tmp_path, people_crossing_scenario(2, "SYN-TEST", 300))
+    seq = load_sequence(folder, with_gt=False)
+    dirs = {}
+    for cue in ("none", "reid"):
+        tracker = build_tracker(TrackerConfig(), AppearanceOptions(cue=cue), seq.info.frame_rate)
+        dirs[cue] = tmp_path / cue
+        write_results(dirs[cue] / "SYN-TEST.txt", track_sequence(seq, tracker, progress=False))
+    result = evaluate([folder], dirs)
+    none, reid = result.combined("none"), result.combined("reid")
+    assert reid["HOTA"] > none["HOTA"] + 2, (none, reid)
+    assert reid["IDSW"] < none["IDSW"], (none, reid)

@@ -11,8 +11,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "demo",
         help="self-contained end-to-end run: synthetic data, training, tracking, evaluation",
         description=(
-            "Makes a synthetic training sequence and a test sequence (objects of distinct "
-            "appearance crossing each other), trains a Polycepta model on the first, tracks the "
+            "Makes a synthetic training sequence and a test sequence (people in different "
+            "clothes crossing each other at 10 fps, half of the pairs turning back), trains a "
+            "Polycepta model on the first, tracks the "
             "second with every appearance cue (none, reid-last, reid-ema, polycepta), scores "
             "them with TrackEval, and writes metrics.csv, metrics.png and tracks.gif. With "
             "--data SEQ it trains on the first half of a real sequence and tracks the second. "

@@ -78,7 +78,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "motion (1 - IoU) and appearance. Writes MOTChallenge result files "
             "(frame,id,left,top,width,height,score,-1,-1,-1). SOURCE is a sequence folder, a "
             "dataset root (every folder with a seqinfo.ini below it) or a video file (then "
-            "--det is required)."
+            "--det or --detector is required)."
         ),
     )
     p.add_argument(
@@ -91,6 +91,20 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--det", type=Path, help="detections file (default: each sequence's det/det.txt)"
+    )
+    p.add_argument(
+        "--detector",
+        type=Path,
+        metavar="FILE.onnx",
+        help="for a video without detections: a YOLO-format ONNX detector (YOLOv8-style "
+        "(1, 4+nc, N) or YOLOv5-style (1, N, 5+nc) output), run on every frame; persons "
+        "(COCO class 0) kept",
+    )
+    p.add_argument(
+        "--detector-min-score",
+        type=float,
+        default=0.25,
+        help="with --detector: drop detections scoring below this (default 0.25)",
     )
     p.add_argument(
         "--out",
@@ -184,8 +198,12 @@ def _load_video_sequence(args):
     from polycepta.io.frames import VideoSource
     from polycepta.structures import PolyceptaError, Sequence, SequenceInfo
 
-    if args.det is None:
-        raise PolyceptaError(f"{args.source}: a video needs --det with its detections")
+    if (args.det is None) == (args.detector is None):
+        raise PolyceptaError(
+            f"{args.source}: a video needs either --det FILE (its detections, MOTChallenge "
+            "det.txt rows) or --detector FILE.onnx (a YOLO person detector); there is no "
+            "built-in one"
+        )
     video = VideoSource(args.source)
     info = SequenceInfo(
         name=args.source.stem,
@@ -194,8 +212,20 @@ def _load_video_sequence(args):
         width=video.width,
         height=video.height,
     )
-    det, rule = _read_det_file(args, info)
+    if args.detector is not None:
+        det, rule = _detect(args, video), f"detector confidences >= {args.detector_min_score}"
+    else:
+        det, rule = _read_det_file(args, info)
     return Sequence(info=info, root=args.source.parent, det=det, score_rule=rule), video
+
+
+def _detect(args, video):
+    """Detections of every frame of ``video`` by the --detector model (a first pass)."""
+    from polycepta.detection.yolo_onnx import YoloConfig, YoloOnnxDetector, detect_frames
+
+    detector = YoloOnnxDetector(args.detector, YoloConfig(min_score=args.detector_min_score))
+    print(f"{args.source.name}: detecting with {args.detector.name}")
+    return detect_frames(video, detector)
 
 
 @contextlib.contextmanager
@@ -232,6 +262,8 @@ def run(args: argparse.Namespace) -> int:
     if args.source.is_file() and args.source.suffix.lower() in VIDEO_SUFFIXES:
         jobs.append(_load_video_sequence(args))
     else:
+        if args.detector is not None:
+            raise PolyceptaError("--detector is for a video file; sequences bring det/det.txt")
         folders = find_sequences(args.source)
         if args.det is not None and len(folders) > 1:
             raise PolyceptaError(

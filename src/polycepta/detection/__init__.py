@@ -1,0 +1,1 @@
+"""Detectors that turn frames into ``Tracker.update`` rows (a video without detections)."""

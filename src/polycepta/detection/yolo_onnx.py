@@ -1,0 +1,162 @@
+"""A YOLO-format ONNX detector run with onnxruntime, for `polycepta track VIDEO --detector`.
+
+Exported YOLO models come in two output layouts, both boxes as centre x, centre y, width,
+height in the pixels of the (letterboxed) network input:
+
+- YOLOv8 / v11 style ``(1, 4 + nc, N)``: the box, then one score per class;
+- YOLOv5 / v7 style ``(1, N, 5 + nc)``: the box, an objectness, then class probabilities
+  (score = objectness x class probability).
+
+Frames are letterboxed as the YOLO exporters expect (resized keeping the aspect ratio, padded
+with grey 114 to the input size, RGB scaled to [0, 1]); boxes are mapped back to frame pixels
+and clipped to the frame. Nothing is downloaded: the model is a file you give.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from polycepta.structures import BoxTable, PolyceptaError
+
+LAYOUTS = ("auto", "v8", "v5")
+PAD_VALUE = 114  # the grey of the YOLO exporters' letterbox
+DEFAULT_INPUT = 640  # input side when the model's input size is dynamic
+
+
+@dataclass(frozen=True)
+class YoloConfig:
+    """Decoding of a YOLO ONNX detector.
+
+    Attributes:
+        classes: class indices kept (COCO: 0 = person); empty keeps every class.
+        min_score: detections scoring below this are dropped.
+        nms_iou: non-maximum suppression (per class): a box overlapping a better one of its
+            class with IoU above this is dropped.
+        layout: "v8" ``(1, 4 + nc, N)``, "v5" ``(1, N, 5 + nc)``, or "auto": v8 when the
+            second axis is the shorter one (there are more candidates than channels).
+        max_detections: at most this many boxes per frame, best first.
+    """
+
+    classes: tuple[int, ...] = (0,)
+    min_score: float = 0.25
+    nms_iou: float = 0.45
+    layout: str = "auto"
+    max_detections: int = 300
+
+    def __post_init__(self) -> None:
+        if self.layout not in LAYOUTS:
+            raise PolyceptaError(f"YOLO layout must be one of {', '.join(LAYOUTS)}")
+        if not 0 <= self.min_score <= 1 or not 0 < self.nms_iou <= 1:
+            raise PolyceptaError("YOLO min_score must lie in [0, 1] and nms_iou in (0, 1]")
+
+
+def letterbox(image: np.ndarray, size: tuple[int, int]) -> tuple[np.ndarray, float, np.ndarray]:
+    """image (H, W, 3) uint8 RGB -> (input (1, 3, h, w) float32 in [0, 1], scale, pad (2,)
+    x, y pixels added on the left and top); ``size`` is the network's (h, w)."""
+    h, w = size
+    scale = min(h / image.shape[0], w / image.shape[1])
+    new_w, new_h = round(image.shape[1] * scale), round(image.shape[0] * scale)
+    resized = cv2.resize(image, (new_w, new_h), interpolation=cv2.INTER_LINEAR)
+    pad = np.array([(w - new_w) // 2, (h - new_h) // 2])
+    canvas = np.full((h, w, 3), PAD_VALUE, np.uint8)
+    canvas[pad[1] : pad[1] + new_h, pad[0] : pad[0] + new_w] = resized
+    tensor = canvas.transpose(2, 0, 1)[None].astype(np.float32) / 255.0
+    return tensor, scale, pad
+
+
+def decode(output: np.ndarray, config: YoloConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A YOLO output (1, 4 + nc, N) or (1, N, 5 + nc) -> boxes (n, 4) x1 y1 x2 y2 in input
+    pixels, scores (n,), classes (n,) int, after the score threshold, class filter and NMS."""
+    out = np.asarray(output, dtype=np.float32)
+    if out.ndim != 3 or out.shape[0] != 1:
+        raise PolyceptaError(f"a YOLO output must be (1, C, N) or (1, N, C), got {out.shape}")
+    layout = config.layout
+    if layout == "auto":
+        layout = "v8" if out.shape[1] < out.shape[2] else "v5"
+    if layout == "v8":
+        rows = out[0].T  # (N, 4 + nc)
+        class_scores = rows[:, 4:]
+    else:
+        rows = out[0]  # (N, 5 + nc)
+        class_scores = rows[:, 4:5] * rows[:, 5:]
+    if class_scores.shape[1] == 0:
+        raise PolyceptaError(f"a YOLO output with no class scores: {out.shape} ({layout})")
+    cls = class_scores.argmax(axis=1)
+    score = class_scores[np.arange(len(cls)), cls]
+    keep = score >= config.min_score
+    if config.classes:
+        keep &= np.isin(cls, config.classes)
+    cx, cy, w, h = rows[keep, :4].T
+    boxes = np.stack([cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2], axis=1)
+    score, cls = score[keep], cls[keep]
+    chosen = nms(boxes, score, cls, config.nms_iou)[: config.max_detections]
+    return boxes[chosen].astype(np.float64), score[chosen].astype(np.float64), cls[chosen]
+
+
+def nms(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, iou: float) -> np.ndarray:
+    """Indices of the boxes kept by greedy per-class NMS, best score first."""
+    from polycepta.tracking.cost import iou_matrix
+
+    order = np.argsort(-scores, kind="stable")
+    overlap = iou_matrix(boxes, boxes)
+    kept: list[int] = []
+    for i in order:
+        if all(classes[j] != classes[i] or overlap[i, j] <= iou for j in kept):
+            kept.append(int(i))
+    return np.array(kept, np.int64)
+
+
+class YoloOnnxDetector:
+    """``detector(image (H, W, 3) uint8 RGB) -> (n, 6)`` x1, y1, x2, y2, score, class rows in
+    frame pixels, scores in [0, 1], best first."""
+
+    def __init__(self, path: str | Path, config: YoloConfig | None = None, threads: int = 2):
+        from polycepta.embedding.embedder import onnx_session
+
+        self.config = config or YoloConfig()
+        try:
+            self.session = onnx_session(path, threads)
+        except Exception as exc:  # onnxruntime raises its own types for unreadable models
+            raise PolyceptaError(f"{path}: not a readable ONNX model ({exc})") from None
+        inputs = self.session.get_inputs()
+        if len(inputs) != 1 or len(inputs[0].shape) != 4:
+            raise PolyceptaError(f"{path}: a YOLO detector takes one (1, 3, H, W) input")
+        self.input_name = inputs[0].name
+        h, w = inputs[0].shape[2:]
+        # Dynamic sizes come as names or None.
+        self.input_size = (
+            h if isinstance(h, int) else DEFAULT_INPUT,
+            w if isinstance(w, int) else DEFAULT_INPUT,
+        )
+
+    def __call__(self, image: np.ndarray) -> np.ndarray:
+        tensor, scale, pad = letterbox(image, self.input_size)
+        output = self.session.run(None, {self.input_name: tensor})[0]
+        boxes, scores, classes = decode(output, self.config)
+        boxes = (boxes - np.tile(pad, 2)) / scale
+        height, width = image.shape[:2]
+        boxes = np.clip(boxes, 0, [width, height, width, height])
+        return np.concatenate([boxes, scores[:, None], classes[:, None]], axis=1)
+
+
+def detect_frames(frames, detector) -> BoxTable:
+    """Run ``detector`` on every ``(frame, image)`` of ``frames``: detections as read from a
+    det.txt (1-based frames, track id -1, class -1: the kept classes are the config's)."""
+    parts = []
+    for frame, image in frames:
+        rows = detector(image)
+        parts.append(np.column_stack([np.full(len(rows), frame), rows]))
+    table = np.concatenate(parts) if parts else np.zeros((0, 7))
+    n = len(table)
+    return BoxTable(
+        frame=table[:, 0].astype(np.int64),
+        track_id=np.full(n, -1),
+        box=table[:, 1:5],
+        score=table[:, 5],
+        cls=np.full(n, -1),
+        visibility=np.ones(n),
+    )

@@ -1,0 +1,39 @@
+"""Every --help text states its defaults and explains its positional arguments."""
+
+from __future__ import annotations
+
+import argparse
+
+from polycepta.cli import build_parser
+
+
+def _commands():
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices.items()
+
+
+def test_every_positional_argument_has_help():
+    missing = [
+        f"{name} {action.metavar or action.dest}"
+        for name, parser in _commands()
+        for action in parser._actions
+        if not action.option_strings and not action.help
+    ]
+    assert not missing, missing
+
+
+def test_every_option_with_a_default_states_it():
+    missing = []
+    for name, parser in _commands():
+        for action in parser._actions:
+            default = action.default
+            if not action.option_strings or default in (None, False, argparse.SUPPRESS):
+                continue
+            text = (
+                " ".join(map(str, default)) if isinstance(default, list | tuple) else str(default)
+            )
+            help_text = action.help or ""
+            if "default" not in help_text.lower() and text not in help_text:
+                missing.append(f"{name} {action.option_strings[0]} (default {default!r})")
+    assert not missing, missing
