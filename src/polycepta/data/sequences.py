@@ -104,3 +104,41 @@ def object_sequences(
             )
         )
     return out
+
+
+def detections_as_objects(
+    gt: EmbeddingTable, det: EmbeddingTable, gt_keep: np.ndarray, min_iou: float = 0.5
+) -> tuple[EmbeddingTable, np.ndarray]:
+    """The detections that cover a ground-truth object, labelled with its identity: what the
+    tracker's appearance cue sees (detector boxes, not annotated ones).
+
+    Per frame, detections and the kept ground-truth rows (``gt_keep`` (N_gt,) bool) are
+    matched one to one by IoU (Hungarian, IoU >= ``min_iou``). Returns the matched detections
+    as a table with the ground truth's track ids and visibilities, (M rows), and the index of
+    each one's ground-truth row, (M,) int64 (to carry class and consider flags).
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    from polycepta.tracking.cost import iou_matrix
+
+    det_rows, gt_rows = [], []
+    usable = det.valid
+    for frame in np.intersect1d(np.unique(gt.frame[gt_keep]), np.unique(det.frame[usable])):
+        g = np.flatnonzero(gt_keep & (gt.frame == frame))
+        d = np.flatnonzero(usable & (det.frame == frame))
+        iou = iou_matrix(gt.box[g], det.box[d])  # (g, d)
+        rows, cols = linear_sum_assignment(-iou)
+        ok = iou[rows, cols] >= min_iou
+        gt_rows.append(g[rows[ok]])
+        det_rows.append(d[cols[ok]])
+    d_idx = np.concatenate(det_rows) if det_rows else np.zeros(0, np.int64)
+    g_idx = np.concatenate(gt_rows) if gt_rows else np.zeros(0, np.int64)
+    table = EmbeddingTable(
+        frame=det.frame[d_idx],
+        track_id=gt.track_id[g_idx],
+        box=det.box[d_idx],
+        visibility=gt.visibility[g_idx],
+        embedding=det.embedding[d_idx],
+        valid=det.valid[d_idx],
+    )
+    return table, g_idx.astype(np.int64)

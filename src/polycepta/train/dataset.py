@@ -6,7 +6,13 @@ import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from polycepta.data.sequences import ObjectFilter, ObjectSequence, half_split, object_sequences
+from polycepta.data.sequences import (
+    ObjectFilter,
+    ObjectSequence,
+    detections_as_objects,
+    half_split,
+    object_sequences,
+)
 from polycepta.embedding.cache import build_cache
 from polycepta.embedding.embedder import Embedder
 from polycepta.io.mot import find_sequences, load_sequence
@@ -21,15 +27,21 @@ class DataConfig:
 
     split: "half" trains on the first half of every sequence's frames and validates on the
         second (the common half-val protocol); "none" trains on all frames, no validation.
+    boxes: "gt" embeds the annotated boxes; "det" the public detections that cover an
+        annotated object (IoU >= 0.5, one to one), labelled with its identity: the crops a
+        tracker's appearance cue actually sees.
     """
 
     split: str = "half"
+    boxes: str = "gt"
     object_filter: ObjectFilter = field(default_factory=ObjectFilter)
     cache_dir: Path | None = None
 
     def __post_init__(self) -> None:
         if self.split not in SPLITS:
             raise PolyceptaError(f"unknown split {self.split!r}; choose one of {SPLITS}")
+        if self.boxes not in ("gt", "det"):
+            raise PolyceptaError(f"boxes must be 'gt' or 'det', got {self.boxes!r}")
 
 
 @dataclass
@@ -49,6 +61,16 @@ def sequence_folders(paths: list[str | Path]) -> list[Path]:
     return out
 
 
+def _object_rows(seq, cached, config: DataConfig):
+    """The embedding table objects are cut from, with its rows' classes and consider flags."""
+    gt = seq.gt
+    if config.boxes == "gt":
+        return cached.gt, gt.cls, gt.score
+    keep = cached.gt.valid & (cached.gt.visibility >= config.object_filter.min_visibility)
+    table, rows = detections_as_objects(cached.gt, cached.det, keep)
+    return table, gt.cls[rows], gt.score[rows]
+
+
 def load_training_data(
     paths: list[str | Path], embedder: Embedder, config: DataConfig, progress: bool = True
 ) -> TrainingData:
@@ -59,8 +81,13 @@ def load_training_data(
         if seq.info.image_dir is None:
             warnings.warn(f"{folder}: no image folder, skipped for training", stacklevel=2)
             continue
-        cached = build_cache(seq, embedder, config.cache_dir, progress=progress)
-        gt = seq.gt
+        with_det = config.boxes == "det"
+        if with_det:
+            seq = load_sequence(folder, with_det=True)
+        cached = build_cache(
+            seq, embedder, config.cache_dir, include_det=with_det, progress=progress
+        )
+        table, cls, consider = _object_rows(seq, cached, config)
         if config.split == "half":
             first, second = half_split(seq.info.length)
         else:
@@ -71,7 +98,7 @@ def load_training_data(
             if frames is None:
                 continue
             objs = object_sequences(
-                seq.info.name, cached.gt, gt.cls, gt.score, config.object_filter, frames
+                seq.info.name, table, cls, consider, config.object_filter, frames
             )
             (train if part == "train" else val).extend(objs)
             record[part] = {"frames": list(frames), "objects": len(objs)}
