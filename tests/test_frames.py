@@ -240,3 +240,35 @@ def test_broken_video_gives_one_line_and_no_ffmpeg_log(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
     assert "cannot open this video" in done.stdout
     assert done.stderr == ""  # FFmpeg's "moov atom not found" would land here
+
+
+def test_read_ahead_keeps_order_overlaps_work_and_raises_at_the_item():
+    import threading
+    import time
+
+    from polycepta.io.frames import read_ahead
+
+    assert [(i, v) for i, v in read_ahead(range(6), lambda i: i * i)] == [
+        (i, i * i) for i in range(6)
+    ]
+    started = time.perf_counter()
+    for _ in read_ahead(range(8), lambda i: time.sleep(0.05)):
+        time.sleep(0.05)  # the caller's work on the previous frame
+    assert time.perf_counter() - started < 0.7  # serial: 0.8 s; overlapped: about 0.45 s
+
+    def load(i):
+        if i == 3:
+            raise ValueError("bad frame 3")
+        return i
+
+    seen = []
+    with pytest.raises(ValueError, match="bad frame 3"):
+        for item, _ in read_ahead(range(10), load):
+            seen.append(item)
+    assert seen == [0, 1, 2]
+    before = threading.active_count()
+    for item, _ in read_ahead(range(1000), lambda i: i):
+        if item == 2:
+            break  # leaving early stops the reader
+    time.sleep(0.05)
+    assert threading.active_count() <= before

@@ -13,7 +13,9 @@ naming the file. Damage in the middle of a file that keeps its end marker is not
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator
+import queue
+import threading
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import Protocol
 
@@ -60,6 +62,46 @@ def read_image(path: str | Path) -> np.ndarray:
     if image is None or image.size == 0:
         raise InputError(path, "not a readable image")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def read_ahead(
+    items: Iterable, load: Callable, depth: int = 2
+) -> Iterator[tuple[object, object]]:
+    """``(item, load(item))`` for every item, in order, with up to ``depth`` loads done ahead
+    in one background thread: JPEG decoding (which releases the GIL) overlaps the caller's
+    work on the frame before. An exception in ``load`` is raised here, at its item."""
+    done = object()
+    slots: queue.Queue = queue.Queue(maxsize=max(depth, 1))
+    stop = threading.Event()
+
+    def work() -> None:
+        try:
+            for item in items:
+                if stop.is_set():
+                    return
+                slots.put((item, load(item), None))
+        except BaseException as exc:  # handed to the caller, who raises it
+            slots.put((None, None, exc))
+            return
+        slots.put((done, None, None))
+
+    thread = threading.Thread(target=work, name="polycepta-read-ahead", daemon=True)
+    thread.start()
+    try:
+        while True:
+            item, value, error = slots.get()
+            if error is not None:
+                raise error
+            if item is done:
+                return
+            yield item, value
+    finally:
+        stop.set()
+        while thread.is_alive():  # let a blocked producer finish its put and see the stop
+            try:
+                slots.get_nowait()
+            except queue.Empty:
+                thread.join(timeout=0.01)
 
 
 def list_images(folder: str | Path) -> list[Path]:
