@@ -288,12 +288,15 @@ class Polycepta(nn.Module):
         """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1)).
 
         An empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
-        x_unit = F.normalize(x, dim=-1)
-        agreement = (x_unit * F.normalize(m_prev, dim=-1)).sum(-1, keepdim=True)  # (n, 1)
+        # Norms and one dot product instead of two normalised copies: the step is
+        # dispatch- and memory-bound at tracking sizes (bench/bench_states.py). 1e-12 is
+        # F.normalize's floor (a literal: TorchScript cannot close over module constants).
+        x_norm = torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(1e-12)  # (n, 1)
+        m_norm = torch.linalg.vector_norm(m_prev, dim=-1, keepdim=True)  # (n, 1); 0: empty
+        agreement = (x * m_prev).sum(-1, keepdim=True) / (x_norm * m_norm.clamp_min(1e-12))
         g = torch.sigmoid(self.memory_gate(torch.cat([h, agreement], dim=-1)))  # (n, 1)
-        empty = (m_prev.abs().sum(-1, keepdim=True) == 0).to(x.dtype)
-        g = empty + (1.0 - empty) * g
-        return g * x_unit + (1.0 - g) * m_prev, g
+        g = torch.where(m_norm == 0, torch.ones_like(g), g)
+        return m_prev + g * (x / x_norm - m_prev), g
 
     def memory_parameters(self) -> list[nn.Parameter]:
         """The memory's gate and readout (empty for the paper's cell): fitted after the cell,
