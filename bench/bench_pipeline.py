@@ -5,7 +5,7 @@
 
 SEQ defaults to MOT16/train/MOT16-09 under $POLYCEPTA_DATA (or <repo>/../shared/data); the
 backbone weights to $POLYCEPTA_BACKBONE_WEIGHTS, the user cache dir, or the shared weights file
-next to the data. All measuring lives in :mod:`polycepta.eval.throughput`.
+next to the data. All measuring lives in :mod:`polycepta.profiling.measure`.
 """
 
 from __future__ import annotations

@@ -12,19 +12,19 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from polycepta.io import ImageFolderSource, VideoSource, read_image, read_seqinfo, render
-from polycepta.io.render import (
+from polycepta.io import ImageFolderSource, VideoSource, read_image, read_seqinfo
+from polycepta.render import sinks
+from polycepta.render.config import RenderConfig
+from polycepta.render.draw import (
     TEXT_PAD_PX,
-    RenderConfig,
     TrackPainter,
     draw_tracks,
     id_colour,
     id_colours,
-    plan_gif,
-    render_comparison,
-    render_sequence,
     side_by_side,
 )
+from polycepta.render.render import render_comparison, render_sequence
+from polycepta.render.sinks import plan_gif
 from polycepta.structures import BoxTable, InputError, PolyceptaError
 
 W, H, N_FRAMES, FPS = 320, 240, 10, 25
@@ -100,7 +100,9 @@ def test_id_colours_hand_computed():
 def test_id_colours_same_in_another_process():
     ids = [*range(-3, 60), 10**6, 2**40]
     here = [list(id_colour(i)) for i in ids]
-    code = f"from polycepta.io.render import id_colour; print([list(id_colour(i)) for i in {ids}])"
+    code = (
+        f"from polycepta.render.draw import id_colour; print([list(id_colour(i)) for i in {ids}])"
+    )
     other = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     ).stdout
@@ -287,7 +289,7 @@ def test_video_source_input(sequence, results, tmp_path):
 
 
 def test_video_writer_that_cannot_open(sequence, results, tmp_path, monkeypatch):
-    monkeypatch.setattr(render, "VIDEO_FOURCC", "zzzz")
+    monkeypatch.setattr(sinks, "VIDEO_FOURCC", "zzzz")
     with pytest.raises(PolyceptaError, match=r"cannot write \.mp4 video with the zzzz codec"):
         render_sequence(results, sequence, tmp_path / "v.mp4", progress=False)
     assert leftovers(tmp_path) == [] and not (tmp_path / "v.mp4").exists()

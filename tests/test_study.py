@@ -18,8 +18,8 @@ from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.cli import main
 from polycepta.data.quality import GapQuality, gap_quality, raw_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.study import StudyConfig, Trainers, run_study
-from polycepta.eval.study_cross import (
+from polycepta.structures import PolyceptaError
+from polycepta.study.cross import (
     CategoryData,
     CrossCategoryConfig,
     check_support,
@@ -27,7 +27,7 @@ from polycepta.eval.study_cross import (
     run_cross_category,
     transfer_gaps,
 )
-from polycepta.eval.study_metrics import (
+from polycepta.study.metrics import (
     Windows,
     copresent_pairs,
     lifetime_curve,
@@ -36,16 +36,16 @@ from polycepta.eval.study_metrics import (
     summarize_gap,
     window_quality,
 )
-from polycepta.eval.study_plots import write_plots
-from polycepta.eval.study_report import (
+from polycepta.study.plots import write_plots
+from polycepta.study.report import (
     cross_markdown,
     csv_text,
     format_markdown,
     format_table,
     write_reports,
 )
-from polycepta.eval.study_rows import ROWS, select_rows
-from polycepta.structures import PolyceptaError
+from polycepta.study.rows import ROWS, select_rows
+from polycepta.study.table import StudyConfig, Trainers, run_study
 from polycepta.train.loop import EpochLog, TrainConfig
 
 REPO = Path(__file__).resolve().parents[1]

@@ -140,7 +140,8 @@ def run_demo(config: DemoConfig) -> dict:
 
     if config.render:
         _log("[5/5] rendering")
-        from polycepta.io.render import RenderConfig, render_comparison
+        from polycepta.render.config import RenderConfig
+        from polycepta.render.render import render_comparison
 
         render_comparison(
             {"motion only": tables["none"], "reid (default)": tables["reid-ema"]},

@@ -63,7 +63,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from polycepta.eval.throughput import (
+    from polycepta.io.mot import load_sequence
+    from polycepta.profiling.measure import (
         ThroughputConfig,
         default_sequence_dir,
         format_table,
@@ -71,7 +72,6 @@ def run(args: argparse.Namespace) -> int:
         write_json,
         write_markdown,
     )
-    from polycepta.io.mot import load_sequence
     from polycepta.structures import PolyceptaError
 
     if args.cue != "polycepta":

@@ -100,12 +100,12 @@ def run(args: argparse.Namespace) -> int:
     from polycepta.commands.common import check_output_folder
     from polycepta.embedding.crops import CropConfig
     from polycepta.embedding.embedder import make_embedder
-    from polycepta.eval.study import StudyConfig
-    from polycepta.eval.study_cross import CrossCategoryConfig
-    from polycepta.eval.study_metrics import Windows
-    from polycepta.eval.study_report import format_table
-    from polycepta.eval.study_run import StudyRequest, run_study_request
     from polycepta.structures import PolyceptaError
+    from polycepta.study.cross import CrossCategoryConfig
+    from polycepta.study.metrics import Windows
+    from polycepta.study.report import format_table
+    from polycepta.study.run import StudyRequest, run_study_request
+    from polycepta.study.table import StudyConfig
     from polycepta.train.loop import TrainConfig
 
     check_output_folder(args.out)

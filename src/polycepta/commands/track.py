@@ -304,7 +304,8 @@ def run(args: argparse.Namespace) -> int:
             f"tracks -> {out}"
         )
         if args.render is not None:
-            from polycepta.io.render import RenderConfig, render_sequence
+            from polycepta.render.config import RenderConfig
+            from polycepta.render.render import render_sequence
 
             target = args.render
             if len(jobs) > 1 or target.suffix == "":

@@ -22,7 +22,10 @@ import torch
 
 from polycepta.data.sequences import PEDESTRIAN, ObjectFilter, ObjectSequence, half_split
 from polycepta.embedding.embedder import Embedder
-from polycepta.eval.study import (
+from polycepta.io.mot import load_sequence
+from polycepta.structures import PolyceptaError
+from polycepta.study.rows import ROW_BY_KEY
+from polycepta.study.table import (
     RowResult,
     StudyConfig,
     Trainers,
@@ -31,9 +34,6 @@ from polycepta.eval.study import (
     method_estimates,
     train_row,
 )
-from polycepta.eval.study_rows import ROW_BY_KEY
-from polycepta.io.mot import load_sequence
-from polycepta.structures import PolyceptaError
 from polycepta.train.dataset import DataConfig, load_training_data, sequence_folders
 
 # MOT16/17 ground-truth class ids (MOT15 files have no class column: all pedestrians).

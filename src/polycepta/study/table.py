@@ -38,7 +38,8 @@ from polycepta.data.quality import (
     recurrent_estimates,
 )
 from polycepta.data.sequences import ObjectSequence
-from polycepta.eval.study_metrics import (
+from polycepta.structures import PolyceptaError
+from polycepta.study.metrics import (
     CopresentPairs,
     GapMetrics,
     LifetimeCurve,
@@ -50,8 +51,7 @@ from polycepta.eval.study_metrics import (
     summarize_gap,
     window_quality,
 )
-from polycepta.eval.study_rows import DEFAULT_ROWS, EMA, POLYCEPTA, RAW, REID, RowSpec, select_rows
-from polycepta.structures import PolyceptaError
+from polycepta.study.rows import DEFAULT_ROWS, EMA, POLYCEPTA, RAW, REID, RowSpec, select_rows
 from polycepta.train.loop import TrainConfig, train_polycepta
 from polycepta.train.reid import train_reid
 
@@ -65,7 +65,7 @@ class StudyConfig:
     gaps: frames between the estimate and the appearance it is compared with (1 = next frame;
         15 and 30 = after half a second and a second at 30 fps, as when a track was lost).
     windows: the start/end windows of P50 and P10 (see :class:`Windows`).
-    rows: row keys or groups (:data:`~polycepta.eval.study_rows.ROW_GROUPS`).
+    rows: row keys or groups (:data:`~polycepta.study.rows.ROW_GROUPS`).
     train: the one TrainConfig of every trained row (the learning ablations change one field).
     select: "best" (the trainers' best epoch on validation) or "last" epoch; see module doc.
     curve_gap, curve_bin, curve_min_pairs: the lifetime figure's gap, bin width in frames, and

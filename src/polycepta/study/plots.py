@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.eval.study import StudyResult
+from polycepta.study.table import StudyResult
 
 PANEL_COLUMNS = 3
 PANEL_SIZE = (4.2, 3.0)  # inches per lifetime panel

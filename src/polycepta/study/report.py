@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 
 from polycepta.eval.report import write_atomic
-from polycepta.eval.study import RowResult, StudyResult
-from polycepta.eval.study_cross import CrossResult, class_name, transfer_gaps
-from polycepta.eval.study_metrics import GapMetrics, SimilarityStats
+from polycepta.study.cross import CrossResult, class_name, transfer_gaps
+from polycepta.study.metrics import GapMetrics, SimilarityStats
+from polycepta.study.table import RowResult, StudyResult
 
 DECIMALS = 3  # as the paper's Table I
 LABEL_WIDTH = 30

@@ -11,8 +11,7 @@ import torch
 
 from polycepta.data.sequences import ObjectFilter
 from polycepta.embedding.embedder import Embedder
-from polycepta.eval.study import StudyConfig, StudyResult, Trainers, run_study
-from polycepta.eval.study_cross import (
+from polycepta.study.cross import (
     CategoryData,
     CrossCategoryConfig,
     CrossResult,
@@ -21,8 +20,9 @@ from polycepta.eval.study_cross import (
     load_category,
     run_cross_category,
 )
-from polycepta.eval.study_plots import write_plots
-from polycepta.eval.study_report import write_reports
+from polycepta.study.plots import write_plots
+from polycepta.study.report import write_reports
+from polycepta.study.table import StudyConfig, StudyResult, Trainers, run_study
 from polycepta.train.dataset import DataConfig, load_training_data
 
 MODELS_FOLDER = "models"  # checkpoints of the trained rows, under the output folder
