@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from paths import shared_root
 from polycepta.embedding.backbone import load_backbone
 from polycepta.embedding.crops import CropConfig, crop_batch
 from polycepta.embedding.embedder import TorchEmbedder, cached_onnx_embedder
@@ -33,11 +34,6 @@ WARMUP_RUNS = 3
 MIN_RUNS = 5
 FALLBACK_MEAN_DETECTIONS = 11  # MOT16-09 public DPM detections: 5,976 rows / 525 frames
 FRAMES_FOR_CROPS = 12  # enough frames for LARGE_BATCH real detection boxes
-
-
-def shared_root() -> Path:
-    data = os.environ.get("POLYCEPTA_DATA")
-    return Path(data).parent if data else Path(__file__).resolve().parents[2] / "shared"
 
 
 def load_frames(limit: int) -> tuple[list[tuple[np.ndarray, np.ndarray]], float, str]:

@@ -14,22 +14,17 @@ from __future__ import annotations
 
 import argparse
 import configparser
-import os
 import statistics
 import time
 from pathlib import Path
 
 import numpy as np
 
+from paths import data_root
 from polycepta.tracking import Tracker, TrackerConfig
 
 DEFAULT_SEQUENCE = "MOT16/train/MOT16-09"
 DPM_DECISION_BOUNDARY = 0.0  # DPM scores below 0 are the detector's own rejections
-
-
-def data_root() -> Path:
-    repo = Path(__file__).resolve().parents[1]
-    return Path(os.environ.get("POLYCEPTA_DATA", repo.parent / "shared" / "data"))
 
 
 def load_frames(det_file: Path) -> list[np.ndarray]:

@@ -15,6 +15,7 @@ import re
 import tempfile
 from pathlib import Path
 
+from paths import data_root, shared_root, weights_file
 from polycepta.cli import main as cli
 from polycepta.eval.metrics import evaluate
 
@@ -50,14 +51,12 @@ def peer_rows(peers_md: Path) -> dict[str, list[dict]]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
-    parser.add_argument(
-        "--peers", type=Path, default=REPO.parent / "shared" / "benchmarks" / "peers.md"
-    )
+    parser.add_argument("--data", type=Path, default=data_root())
+    parser.add_argument("--peers", type=Path, default=shared_root() / "benchmarks" / "peers.md")
     parser.add_argument(
         "--weights",
         type=Path,
-        default=REPO.parent / "shared" / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt",
+        default=weights_file(),
     )
     parser.add_argument("--cues", nargs="+", default=["polycepta", "none"])
     parser.add_argument(

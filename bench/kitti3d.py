@@ -19,6 +19,7 @@ import json
 import time
 from pathlib import Path
 
+from paths import data_root
 from polycepta.eval.metrics import evaluate
 from polycepta.io.kitti3d import read_seqmap
 from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
@@ -119,7 +120,7 @@ def row(name: str, scores: dict, fps: float | None = None) -> str:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--root", type=Path, default=Path("../shared/data/KITTI-tracking"))
+    parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
     parser.add_argument("--out", type=Path, default=Path("runs/kitti3d"))
     parser.add_argument("--detectors", nargs="+", default=list(DETECTORS), choices=DETECTORS)
     args = parser.parse_args()

@@ -19,6 +19,7 @@ from pathlib import Path
 
 import torch
 
+from paths import data_root
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
@@ -130,7 +131,7 @@ def _add_gap_baselines(path: Path, objects) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--data", type=Path, default=data_root())
     parser.add_argument(
         "--weights", type=Path, help="backbone (default: the one shipped in the package)"
     )

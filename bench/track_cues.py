@@ -16,6 +16,7 @@ import shlex
 import tempfile
 from pathlib import Path
 
+from paths import data_root
 from polycepta.cli import main as cli
 from polycepta.eval.metrics import evaluate
 
@@ -35,7 +36,7 @@ COLUMNS = ("HOTA", "AssA", "IDF1", "IDSW", "MOTA")
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=REPO.parent / "shared" / "data")
+    parser.add_argument("--data", type=Path, default=data_root())
     parser.add_argument("--setting", action="append", default=[], metavar="NAME=OPTIONS")
     parser.add_argument("--sequences", nargs="+", default=list(SEQUENCES))
     parser.add_argument("--markdown", type=Path)

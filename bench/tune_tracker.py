@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import tempfile
 from pathlib import Path
 
+from paths import data_root
 from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
@@ -77,11 +77,7 @@ def main() -> None:
     parser.add_argument(
         "--data",
         type=Path,
-        default=Path(
-            os.environ.get(
-                "POLYCEPTA_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"
-            )
-        ),
+        default=data_root(),
     )
     parser.add_argument("--grid", type=Path, required=True)
     parser.add_argument("--split", choices=("train", "val"), default="train")

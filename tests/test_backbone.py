@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import pytest
 import torch
 
 import polycepta
+from conftest import data_root
 from polycepta.embedding import weights as weights_module
 from polycepta.embedding.backbone import (
     FEATURE_DIM,
@@ -32,11 +32,7 @@ from polycepta.embedding.weights import (
 )
 from polycepta.structures import InputError
 
-SHARED = (
-    Path(os.environ["POLYCEPTA_DATA"]).parent
-    if os.environ.get("POLYCEPTA_DATA")
-    else Path(__file__).resolve().parents[2] / "shared"
-)
+SHARED = data_root().parent
 WEIGHTS = SHARED / "weights" / FEATURES_FILE_NAME
 # From shared/weights/README.md.
 WEIGHTS_SHA256 = "282d4d1d3f1887c0af9f9259f7e46133d6d7cb2a7a6110c6251a73b046de300d"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -10,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import data_root
 from polycepta.embedding.cache import (
     CacheError,
     CorruptCacheError,
@@ -23,11 +23,7 @@ from polycepta.embedding.embedder import Embedder
 from polycepta.io.frames import read_image
 from polycepta.structures import BoxTable, PolyceptaError, Sequence, SequenceInfo
 
-SHARED = (
-    Path(os.environ["POLYCEPTA_DATA"]).parent
-    if os.environ.get("POLYCEPTA_DATA")
-    else Path(__file__).resolve().parents[2] / "shared"
-)
+SHARED = data_root().parent
 MOT16_09 = SHARED / "data" / "MOT16" / "train" / "MOT16-09"
 WEIGHTS = SHARED / "weights" / "mobilenet_v3_small_features_imagenet1k_v1.pt"
 FRAMES = 6

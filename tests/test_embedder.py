@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import cv2
@@ -10,6 +9,7 @@ import numpy as np
 import pytest
 import torch
 
+from conftest import data_root
 from polycepta.embedding import embedder as embedder_module
 from polycepta.embedding.backbone import FEATURE_DIM, load_backbone
 from polycepta.embedding.crops import CropConfig, crop_batch
@@ -25,11 +25,7 @@ from polycepta.embedding.embedder import (
 from polycepta.embedding.weights import FEATURES_FILE_NAME
 from polycepta.structures import PolyceptaError
 
-SHARED = (
-    Path(os.environ["POLYCEPTA_DATA"]).parent
-    if os.environ.get("POLYCEPTA_DATA")
-    else Path(__file__).resolve().parents[2] / "shared"
-)
+SHARED = data_root().parent
 WEIGHTS = SHARED / "weights" / FEATURES_FILE_NAME
 MOT16_09 = SHARED / "data" / "MOT16" / "train" / "MOT16-09"
 SMALL = CropConfig(64, 32)  # keeps the tests that do not need realistic crops fast

@@ -1,18 +1,16 @@
 """A long stream of objects entering and leaving: tables stay bounded, ids never come back,
-time per frame stays flat. The stream and the run loop are bench/bench_long_run.py's (which
-runs 10,000 frames); these tests run shorter streams of the same kind."""
+time per frame stays flat. The stream and the run loop are polycepta.profiling.long_run's
+(bench/bench_long_run.py runs 10,000 frames); these tests run shorter streams of the same
+kind."""
 
 from __future__ import annotations
-
-import importlib.util
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-BENCH = Path(__file__).resolve().parents[1] / "bench" / "bench_long_run.py"
+from polycepta.profiling import long_run as bench
+
 FRAMES = 800
 TRACED_FRAMES = 250
 # Generous: the machine is shared, and only a growth with the stream's length must fail.
@@ -20,17 +18,6 @@ TIME_GROWTH_LIMIT = 2.5
 TRACED_GROWTH_LIMIT_BYTES = 64 * 1024  # ~20 KB of noise from the live-track count
 # Far below the stream's peak of live tracks, so that the bank has to grow and recycle rows.
 SMALL_BANK = 4
-
-
-def _load_bench():
-    spec = importlib.util.spec_from_file_location("bench_long_run", BENCH)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses resolve their module by name
-    spec.loader.exec_module(module)
-    return module
-
-
-bench = _load_bench()
 
 
 @pytest.fixture(autouse=True)

@@ -6,7 +6,6 @@ import csv
 import io
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -17,16 +16,13 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import data_root
 from polycepta.eval import metrics, report
 from polycepta.eval.metrics import COMBINED, evaluate, evaluate_tables
 from polycepta.io.mot import read_gt, read_seqinfo
 from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence
 
-DATA = (
-    Path(os.environ["POLYCEPTA_DATA"])
-    if os.environ.get("POLYCEPTA_DATA")
-    else Path(__file__).resolve().parents[1].parent / "shared" / "data"
-)
+DATA = data_root()
 MOT16_09 = DATA / "MOT16" / "train" / "MOT16-09"
 PETS09 = DATA / "MOT15" / "train-first500" / "PETS09-S2L1"
 

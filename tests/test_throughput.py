@@ -14,8 +14,10 @@ from polycepta.appearance.model import Polycepta
 from polycepta.cli import main
 from polycepta.data.synthetic import SyntheticConfig, write_sequence
 from polycepta.embedding.crops import CropConfig
-from polycepta.eval import throughput as tp
 from polycepta.io.mot import load_sequence
+from polycepta.profiling import measure as tp
+from polycepta.profiling import report as tr
+from polycepta.profiling.states import RecordingBank, state_pairs
 from polycepta.structures import PolyceptaError
 
 FRAMES = 12
@@ -30,7 +32,7 @@ ALL_STAGES = {
     "features/torch-eager",
     "features/torch-channels-last",
     "features/onnxruntime",
-    "states/bank-eager",
+    "states/bank",
     "states/step-eager",
     "states/step-torchscript",
     "association/tracker",
@@ -38,6 +40,7 @@ ALL_STAGES = {
     "association/motion-only",
     "full/onnxruntime",
     "full/torch-channels-last",
+    "full/stages-summed",
 }
 
 
@@ -98,14 +101,59 @@ def test_crops_counted_are_the_valid_boxes(report, sequence):
         assert report.stage(key).items == valid
 
 
-def test_association_without_bank_is_faster_than_with(report):
-    # The bank's time is part of Tracker.update, so removing it cannot make it slower.
-    with_bank = report.stage("association/tracker").seconds
-    assert report.stage("association/fusion-assignment").seconds < with_bank
+def test_recording_bank_changes_nothing_and_times_every_frame(sequence):
+    """The association stage times the tracker with its bank wrapped in a RecordingBank: the
+    wrapper must pass every operation through unchanged (same tracks as a plain bank) and
+    hold one time per frame, positive where the bank was used."""
+    from polycepta.appearance.states import AppearanceStateBank
+    from polycepta.tracking.build import PrecomputedEmbedder
+    from polycepta.tracking.cues import make_cue
+    from polycepta.tracking.tracker import Tracker
+
+    det = sequence.det
+    dets = [
+        np.column_stack([det.box[r], det.score[r], det.cls[r]])
+        for r in map(det.rows_at, range(1, FRAMES + 1))
+    ]
+    boxes = np.concatenate([d[:, :4] for d in dets])
+    rng = np.random.default_rng(0)
+    table = tp.EmbeddingTable(
+        frame=np.repeat(np.arange(1, FRAMES + 1), [len(d) for d in dets]),
+        track_id=np.full(len(boxes), -1),
+        box=boxes,
+        visibility=np.ones(len(boxes)),
+        embedding=rng.standard_normal((len(boxes), 576)).astype(np.float32),
+        valid=np.ones(len(boxes), dtype=bool),
+    )
+    model = Polycepta().eval()
+    outputs = {}
+    for name in ("plain", "recorded"):
+        bank = AppearanceStateBank(model)
+        if name == "recorded":
+            bank = recording = RecordingBank(bank)
+        embedder = PrecomputedEmbedder(table, SMALL_CROP, "test")
+        tracker = Tracker(appearance=make_cue("polycepta", embedder, bank=bank))
+        outputs[name] = []
+        for d in dets:
+            if name == "recorded":
+                recording.next_frame()
+            outputs[name].append(tracker.update(d))
+    for plain, recorded in zip(outputs["plain"], outputs["recorded"], strict=True):
+        np.testing.assert_array_equal(plain, recorded)
+    assert len(recording.seconds) == FRAMES == len(recording.frames)
+    used = np.array([len(ops) > 0 for ops in recording.frames])
+    assert used.sum() >= FRAMES - 1 and (np.array(recording.seconds)[used] > 0).all()
+
+
+def test_stages_summed_is_the_sum_of_its_parts(report):
+    summed = report.stage("full/stages-summed").seconds
+    parts = ("decode", "features/onnxruntime", "association/tracker")
+    expected = sum(report.stage(k).seconds for k in parts)
+    assert summed == pytest.approx(expected, rel=1e-9)
 
 
 def test_markdown_and_json_carry_the_paper_column(report, tmp_path):
-    text = tp.format_markdown(report)
+    text = tr.format_markdown(report)
     header = next(line for line in text.splitlines() if line.startswith("| component"))
     assert "paper" in header
     for value in ("124.78", "377.16", "2,713.25", "90.57"):
@@ -114,18 +162,18 @@ def test_markdown_and_json_carry_the_paper_column(report, tmp_path):
     assert len(rows) == 1 + len(ALL_STAGES)
     assert report.model in text and report.weights in text
 
-    data = json.loads(tp.write_json(report, tmp_path / "r.json").read_text())
+    data = json.loads(tr.write_json(report, tmp_path / "r.json").read_text())
     assert data["paper_hz"]["full"] == 90.57
     by_key = {s["key"]: s for s in data["stages"]}
     full = by_key["full/onnxruntime"]
     assert full["ratio_to_paper"] == pytest.approx(full["hz"] / 90.57)
     assert "ratio_to_paper" not in by_key["decode"]
     assert data["machine"]["torch"]
-    assert tp.write_markdown(report, tmp_path / "r.md").read_text() == text
+    assert tr.write_markdown(report, tmp_path / "r.md").read_text() == text
 
 
 def test_plain_table_lists_every_stage(report):
-    text = tp.format_table(report)
+    text = tr.format_table(report)
     for stage in report.stages:
         assert stage.label in text
 
@@ -177,7 +225,7 @@ def test_step_pairs_carry_the_real_states():
 
     rng = np.random.default_rng(0)
     model = Polycepta().eval()
-    recording = tp.RecordingBank(AppearanceStateBank(model))
+    recording = RecordingBank(AppearanceStateBank(model))
     ids = np.array([3, 5, 8])
     for frame in range(3):
         recording.next_frame()
@@ -187,7 +235,7 @@ def test_step_pairs_carry_the_real_states():
         recording.update(ids, rng.standard_normal((3, 576)).astype(np.float32))
     replay = AppearanceStateBank(model)
     for ops in recording.frames:
-        pairs = tp._state_pairs(replay, ops)
+        pairs = state_pairs(replay, ops)
         for name, args in ops:
             getattr(replay, name)(*args)
         ((x, h),) = pairs

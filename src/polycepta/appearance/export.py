@@ -5,7 +5,6 @@ in a C++ tracker), and to ONNX with the appearance state as an explicit input an
 from __future__ import annotations
 
 import dataclasses
-import os
 from pathlib import Path
 
 import numpy as np
@@ -13,10 +12,9 @@ import torch
 from torch import nn
 
 from polycepta.appearance.model import Polycepta
-from polycepta.io.files import temp_beside
+from polycepta.embedding.embedder import ONNX_OPSET, onnx_session
+from polycepta.io.files import atomic_write
 from polycepta.structures import PolyceptaError
-
-ONNX_OPSET = 17
 
 
 class _Step(nn.Module):
@@ -71,15 +69,9 @@ def onnx_step_session(model: Polycepta, threads: int = 1):
     """
     import io
 
-    from polycepta.embedding.embedder import onnx_session
-
     buffer = io.BytesIO()
     _write_onnx_step(model, buffer, with_gate=True)
     return onnx_session(buffer.getvalue(), threads)
-
-
-def _atomic_path(path: Path) -> Path:
-    return temp_beside(path)
 
 
 def script_step(model: Polycepta) -> torch.jit.ScriptModule:
@@ -89,14 +81,9 @@ def script_step(model: Polycepta) -> torch.jit.ScriptModule:
 
 def export_torchscript(model: Polycepta, path: str | Path) -> Path:
     """Write the scripted step to ``path`` atomically; returns the path."""
-    path = Path(path)
-    tmp = _atomic_path(path)
-    try:
+    with atomic_write(path) as tmp:
         script_step(model).save(str(tmp))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 def _dft_twin(model: Polycepta) -> Polycepta:
@@ -108,14 +95,9 @@ def _dft_twin(model: Polycepta) -> Polycepta:
 
 def export_onnx(model: Polycepta, path: str | Path) -> Path:
     """Write an ONNX graph with inputs (x (n, d_f), h (n, w)) and outputs (x_hat, h_new)."""
-    path = Path(path)
-    tmp = _atomic_path(path)
-    try:
+    with atomic_write(path) as tmp:
         _write_onnx_step(model, str(tmp), with_gate=False)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return Path(path)
 
 
 def check_onnx(model: Polycepta, path: str | Path, n: int = 7, seed: int = 0) -> float:

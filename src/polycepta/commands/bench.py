@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 from polycepta.commands.track import (
@@ -13,6 +14,8 @@ from polycepta.commands.track import (
 
 DEFAULT_WARMUP_FRAMES = 10  # as ThroughputConfig.warmup_frames (not imported: keeps --help light)
 DEFAULT_THREADS = 2  # the tracking issue's target machine has 2 cores
+ENV_DATA = "POLYCEPTA_DATA"  # the data root; the package knows no data path of its own
+DEFAULT_SEQUENCE = "MOT16/train/MOT16-09"
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -34,7 +37,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         type=Path,
         metavar="SEQ",
         help="MOTChallenge sequence folder with img1/ and det/det.txt (default: "
-        "MOT16/train/MOT16-09 under $POLYCEPTA_DATA or <repo>/../shared/data)",
+        f"{DEFAULT_SEQUENCE} under ${ENV_DATA})",
     )
     p.add_argument(
         "--frames", type=int, help="process only frames 1..N (default: all), warm-up included"
@@ -64,26 +67,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from polycepta.io.mot import load_sequence
-    from polycepta.profiling.measure import (
-        ThroughputConfig,
-        default_sequence_dir,
-        format_table,
-        measure_throughput,
-        write_json,
-        write_markdown,
-    )
+    from polycepta.profiling.measure import ThroughputConfig, measure_throughput
+    from polycepta.profiling.report import format_table, write_json, write_markdown
     from polycepta.structures import PolyceptaError
 
     if args.cue != "polycepta":
         raise PolyceptaError(f"bench measures the Polycepta pipeline; --cue {args.cue} is not one")
-    folder = args.sequence
-    if folder is None:
-        folder = default_sequence_dir()
-        if not (folder / "seqinfo.ini").is_file():
-            raise PolyceptaError(
-                f"no SEQ given and the default sequence is not at {folder}: "
-                "pass a sequence folder or set POLYCEPTA_DATA"
-            )
+    folder = args.sequence or _default_sequence()
     config = ThroughputConfig(
         max_frames=args.frames,
         warmup_frames=args.warmup,
@@ -102,3 +92,16 @@ def run(args: argparse.Namespace) -> int:
     if args.markdown is not None:
         print(f"markdown -> {write_markdown(report, args.markdown)}")
     return 0
+
+
+def _default_sequence() -> Path:
+    from polycepta.structures import PolyceptaError
+
+    root = os.environ.get(ENV_DATA)
+    folder = Path(root) / DEFAULT_SEQUENCE if root else None
+    if folder is None or not (folder / "seqinfo.ini").is_file():
+        raise PolyceptaError(
+            f"no SEQ given and no {DEFAULT_SEQUENCE} under ${ENV_DATA} ({root or 'not set'}): "
+            "pass a sequence folder or set the data root"
+        )
+    return folder

@@ -12,7 +12,8 @@ import configparser
 import os
 from pathlib import Path
 
-from polycepta.io.mot import read_seqinfo, write_text_atomic
+from polycepta.io.files import write_text_atomic
+from polycepta.io.mot import read_seqinfo
 from polycepta.structures import InputError
 
 

@@ -20,11 +20,9 @@ done. Embeddings are stored as float32: exact, and about 20 MB for MOT16-09's 8,
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import hashlib
 import json
-import os
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -36,6 +34,7 @@ from tqdm import tqdm
 from polycepta.embedding.embedder import Embedder
 from polycepta.embedding.weights import user_cache_dir
 from polycepta.io import frames as frames_io
+from polycepta.io.files import atomic_write
 from polycepta.structures import BoxTable, PolyceptaError, Sequence
 
 CACHE_FORMAT_VERSION = 1
@@ -205,17 +204,11 @@ def _write_file(path: Path, settings: dict, states: dict[str, _SourceState]) -> 
         arrays[f"{source}_embedding"] = state.embedding
         arrays[f"{source}_valid"] = state.valid
         arrays[f"{source}_done"] = state.done
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(tmp, "wb") as f:
+        with atomic_write(path) as tmp, open(tmp, "wb") as f:
             np.savez(f, **arrays)
-        os.replace(tmp, path)
     except OSError as exc:
         raise CacheError(f"cannot write embedding cache {path}: {exc}") from exc
-    finally:
-        with contextlib.suppress(OSError):  # nothing to clean up when it was never created
-            tmp.unlink(missing_ok=True)
 
 
 def _requested_tables(sequence: Sequence, include_det: bool) -> dict[str, BoxTable]:

@@ -7,9 +7,7 @@ is 0 and ``valid`` is False, which is what the tracker's appearance availability
 
 from __future__ import annotations
 
-import contextlib
 import copy
-import os
 import warnings
 from pathlib import Path
 from typing import Protocol, runtime_checkable
@@ -27,6 +25,7 @@ from polycepta.embedding.backbone import (
 )
 from polycepta.embedding.crops import CropConfig, crop_batch
 from polycepta.embedding.weights import user_cache_dir, weights_sha256
+from polycepta.io.files import atomic_write
 from polycepta.structures import PolyceptaError
 
 ONNX_OPSET = 17  # HardSwish/HardSigmoid are native ops from opset 14; 17 is widely supported
@@ -195,11 +194,9 @@ def export_backbone_onnx(
     """Export (n, 3, h, w) -> (n, 576) to ONNX (dynamic n, opset 17), written atomically."""
     path = Path(path)
     crop = crop or crop_for(backbone)
-    path.parent.mkdir(parents=True, exist_ok=True)
     module = copy.deepcopy(backbone).float().eval().to(memory_format=torch.contiguous_format)
     example = torch.zeros(2, 3, crop.height, crop.width)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
+    with atomic_write(path) as tmp:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the legacy exporter's deprecation notice
             # The legacy (TorchScript) exporter: the dynamo one needs onnxscript.
@@ -213,10 +210,6 @@ def export_backbone_onnx(
                 opset_version=ONNX_OPSET,
                 dynamo=False,
             )
-        os.replace(tmp, path)
-    finally:
-        with contextlib.suppress(OSError):  # nothing to clean up when it was never created
-            tmp.unlink(missing_ok=True)
     return path
 
 

@@ -15,7 +15,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from polycepta.eval.metrics import COMBINED, EvalResult
-from polycepta.io.mot import write_text_atomic
+from polycepta.io.files import write_text_atomic
 
 # The terminal table's columns (those the result has): the headline numbers of peers.md and
 # the paper's tables. CSV and JSON hold every column.
@@ -120,17 +120,12 @@ def json_text(result: EvalResult) -> str:
 
 def write_csv(result: EvalResult, path: Path | str) -> None:
     """Write :func:`csv_text` atomically (a reader never sees half a file)."""
-    write_atomic(path, csv_text(result))
+    write_text_atomic(path, csv_text(result), encoding="utf-8")
 
 
 def write_json(result: EvalResult, path: Path | str) -> None:
     """Write :func:`json_text` atomically."""
-    write_atomic(path, json_text(result))
-
-
-def write_atomic(path: Path | str, text: str) -> None:
-    """UTF-8 ``text`` to ``path`` atomically (see :func:`polycepta.io.mot.write_text_atomic`)."""
-    write_text_atomic(path, text, encoding="utf-8")
+    write_text_atomic(path, json_text(result), encoding="utf-8")
 
 
 def _plain(value: float | int) -> float | int | None:

@@ -1,10 +1,13 @@
-"""Temporary files for atomic writes: written beside the target, then ``os.replace``-d over it,
-so a reader (or a kill) never sees half a file."""
+"""Atomic writes: a file is written beside its target under a temporary name, then
+``os.replace``-d over it, so a reader (or a kill) never sees half a file. Every writer of the
+package goes through :func:`atomic_write`."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -22,19 +25,35 @@ def temp_beside(path: str | Path, suffix: str = ".tmp") -> Path:
     return Path(name)
 
 
-def atomic_torch_save(obj: Any, path: str | Path) -> Path:
-    """torch.save to a temporary file in the same folder, then rename: a kill during the write
-    leaves the previous file intact."""
-    import torch  # only the writers of checkpoints pay for it
-
+@contextlib.contextmanager
+def atomic_write(path: str | Path, suffix: str = ".tmp") -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` to write; when the block ends normally it
+    replaces ``path``, otherwise it is removed and ``path`` is left as it was. ``suffix`` is
+    the temporary name's ending (writers that pick a format by suffix need the real one)."""
     path = Path(path)
-    tmp = temp_beside(path)
+    tmp = temp_beside(path, suffix)
     try:
-        with open(tmp, "wb") as handle:
-            torch.save(obj, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
+        yield tmp
         os.replace(tmp, path)
     finally:
-        Path(tmp).unlink(missing_ok=True)
-    return path
+        with contextlib.suppress(OSError):  # already moved into place, or never written
+            tmp.unlink(missing_ok=True)
+
+
+def write_text_atomic(path: str | Path, text: str, encoding: str = "ascii") -> None:
+    """``text`` to ``path`` atomically, ``\\n`` line ends; creates missing parent folders.
+    Tracking files are ASCII; reports pass ``encoding="utf-8"`` (names come from folders)."""
+    with atomic_write(path) as tmp, open(tmp, "w", encoding=encoding, newline="\n") as out:
+        out.write(text)
+
+
+def atomic_torch_save(obj: Any, path: str | Path) -> Path:
+    """torch.save through :func:`atomic_write` (flushed to disk before the rename): a kill
+    during the write leaves the previous file intact."""
+    import torch  # only the writers of checkpoints pay for it
+
+    with atomic_write(path) as tmp, open(tmp, "wb") as handle:
+        torch.save(obj, handle)
+        handle.flush()
+        os.fsync(handle.fileno())
+    return Path(path)

@@ -25,7 +25,6 @@ never clipped: they are scored as written.
 
 from __future__ import annotations
 
-import os
 import re
 import warnings
 from dataclasses import dataclass, replace
@@ -34,7 +33,7 @@ from typing import Literal
 
 import numpy as np
 
-from polycepta.io.files import temp_beside
+from polycepta.io.files import write_text_atomic
 from polycepta.io.rows import (
     NUMBER,
     Rows,
@@ -429,21 +428,6 @@ def read_results(path: str | Path, info: SequenceInfo | None = None) -> BoxTable
 
 
 # --------------------------------------------------------------------------- writers
-
-
-def write_text_atomic(path: str | Path, text: str, encoding: str = "ascii") -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder and os.replace,
-    so a reader never sees half a file; creates missing parent folders. Tracking files are
-    ASCII; reports pass ``encoding="utf-8"`` (result-set names come from folder names)."""
-    path = Path(path)
-    tmp = temp_beside(path)
-    try:
-        with open(tmp, "w", encoding=encoding, newline="\n") as out:
-            out.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _rounded(values: np.ndarray, decimals: int) -> np.ndarray:

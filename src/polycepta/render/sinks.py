@@ -112,15 +112,11 @@ class Sink(Protocol):
     def discard(self) -> None: ...
 
 
-def _temporary_name(out: Path, suffix: str) -> Path:
-    return temp_beside(out, suffix)
-
-
 class VideoSink(Sink):
     def __init__(self, out: Path, fps: float, size: tuple[int, int]):
         self.out, self.size, self.count = out, size, 0
         # The temporary name keeps the suffix: OpenCV picks the container from it.
-        self.tmp = _temporary_name(out, f".tmp{out.suffix}")
+        self.tmp = temp_beside(out, f".tmp{out.suffix}")
         self.writer = cv2.VideoWriter(
             str(self.tmp), cv2.VideoWriter_fourcc(*VIDEO_FOURCC), fps, size
         )
@@ -173,7 +169,7 @@ class GifSink(Sink):
     def finish(self) -> Path:
         if not self.frames:
             raise PolyceptaError(f"{self.out}: no frames to write")
-        tmp = _temporary_name(self.out, ".tmp.gif")
+        tmp = temp_beside(self.out, ".tmp.gif")
         try:
             self.frames[0].save(
                 tmp,

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.eval.report import write_atomic
+from polycepta.io.files import write_text_atomic
 from polycepta.study.cross import CrossResult, class_name, transfer_gaps
 from polycepta.study.metrics import GapMetrics, SimilarityStats
 from polycepta.study.table import RowResult, StudyResult
@@ -332,5 +332,5 @@ def write_reports(
         out / "study.csv": csv_text(result, cross),
     }
     for path, text in files.items():
-        write_atomic(path, text)
+        write_text_atomic(path, text, encoding="utf-8")
     return list(files)

@@ -32,8 +32,7 @@ from tqdm import tqdm
 
 from polycepta.embedding.backbone import Backbone, save_backbone_file
 from polycepta.embedding.reid_eval import ReidScores, score_split
-from polycepta.io.files import atomic_torch_save
-from polycepta.io.mot import write_text_atomic
+from polycepta.io.files import atomic_torch_save, write_text_atomic
 from polycepta.io.reid_folders import ReidSplit
 from polycepta.structures import PolyceptaError
 from polycepta.train.distributed import World
