@@ -45,3 +45,53 @@ def shared_weights() -> Path:
     if not path.is_file():
         pytest.skip(f"backbone weights not found at {path}")
     return path
+
+
+@pytest.fixture(scope="module")
+def pretrained(shared_weights):
+    """The real MobileNetV3-small backbone, loaded once per module."""
+    from polycepta.embedding.backbone import load_backbone
+
+    return load_backbone(shared_weights)
+
+
+def error_of(call, *args, **kwargs):
+    """The InputError that ``call(*args, **kwargs)`` raises (the test fails if it raises none)."""
+    from polycepta.structures import InputError
+
+    with pytest.raises(InputError) as caught:
+        call(*args, **kwargs)
+    return caught.value
+
+
+@pytest.fixture
+def restore_torch_threads():
+    """The embedders set torch's process-wide thread count; give the next tests theirs back."""
+    import torch
+
+    threads = torch.get_num_threads()
+    yield
+    torch.set_num_threads(threads)
+
+
+@pytest.fixture
+def random_backbone(monkeypatch):
+    """`polycepta track --cue reid|polycepta` (and what builds on its options) with a
+    random-init backbone, small crops and one thread: it only has to run, not to see well."""
+    import dataclasses
+
+    import polycepta.commands.track as track_command
+    from polycepta.embedding.crops import CropConfig
+
+    original = track_command.appearance_options_from
+
+    def options(args):
+        return dataclasses.replace(
+            original(args),
+            random_backbone=True,
+            backend="torch",
+            crop=CropConfig(64, 32),
+            threads=1,
+        )
+
+    monkeypatch.setattr(track_command, "appearance_options_from", options)

@@ -52,13 +52,6 @@ def empty_env(tmp_path, monkeypatch):
     return tmp_path / "xdg" / "polycepta"
 
 
-@pytest.fixture(scope="module")
-def pretrained() -> Backbone:
-    if not WEIGHTS.is_file():
-        pytest.skip(f"no shared weights at {WEIGHTS}")
-    return load_backbone(WEIGHTS)
-
-
 def fixed_input() -> torch.Tensor:
     """(2, 3, 64, 32): a ramp and a cosine pattern, no RNG involved."""
     x = torch.linspace(-2, 2, 2 * 3 * 64 * 32).reshape(2, 3, 64, 32)

@@ -117,7 +117,7 @@ def test_help_explains_every_argument(capsys):
 def test_command_choices_match_the_library():
     assert eval_command.BENCHMARK_CHOICES == metrics.BENCHMARKS
     assert eval_command.METRIC_CHOICES == metrics.METRIC_FAMILIES
-    assert eval_command.KITTI_CLASS_CHOICES == metrics.KITTI_CLASSES
+    assert eval_command.KITTI_CLASS_CHOICES == metrics.KITTI_EVAL_CLASSES
 
 
 def test_kitti_benchmark_from_the_command_line(tmp_path, capsys):

@@ -39,13 +39,6 @@ def isolated_cache(tmp_path, monkeypatch):
 
 
 @pytest.fixture(scope="module")
-def pretrained():
-    if not WEIGHTS.is_file():
-        pytest.skip(f"no shared weights at {WEIGHTS}")
-    return load_backbone(WEIGHTS)
-
-
-@pytest.fixture(scope="module")
 def small_onnx(tmp_path_factory) -> tuple[Path, torch.nn.Module]:
     """One export shared by the tests that only need some valid model: (path, its backbone)."""
     if not onnxruntime_available():

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import error_of
 from polycepta.io import (
     ImageFolderSource,
     VideoSource,
@@ -44,12 +45,6 @@ def make_sequence(root: Path, n: int, length: int | None = None, ext: str = ".pn
         f"imWidth={W}\nimHeight={H}\nimExt={ext}\n"
     )
     return read_seqinfo(root / "seqinfo.ini")
-
-
-def error_of(call, *args, **kwargs) -> InputError:
-    with pytest.raises(InputError) as caught:
-        call(*args, **kwargs)
-    return caught.value
 
 
 # --------------------------------------------------------------------------- read_image

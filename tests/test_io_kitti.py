@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from conftest import error_of
 from polycepta.io import (
     KITTI_CLASSES,
     KITTI_DISTRACTORS,
@@ -18,7 +19,7 @@ from polycepta.io import (
     read_kitti_labels,
 )
 from polycepta.io.frames import ImageFolderSource
-from polycepta.structures import InputError, SequenceInfo
+from polycepta.structures import SequenceInfo
 
 TAIL = "1.50 1.60 3.90 -4.5 1.6 13.7 -2.1"  # h w l x y z rotation_y (3D fields, unused)
 LABELS = f"""0 -1 DontCare -1 -1 -10 503.89 169.71 590.74 190.13 -1000 -1000 -1000 -10 -1 -1 -10
@@ -34,12 +35,6 @@ def write(tmp_path: Path, text: str, name: str = "0000.txt") -> Path:
     path = tmp_path / name
     path.write_text(text)
     return path
-
-
-def error_of(call, *args, **kwargs) -> InputError:
-    with pytest.raises(InputError) as caught:
-        call(*args, **kwargs)
-    return caught.value
 
 
 def test_labels_fields(tmp_path):

@@ -12,6 +12,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from conftest import error_of
 from polycepta.io import (
     BoxesOutsideImageWarning,
     ScoreRule,
@@ -45,12 +46,6 @@ def write(tmp_path: Path, text: str, name: str = "file.txt") -> Path:
     path = tmp_path / name
     path.write_text(text)
     return path
-
-
-def error_of(call, *args, **kwargs) -> InputError:
-    with pytest.raises(InputError) as caught:
-        call(*args, **kwargs)
-    return caught.value
 
 
 # --------------------------------------------------------------------------- real data

@@ -8,7 +8,6 @@ commands), so no shared file is needed.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 from pathlib import Path
 
@@ -16,7 +15,6 @@ import numpy as np
 import pytest
 import torch
 
-import polycepta.commands.track as track_command
 import polycepta.embedding.embedder as embedder_module
 from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
@@ -26,29 +24,13 @@ from polycepta.embedding.crops import CropConfig
 SMALL_CROP = CropConfig(64, 32)
 
 
-@pytest.fixture(autouse=True)
-def _restore_torch_threads():
-    """The embedders set torch's process-wide thread count; give the next tests theirs back."""
-    threads = torch.get_num_threads()
-    yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 @pytest.fixture
-def random_backbone(monkeypatch):
-    """track and train build a random-init backbone (fixed seed) with small crops."""
-    original_options = track_command.appearance_options_from
-    monkeypatch.setattr(
-        track_command,
-        "appearance_options_from",
-        lambda args: dataclasses.replace(
-            original_options(args),
-            random_backbone=True,
-            backend="torch",
-            crop=SMALL_CROP,
-            threads=1,
-        ),
-    )
+def random_embedder(random_backbone, monkeypatch):
+    """track (the conftest's random backbone) and train (here) build a random-init backbone
+    (fixed seed) with small crops."""
     real = embedder_module.make_embedder
 
     def make_embedder(backend="auto", weights=None, crop=None, threads=None, **kwargs):
@@ -70,7 +52,7 @@ def test_track_twice_gives_identical_files_cue_none(synthetic_sequence, tmp_path
 
 
 def test_track_twice_gives_identical_files_cue_polycepta(
-    synthetic_sequence, tmp_path, random_backbone
+    synthetic_sequence, tmp_path, random_embedder
 ):
     torch.manual_seed(1)
     model = tmp_path / "model.pt"
@@ -95,7 +77,7 @@ def _train(sequence: Path, out: Path, cache: Path, seed: int, epochs: int = 2) -
 
 
 def test_train_twice_with_one_seed_gives_identical_logs_and_parameters(
-    synthetic_sequence, tmp_path, random_backbone, capsys
+    synthetic_sequence, tmp_path, random_embedder, capsys
 ):
     # Separate embedding caches: the backbone runs in both, so its output is compared too.
     logs = [

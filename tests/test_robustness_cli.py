@@ -9,7 +9,6 @@ the ``reid`` cue on a random-init backbone with small crops (no weights needed).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import io
 import shutil
 import subprocess
@@ -20,11 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import polycepta.commands.track as track_command
 from polycepta.cli import main
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import make_embedder
@@ -78,25 +75,7 @@ def track_none(seq: Path, out: Path, *extra) -> list:
     return ["track", seq, "--cue", "none", "--out", out, "--quiet", *extra]
 
 
-@pytest.fixture(autouse=True)
-def _restore_torch_threads():
-    """The embedders set torch's process-wide thread count; give the next tests theirs back."""
-    threads = torch.get_num_threads()
-    yield
-    torch.set_num_threads(threads)
-
-
-@pytest.fixture
-def random_backbone(monkeypatch):
-    """`polycepta track --cue reid|polycepta` with a random-init backbone and small crops."""
-    original = track_command.appearance_options_from
-
-    def options(args):
-        return dataclasses.replace(
-            original(args), random_backbone=True, backend="torch", crop=SMALL_CROP, threads=1
-        )
-
-    monkeypatch.setattr(track_command, "appearance_options_from", options)
+pytestmark = pytest.mark.usefixtures("restore_torch_threads")
 
 
 @pytest.fixture(scope="module")

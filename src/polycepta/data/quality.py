@@ -16,13 +16,10 @@ import numpy as np
 import torch
 
 from polycepta.data.sequences import ObjectSequence
+from polycepta.vectors import l2_normalise
 
 # BoT-SORT's appearance momentum: smooth = 0.9 smooth + 0.1 feature, on L2-normalised features.
 EMA_MOMENTUM = 0.9
-
-
-def _normalize(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
 def _flat_index(objects: list[ObjectSequence]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -51,11 +48,11 @@ def ema_estimates(objects: list[ObjectSequence], momentum: float = EMA_MOMENTUM)
     """The track's exponential moving average of normalised embeddings, as BoT-SORT keeps it."""
     out = []
     for o in objects:  # offline study code; the online tracker keeps EMAs vectorised
-        x = _normalize(o.embeddings.astype(np.float64))
+        x = l2_normalise(o.embeddings.astype(np.float64))
         smooth = np.empty_like(x)
         smooth[0] = x[0]
         for j in range(1, len(x)):
-            smooth[j] = _normalize(momentum * smooth[j - 1] + (1 - momentum) * x[j])
+            smooth[j] = l2_normalise(momentum * smooth[j - 1] + (1 - momentum) * x[j])
         out.append(smooth)
     return np.concatenate(out).astype(np.float32) if out else np.zeros((0, 0), np.float32)
 
@@ -145,9 +142,9 @@ def gap_quality(
         target_rows[key] = row
     first_frame = np.array([o.frames[0] for o in objects])
     sims, margins, switched, frames, lifetimes = [], [], [], [], []
-    est_n = _normalize(estimates.astype(np.float64))
+    est_n = l2_normalise(estimates.astype(np.float64))
     truth = raw_estimates(objects) if targets is None else targets
-    emb_n = _normalize(truth.astype(np.float64))
+    emb_n = l2_normalise(truth.astype(np.float64))
     for rows in _frame_groups(objects):
         later = np.array(
             [target_rows.get((o, f + gap), -1) for o, f in zip(obj[rows], frame[rows], strict=True)]

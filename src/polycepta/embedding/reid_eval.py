@@ -20,6 +20,7 @@ from tqdm import tqdm
 from polycepta.embedding.crops import normalise
 from polycepta.io.reid_folders import ReidImages, ReidSplit
 from polycepta.structures import PolyceptaError
+from polycepta.vectors import l2_normalise
 
 RANKS = (1, 5, 10)
 _EMBED_BATCH = 256  # crops per forward pass: bounds memory on large galleries
@@ -55,8 +56,8 @@ def reid_scores(
     max_rank: int = 50,
 ) -> ReidScores:
     """Scores of query embeddings (q, d) against gallery embeddings (g, d)."""
-    q_feat = _unit(query)
-    g_feat = _unit(gallery)
+    q_feat = l2_normalise(query, np.float32)
+    g_feat = l2_normalise(gallery, np.float32)
     max_rank = min(max_rank, len(gallery))
     hits = np.zeros(max_rank)
     ap_sum, counted = 0.0, 0
@@ -79,11 +80,6 @@ def reid_scores(
     if counted == 0:
         raise PolyceptaError("no query has a match in the gallery from another camera")
     return ReidScores(hits / counted, ap_sum / counted, counted)
-
-
-def _unit(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float32)
-    return x / np.maximum(np.linalg.norm(x, axis=1, keepdims=True), 1e-12)
 
 
 def embed_crops(

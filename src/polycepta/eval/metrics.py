@@ -52,7 +52,7 @@ KITTI = "KITTI"
 MOT_PROTOCOLS = ("MOT15", "MOT16", "MOT17", "MOT20")  # TrackEval MotChallenge2DBox benchmarks
 BENCHMARKS = (AUTO, *MOT_PROTOCOLS, KITTI)
 METRIC_FAMILIES = ("HOTA", "CLEAR", "Identity")  # TrackEval metric classes; Count always runs
-KITTI_CLASSES = ("car", "pedestrian")  # the classes TrackEval's Kitti2DBox can score
+KITTI_EVAL_CLASSES = ("car", "pedestrian")  # the classes TrackEval's Kitti2DBox can score
 MATCH_IOU = 0.5  # CLEAR / Identity match threshold: the MOTChallenge and KITTI standard
 # gt layout (io.mot.gt_format) -> protocol: MOT16 and MOT17 gt share the 9-column layout and
 # TrackEval treats the two benchmarks identically; MOT17 is the name peers.md uses.
@@ -217,8 +217,10 @@ def evaluate(
     if not results:
         raise PolyceptaError("no result sets to evaluate")
     if is_kitti:
-        if kitti_class not in KITTI_CLASSES:
-            raise PolyceptaError(f"KITTI class must be one of {KITTI_CLASSES}, not {kitti_class!r}")
+        if kitti_class not in KITTI_EVAL_CLASSES:
+            raise PolyceptaError(
+                f"KITTI class must be one of {KITTI_EVAL_CLASSES}, not {kitti_class!r}"
+            )
         sequences = [_kitti_sequence(p) for p in gt_list]
     else:
         forced = _checked_benchmark(benchmark)

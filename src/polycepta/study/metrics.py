@@ -16,6 +16,7 @@ import numpy as np
 
 from polycepta.data.quality import GapQuality, gap_quality
 from polycepta.data.sequences import ObjectSequence, flat_offsets
+from polycepta.vectors import l2_normalise
 
 # Cosines of co-present pairs are computed this many pairs at a time: bounds the memory of
 # the (chunk, d_f) gathers on crowded sequences.
@@ -229,8 +230,7 @@ def pair_similarity(vectors: np.ndarray, pairs: CopresentPairs, at: int = 10) ->
     if len(pairs.a) == 0:
         nan = float("nan")
         return SimilarityStats(0, nan, nan, nan, nan, at, nan)
-    v = vectors.astype(np.float64)
-    v = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+    v = l2_normalise(vectors)
     cos = np.concatenate(
         [
             np.einsum("pd,pd->p", v[pairs.a[s : s + PAIR_CHUNK]], v[pairs.b[s : s + PAIR_CHUNK]])

@@ -14,11 +14,11 @@ from __future__ import annotations
 import numpy as np
 
 from polycepta.tracking.config import FusionConfig
+from polycepta.vectors import l2_normalise as normalise_rows
 
 # Cost of a pair that may not be matched; linear_assignment never picks it.
 FORBIDDEN = np.inf
 # Rows with a smaller norm count as zero vectors when normalising embeddings (similarity 0).
-_NORM_EPS = 1e-12
 
 
 def iou_matrix(boxes_a: np.ndarray, boxes_b: np.ndarray) -> np.ndarray:
@@ -50,12 +50,6 @@ def motion_cost(
     if det_scores is not None:
         iou = iou * np.asarray(det_scores, dtype=np.float64)[None, :]
     return 1.0 - iou
-
-
-def normalise_rows(x: np.ndarray) -> np.ndarray:
-    x = np.asarray(x, dtype=np.float64)
-    norm = np.linalg.norm(x, axis=1, keepdims=True)
-    return np.where(norm > _NORM_EPS, x / np.maximum(norm, _NORM_EPS), 0.0)
 
 
 def appearance_similarity(

@@ -16,10 +16,10 @@ from polycepta.embedding.backbone import FEATURE_DIM
 from polycepta.embedding.embedder import Embedder
 from polycepta.structures import PolyceptaError, TrackRows
 from polycepta.tracking.config import ReidConfig
+from polycepta.vectors import l2_normalise
 
 EMBEDDING_DIM = FEATURE_DIM  # d_f, MobileNetV3-small's pooled feature size
 _INITIAL_CAPACITY = 64  # rows of the reid store before it first grows (it doubles)
-_NORM_EPS = 1e-12
 
 CUE_NAMES = ("none", "reid", "polycepta")
 
@@ -70,11 +70,6 @@ def _ids(track_ids) -> np.ndarray:
 
 def _valid_mask(valid, k: int) -> np.ndarray:
     return np.ones(k, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).reshape(k)
-
-
-def _normalise(x: np.ndarray) -> np.ndarray:
-    norm = np.linalg.norm(x, axis=1, keepdims=True)
-    return (x / np.maximum(norm, _NORM_EPS)).astype(np.float32)
 
 
 class NoAppearance:
@@ -173,11 +168,13 @@ class ReidCue(_EmbedderCue):
         rows = self._assign(ids)[valid]
         if len(rows) == 0:
             return
-        new = _normalise(np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)[valid])
+        new = l2_normalise(
+            np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)[valid], np.float32
+        )
         if self.config.mode == "ema":
             momentum = self.config.momentum
             old = self._store[rows]
-            blended = _normalise(momentum * old + (1.0 - momentum) * new)
+            blended = l2_normalise(momentum * old + (1.0 - momentum) * new, np.float32)
             new = np.where(self._has[rows, None], blended, new)
         self._store[rows] = new
         self._has[rows] = True

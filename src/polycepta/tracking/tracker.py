@@ -26,10 +26,10 @@ from polycepta.tracking.cost import (
     fuse_costs,
     iou_matrix,
     motion_cost,
-    normalise_rows,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
+from polycepta.vectors import l2_normalise
 
 TENTATIVE, TRACKED, LOST = 0, 1, 2
 
@@ -177,7 +177,7 @@ class Tracker:
         """Add this frame's valid detection embeddings (n, d) to the fusion center's mean."""
         if self.config.fusion.center == 0.0 or not det_valid.any():
             return
-        total = normalise_rows(np.asarray(det_emb)[det_valid]).sum(axis=0)
+        total = l2_normalise(np.asarray(det_emb)[det_valid]).sum(axis=0)
         self._emb_sum = total if self._emb_sum is None else self._emb_sum + total
         self._emb_count += int(det_valid.sum())
 
