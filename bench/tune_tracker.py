@@ -63,10 +63,8 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     reid_model = point.pop("reid_model", None)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
     config = TrackerConfig(**point, fusion=FusionConfig(**fusion))
-    name, _, mode = cue.partition("-")
     return config, AppearanceOptions(
-        cue=name,
-        reid_mode=mode or "ema",
+        cue=cue,  # every spelling AppearanceOptions takes: none, reid-last, reid-ema, ...
         model=Path(model) if model else None,
         reid_model=Path(reid_model) if reid_model else None,
     )

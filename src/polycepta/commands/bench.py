@@ -70,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
     from polycepta.profiling.measure import ThroughputConfig, measure_throughput
     from polycepta.profiling.report import format_table, write_json, write_markdown
     from polycepta.structures import PolyceptaError
+    from polycepta.tracking.config import parse_cue
 
-    if args.cue != "polycepta":
+    if parse_cue(args.cue)[0] != "polycepta":
         raise PolyceptaError(f"bench measures the Polycepta pipeline; --cue {args.cue} is not one")
     folder = args.sequence or _default_sequence()
     config = ThroughputConfig(

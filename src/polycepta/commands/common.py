@@ -65,3 +65,15 @@ def check_output_file(path: Path, what: str = "--out") -> None:
         check_output_folder(path.parent, what)
     except PolyceptaError as exc:
         raise PolyceptaError(f"cannot write {path}: {exc}") from None
+
+
+def cue_argument(spelling: str) -> str:
+    """--cue: any spelling of :func:`polycepta.tracking.config.parse_cue`, with its error."""
+    from polycepta.structures import PolyceptaError
+    from polycepta.tracking.config import parse_cue
+
+    try:
+        parse_cue(spelling)
+    except PolyceptaError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return spelling

@@ -7,7 +7,14 @@ import contextlib
 import sys
 from pathlib import Path
 
-from polycepta.commands.common import add_backbone_args, check_output_file, check_output_folder
+from polycepta.commands.common import (
+    add_backbone_args,
+    check_output_file,
+    check_output_folder,
+    cue_argument,
+)
+from polycepta.structures import InputError, PolyceptaError
+from polycepta.tracking.config import CUE_SPELLINGS
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 
@@ -16,11 +23,13 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
     """Options shared by `track`, `demo` and `bench`."""
     p.add_argument(
         "--cue",
-        choices=("polycepta", "reid", "none"),
+        type=cue_argument,
         default="reid",
+        metavar="{" + ",".join(CUE_SPELLINGS) + "}",
         help="appearance cue fused with motion (default reid: the moving average of each "
         "track's embeddings from the shipped person-ReID backbone, the best cue measured on "
-        "the training halves; polycepta: the appearance state; none: motion only)",
+        "the training halves; reid-last / reid-ema: the reid cue with that --reid-mode; "
+        "polycepta: the appearance state; none: motion only)",
     )
     p.add_argument(
         "--reid-mode",
@@ -241,57 +250,27 @@ def _writing(path: Path):
 
 
 def run(args: argparse.Namespace) -> int:
-    from polycepta.io.mot import find_sequences, load_sequence, write_results
-    from polycepta.structures import InputError, PolyceptaError
-    from polycepta.tracking.build import build_embedder, build_tracker
+    from polycepta.io.mot import write_results
+    from polycepta.tracking.build import TrackerFactory
     from polycepta.tracking.tracker import MatchDiagnostics, track_sequence, write_diagnostics_csv
 
     config = tracker_config_from(args)
     options = appearance_options_from(args)
-    if args.out.suffix == ".txt":
-        check_output_file(args.out)
-    else:
-        check_output_folder(args.out)
-    for extra in (args.diagnostics, args.render):
-        if extra is not None:
-            (check_output_file if extra.suffix else check_output_folder)(extra, "output")
-    embedder = build_embedder(options) if options.cue != "none" else None
-    progress = not args.quiet
-
-    jobs = []  # (sequence, frame source or None)
-    if args.source.is_file() and args.source.suffix.lower() in VIDEO_SUFFIXES:
-        jobs.append(_load_video_sequence(args))
-    else:
-        if args.detector is not None:
-            raise PolyceptaError("--detector is for a video file; sequences bring det/det.txt")
-        folders = find_sequences(args.source)
-        if args.det is not None and len(folders) > 1:
-            raise PolyceptaError(
-                "--det names one detections file: give one sequence, not a dataset"
-            )
-        for folder in folders:
-            seq = load_sequence(
-                folder, with_gt=False, with_det=args.det is None, score_rule=score_rule_from(args)
-            )
-            if args.det is not None:
-                seq.det, seq.score_rule = _read_det_file(args, seq.info)
-            print(f"{seq.info.name}: detection scores: {seq.score_rule}")
-            if options.cue != "none" and seq.info.image_dir is None:
-                raise InputError(
-                    folder, "no image folder: the appearance cue needs frames (or use --cue none)"
-                )
-            if len(seq.det) == 0:
-                print(f"warning: {seq.info.name}: the detections file has no rows", file=sys.stderr)
-            jobs.append((seq, None))
-
+    _check_outputs(args)
+    factory = TrackerFactory(config, options)  # loads the backbone and the model once
+    jobs = _load_jobs(args, options)
     single_file = args.out.suffix == ".txt"
     if single_file and len(jobs) > 1:
         raise PolyceptaError(f"--out {args.out} is a file, but there are {len(jobs)} sequences")
     diagnostics = MatchDiagnostics() if args.diagnostics else None
     for seq, frame_source in jobs:
-        tracker = build_tracker(config, options, seq.info.frame_rate, embedder=embedder)
+        tracker = factory.tracker(seq.info.frame_rate)
         results = track_sequence(
-            seq, tracker, progress=progress, diagnostics=diagnostics, frame_source=frame_source
+            seq,
+            tracker,
+            progress=not args.quiet,
+            diagnostics=diagnostics,
+            frame_source=frame_source,
         )
         # Named after the folder, as TrackEval (and `polycepta eval`) look results up.
         name = seq.root.name if frame_source is None else seq.info.name
@@ -303,28 +282,86 @@ def run(args: argparse.Namespace) -> int:
             f"{seq.info.name}: {len(results)} boxes, {len(set(results.track_id.tolist()))} "
             f"tracks -> {out}"
         )
+        if options.cue != "none":
+            print(f"  {fusion_line(tracker)}")
         if args.render is not None:
-            from polycepta.render.config import RenderConfig
-            from polycepta.render.render import render_sequence
-
-            target = args.render
-            if len(jobs) > 1 or target.suffix == "":
-                target = args.render / (f"{name}.mp4" if len(jobs) > 1 else "")
-            source = frame_source if frame_source is not None else seq.info
-            if frame_source is None and seq.info.image_dir is None:
-                raise InputError(seq.root, "no image folder (imDir of seqinfo.ini) to render")
-            with _writing(target):
-                render_sequence(
-                    results,
-                    source,
-                    target,
-                    RenderConfig(),
-                    progress=progress,
-                    label=f"polycepta ({args.cue})",
-                )
-            print(f"  rendered -> {target}")
+            _render(args, seq, frame_source, results, name, len(jobs))
     if diagnostics is not None:
         with _writing(args.diagnostics):
             write_diagnostics_csv(args.diagnostics, diagnostics)
         print(f"diagnostics: {len(diagnostics)} matches -> {args.diagnostics}")
     return 0
+
+
+def fusion_line(tracker) -> str:
+    """The fusion weight the tracker uses at its frame rate, and where it comes from
+    (``FusionConfig.alpha`` is the weight at low frame rates; see ``alpha_high``)."""
+    used, given = tracker.fusion, tracker.config.fusion
+    low, high = given.frame_rates
+    source = (
+        f"alpha {given.alpha:g} up to {low:g} fps, alpha_high {given.alpha_high:g} from "
+        f"{high:g} fps, log-linear between"
+        if given.alpha_high is not None
+        else "alpha at every frame rate"
+    )
+    return f"fusion: alpha {used.alpha:.4f} at {tracker.frame_rate:g} fps ({source})"
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    if args.out.suffix == ".txt":
+        check_output_file(args.out)
+    else:
+        check_output_folder(args.out)
+    for extra in (args.diagnostics, args.render):
+        if extra is not None:
+            (check_output_file if extra.suffix else check_output_folder)(extra, "output")
+
+
+def _load_jobs(args: argparse.Namespace, options) -> list[tuple]:
+    """(sequence, frame source or None) per sequence to track, detections loaded."""
+    from polycepta.io.mot import find_sequences, load_sequence
+
+    if args.source.is_file() and args.source.suffix.lower() in VIDEO_SUFFIXES:
+        return [_load_video_sequence(args)]
+    if args.detector is not None:
+        raise PolyceptaError("--detector is for a video file; sequences bring det/det.txt")
+    folders = find_sequences(args.source)
+    if args.det is not None and len(folders) > 1:
+        raise PolyceptaError("--det names one detections file: give one sequence, not a dataset")
+    jobs = []
+    rule = score_rule_from(args)
+    for folder in folders:
+        seq = load_sequence(folder, with_gt=False, with_det=args.det is None, score_rule=rule)
+        if args.det is not None:
+            seq.det, seq.score_rule = _read_det_file(args, seq.info)
+        print(f"{seq.info.name}: detection scores: {seq.score_rule}")
+        if options.cue != "none" and seq.info.image_dir is None:
+            raise InputError(
+                folder, "no image folder: the appearance cue needs frames (or use --cue none)"
+            )
+        if len(seq.det) == 0:
+            print(f"warning: {seq.info.name}: the detections file has no rows", file=sys.stderr)
+        jobs.append((seq, None))
+    return jobs
+
+
+def _render(args, seq, frame_source, results, name: str, n_jobs: int) -> None:
+    from polycepta.render.config import RenderConfig
+    from polycepta.render.render import render_sequence
+
+    target = args.render
+    if n_jobs > 1 or target.suffix == "":
+        target = args.render / (f"{name}.mp4" if n_jobs > 1 else "")
+    source = frame_source if frame_source is not None else seq.info
+    if frame_source is None and seq.info.image_dir is None:
+        raise InputError(seq.root, "no image folder (imDir of seqinfo.ini) to render")
+    with _writing(target):
+        render_sequence(
+            results,
+            source,
+            target,
+            RenderConfig(),
+            progress=not args.quiet,
+            label=f"polycepta ({args.cue})",
+        )
+    print(f"  rendered -> {target}")

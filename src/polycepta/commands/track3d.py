@@ -7,7 +7,8 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from polycepta.commands.common import add_backbone_args
+from polycepta.commands.common import add_backbone_args, cue_argument
+from polycepta.tracking.config import CUE_SPELLINGS
 
 SPLITS = ("val", "training")
 # Tracker3DConfig fields that have a fixed set of values.
@@ -81,8 +82,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--cue",
-        choices=("polycepta", "reid", "none"),
+        type=cue_argument,
         default="polycepta",
+        metavar="{" + ",".join(CUE_SPELLINGS) + "}",
         help="appearance cue when --images is given (default polycepta)",
     )
     p.add_argument("--model", type=Path, help="Polycepta checkpoint for --cue polycepta")
@@ -128,13 +130,13 @@ def build_cue(args: argparse.Namespace):
 
     if args.images is None or args.cue == "none":
         return NoAppearance()
-    from polycepta.tracking.build import AppearanceOptions, build_tracker
+    from polycepta.tracking.build import AppearanceOptions, TrackerFactory
     from polycepta.tracking.config import TrackerConfig
 
     options = AppearanceOptions(
         cue=args.cue, model=args.model, weights=args.weights, backend=args.backend
     )
-    return build_tracker(TrackerConfig(), options).appearance
+    return TrackerFactory(TrackerConfig(), options).cue
 
 
 def run(args: argparse.Namespace) -> int:

@@ -48,7 +48,7 @@ from polycepta.profiling.report import STAGES, StageRate, ThroughputReport
 from polycepta.profiling.states import RecordingBank, evolve_states, update_ids
 from polycepta.profiling.timing import time_frames
 from polycepta.structures import PolyceptaError, Sequence
-from polycepta.tracking.build import PrecomputedEmbedder
+from polycepta.tracking.build import PrecomputedEmbedder, check_model_backbone
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cues import make_cue
 from polycepta.tracking.tracker import Tracker
@@ -240,15 +240,6 @@ def _high_count(dets: np.ndarray, high_thresh: float) -> int:
     return int((usable & (dets[:, 4] > high_thresh)).sum())
 
 
-def _check_fingerprint(meta: dict, fingerprint: str, random_backbone: bool) -> None:
-    expected = meta.get("backbone_fingerprint")
-    if expected and expected != fingerprint and not random_backbone:
-        raise PolyceptaError(
-            f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "
-            f"benchmark loads {fingerprint[:12]}: pass the matching --weights"
-        )
-
-
 def measure_throughput(
     sequence: Sequence, config: ThroughputConfig | None = None
 ) -> ThroughputReport:
@@ -328,7 +319,7 @@ def _time_stages(
     recorded state-bank operations of the association pass)."""
     weights = None if config.random_backbone else config.weights
     embedders, fingerprint = _embedders(config, weights)
-    _check_fingerprint(meta, fingerprint, config.random_backbone)
+    check_model_backbone(meta, fingerprint, config.random_backbone)
     image_seconds, embeddings, valids = _decode_and_features(frames, embedders)
     recording = RecordingBank(AppearanceStateBank(model))
     precomputed = PrecomputedEmbedder(

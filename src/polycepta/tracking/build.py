@@ -1,7 +1,8 @@
 """Assembling a tracker and its appearance cue from a few named options.
 
 Entry points (CLI, demo, benchmarks) describe what they want in :class:`AppearanceOptions`;
-this module loads the backbone, the Polycepta model or the ReID head, and wires the cue.
+a :class:`TrackerFactory` loads the backbone, the Polycepta model or the ReID head once,
+wires the cue, and makes a tracker per sequence.
 """
 
 from __future__ import annotations
@@ -13,14 +14,15 @@ import numpy as np
 import torch
 
 from polycepta.appearance.checkpoint import load_polycepta_with_backbone, load_reid
+from polycepta.appearance.model import Polycepta
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone, load_trained_blocks
 from polycepta.embedding.cache import EmbeddingTable
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import Embedder, make_embedder
 from polycepta.structures import PolyceptaError
-from polycepta.tracking.config import ReidConfig, TrackerConfig
-from polycepta.tracking.cues import make_cue
+from polycepta.tracking.config import ReidConfig, TrackerConfig, parse_cue
+from polycepta.tracking.cues import AppearanceCue, make_cue
 from polycepta.tracking.tracker import Tracker
 
 
@@ -28,8 +30,10 @@ from polycepta.tracking.tracker import Tracker
 class AppearanceOptions:
     """Which appearance cue the tracker fuses with motion.
 
-    cue: "reid" (the default: frame-wise embeddings of the shipped person-ReID backbone,
-        ``reid_mode`` ema or last; a trained head if ``reid_model`` names one), "polycepta"
+    cue: any spelling :func:`~polycepta.tracking.config.parse_cue` takes, stored as the cue's
+        name (``reid-last`` sets ``reid_mode``). "reid" (the default: frame-wise embeddings
+        of the shipped person-ReID backbone, ``reid_mode`` ema or last; a trained head if
+        ``reid_model`` names one), "polycepta"
         (the appearance state; the model shipped with the package unless ``model`` names
         one) or "none" (motion only). The default is the cue that measured best on the
         training halves with the shipped backbone (docs/results.md).
@@ -47,6 +51,10 @@ class AppearanceOptions:
     random_backbone: bool = False  # tests: a randomly initialised backbone
 
     def __post_init__(self) -> None:
+        cue, mode = parse_cue(self.cue)
+        object.__setattr__(self, "cue", cue)
+        if mode is not None:
+            object.__setattr__(self, "reid_mode", mode)
         if self.reid_onnx is not None and self.cue != "reid":
             raise PolyceptaError("an ONNX ReID model (--reid-onnx) is an embedder for --cue reid")
 
@@ -88,13 +96,71 @@ class PrecomputedEmbedder:
         return self._table.embedding[rows], self._table.valid[rows]
 
 
-def build_embedder(options: AppearanceOptions) -> Embedder:
-    """The embedder the cue of ``options`` runs: for a Polycepta model trained together with
-    the backbone (``train --finetune-backbone``), the base weights with its trained blocks."""
-    if options.cue == "polycepta":
-        _, meta, backbone_state = load_polycepta_with_backbone(options.model)
-        if backbone_state is not None:
-            return _finetuned_embedder(options, meta, backbone_state)
+@dataclass(frozen=True)
+class _Checkpoint:
+    """A Polycepta checkpoint, read once: the cell, its metadata, and the backbone tensors
+    trained with it (None when the backbone stayed frozen)."""
+
+    model: Polycepta
+    meta: dict
+    backbone_state: dict | None
+    source: str
+
+    @classmethod
+    def read(cls, path: Path | None) -> _Checkpoint:
+        model, meta, backbone_state = load_polycepta_with_backbone(path)
+        return cls(model, meta, backbone_state, str(path or "the default model"))
+
+
+def check_model_backbone(meta: dict, fingerprint: str, random_backbone: bool = False) -> None:
+    """The Polycepta model must run on the embeddings it was trained on: its metadata's
+    backbone (fine-tuned, else base) fingerprint against the embedder's."""
+    expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
+    if expected and expected != fingerprint and not random_backbone:
+        raise PolyceptaError(
+            f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "
+            f"embedder uses {fingerprint[:12]}: pass the matching --weights"
+        )
+
+
+class TrackerFactory:
+    """Everything the appearance options ask for, loaded once; then a tracker per sequence.
+
+    Built once (per command, demo or sweep): the backbone or external embedder, the
+    Polycepta checkpoint (read a single time), the ReID head, the cue with its state bank
+    (whose step is exported or scripted once) and every fingerprint check. :meth:`tracker`
+    makes a fresh :class:`Tracker` for a sequence's frame rate. The trackers share the one
+    cue, which each new tracker (and every ``reset``) clears: use one at a time.
+
+    Args:
+        config: tracker thresholds and fusion.
+        options: which cue, model, weights and runtime.
+        embedder: overrides the backbone (e.g. a :class:`PrecomputedEmbedder`).
+    """
+
+    def __init__(
+        self,
+        config: TrackerConfig,
+        options: AppearanceOptions,
+        embedder: Embedder | None = None,
+    ):
+        self.config, self.options = config, options
+        checkpoint = _Checkpoint.read(options.model) if options.cue == "polycepta" else None
+        self.embedder = None
+        if options.cue != "none":
+            self.embedder = embedder or _load_embedder(options, checkpoint)
+        self.cue = _make_cue(options, self.embedder, checkpoint)
+
+    def tracker(self, frame_rate: float = 30.0) -> Tracker:
+        """A tracker in its initial state for a sequence of ``frame_rate`` frames/s."""
+        return Tracker(self.config, self.cue, frame_rate=frame_rate)
+
+
+def _load_embedder(options: AppearanceOptions, checkpoint: _Checkpoint | None) -> Embedder:
+    """The embedder the cue runs: for a Polycepta model trained together with the backbone
+    (``train --finetune-backbone``), the base weights with its trained blocks."""
+    if checkpoint is not None and checkpoint.backbone_state is not None:
+        return _finetuned_embedder(options, checkpoint)
     if options.reid_onnx is not None:
         from polycepta.embedding.onnx_reid import OnnxReidEmbedder
 
@@ -108,19 +174,39 @@ def build_embedder(options: AppearanceOptions) -> Embedder:
     )
 
 
-def _finetuned_embedder(options: AppearanceOptions, meta: dict, state: dict) -> Embedder:
-    source = str(options.model or "the default model")
+def _finetuned_embedder(options: AppearanceOptions, checkpoint: _Checkpoint) -> Embedder:
     backbone = load_backbone(options.weights, random_init=options.random_backbone)
-    base, given = meta.get("backbone_fingerprint"), backbone_fingerprint(backbone)
+    base, given = checkpoint.meta.get("backbone_fingerprint"), backbone_fingerprint(backbone)
     if base and base != given:
         raise PolyceptaError(
-            f"{source} trained its backbone from weights {base[:12]}, but --weights gives "
-            f"{given[:12]}: pass the weights it was trained from"
+            f"{checkpoint.source} trained its backbone from weights {base[:12]}, but --weights "
+            f"gives {given[:12]}: pass the weights it was trained from"
         )
-    load_trained_blocks(backbone, state, source)
+    load_trained_blocks(backbone, checkpoint.backbone_state, checkpoint.source)
     return make_embedder(
         options.backend, crop=options.crop, threads=options.threads, backbone=backbone
     )
+
+
+def _make_cue(
+    options: AppearanceOptions, embedder: Embedder | None, checkpoint: _Checkpoint | None
+) -> AppearanceCue:
+    if options.cue == "none":
+        return make_cue("none")
+    if options.cue == "reid":
+        if options.reid_model is not None:
+            head, _ = load_reid(options.reid_model)
+            embedder = HeadEmbedder(embedder, head)
+        return make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim)
+    check_model_backbone(checkpoint.meta, embedder.fingerprint, options.random_backbone)
+    return make_cue("polycepta", embedder, bank=AppearanceStateBank(checkpoint.model))
+
+
+def build_embedder(options: AppearanceOptions) -> Embedder:
+    """The embedder the cue of ``options`` runs (for a cache or a sweep that precomputes
+    embeddings); reads the Polycepta checkpoint only when it may carry a trained backbone."""
+    checkpoint = _Checkpoint.read(options.model) if options.cue == "polycepta" else None
+    return _load_embedder(options, checkpoint)
 
 
 def build_tracker(
@@ -129,24 +215,6 @@ def build_tracker(
     frame_rate: float = 30.0,
     embedder: Embedder | None = None,
 ) -> Tracker:
-    """A tracker with the cue ``options`` asks for; ``embedder`` overrides the backbone."""
-    if options.cue == "none":
-        return Tracker(config, make_cue("none"), frame_rate=frame_rate)
-    embedder = embedder or build_embedder(options)
-    if options.cue == "reid":
-        if options.reid_model is not None:
-            head, _ = load_reid(options.reid_model)
-            embedder = HeadEmbedder(embedder, head)
-        cue = make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim)
-    elif options.cue == "polycepta":
-        model, meta, _ = load_polycepta_with_backbone(options.model)
-        expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
-        if expected and expected != embedder.fingerprint and not options.random_backbone:
-            raise PolyceptaError(
-                f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "
-                f"embedder uses {embedder.fingerprint[:12]}: pass the matching --weights"
-            )
-        cue = make_cue("polycepta", embedder, bank=AppearanceStateBank(model))
-    else:
-        raise PolyceptaError(f"unknown cue {options.cue!r}: polycepta, reid or none")
-    return Tracker(config, cue, frame_rate=frame_rate)
+    """One tracker with the cue ``options`` asks for; ``embedder`` overrides the backbone.
+    For several sequences build a :class:`TrackerFactory` once instead."""
+    return TrackerFactory(config, options, embedder).tracker(frame_rate)

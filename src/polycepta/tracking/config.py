@@ -194,6 +194,23 @@ class TrackerConfig:
 
 
 REID_MODES = ("last", "ema")
+CUE_NAMES = ("none", "reid", "polycepta")
+# Every spelling of a cue that commands, grids and the library take: a reid cue may name its mode.
+CUE_SPELLINGS = ("none", "reid", *(f"reid-{m}" for m in REID_MODES), "polycepta")
+
+
+def parse_cue(spelling: str) -> tuple[str, str | None]:
+    """A cue as commands and grids spell it -> (cue name, reid mode or None).
+
+    "reid-ema" and "reid-last" are the reid cue with that mode; "none", "reid" and
+    "polycepta" name a cue alone. Anything else is the one unknown-cue error.
+    """
+    name, _, mode = str(spelling).partition("-")
+    if spelling not in CUE_SPELLINGS:
+        raise PolyceptaError(
+            f"unknown appearance cue {spelling!r}: choose one of {', '.join(CUE_SPELLINGS)}"
+        )
+    return name, mode or None
 
 
 @dataclass(frozen=True)

@@ -15,13 +15,11 @@ import numpy as np
 from polycepta.embedding.backbone import FEATURE_DIM
 from polycepta.embedding.embedder import Embedder
 from polycepta.structures import PolyceptaError, TrackRows
-from polycepta.tracking.config import ReidConfig
+from polycepta.tracking.config import ReidConfig, parse_cue
 from polycepta.vectors import l2_normalise
 
 EMBEDDING_DIM = FEATURE_DIM  # d_f, MobileNetV3-small's pooled feature size
 _INITIAL_CAPACITY = 64  # rows of the reid store before it first grows (it doubles)
-
-CUE_NAMES = ("none", "reid", "polycepta")
 
 
 class AppearanceStateBankLike(Protocol):
@@ -265,14 +263,15 @@ def make_cue(
     reid: ReidConfig | None = None,
     dim: int = EMBEDDING_DIM,
 ) -> AppearanceCue:
-    """The cue called ``name`` ("none", "reid" or "polycepta").
+    """The cue called ``name`` (any spelling of :func:`~polycepta.tracking.config.parse_cue`).
 
     ``reid`` and ``polycepta`` need an embedder; ``polycepta`` also needs a state bank.
     """
+    name, mode = parse_cue(name)
+    if mode is not None:
+        reid = ReidConfig(mode=mode, momentum=(reid or ReidConfig()).momentum)
     if name == "none":
         return NoAppearance()
-    if name not in CUE_NAMES:
-        raise PolyceptaError(f"unknown appearance cue {name!r}; choose one of {CUE_NAMES}")
     if embedder is None:
         raise PolyceptaError(f"the {name!r} appearance cue needs an embedder")
     if name == "reid":
