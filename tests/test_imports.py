@@ -23,3 +23,26 @@ def test_the_check_sees_torch_when_it_is_loaded():
     code = "import sys, polycepta.tracking.cues; print('torch' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "True"
+
+
+def test_the_package_knows_no_data_path():
+    """Data roots come from the caller (bench/paths.py, tests/conftest.py, $POLYCEPTA_DATA):
+    no module builds a path to the shared folder."""
+    from pathlib import Path
+
+    import polycepta
+
+    package = Path(polycepta.__file__).parent
+    for module in package.rglob("*.py"):
+        text = module.read_text()
+        for needle in ('"shared"', "'shared'", "../shared", "parents[3]"):
+            assert needle not in text, f"{module.relative_to(package)} names {needle}"
+
+
+def test_bench_without_a_sequence_asks_for_one(monkeypatch, tmp_path, capsys):
+    from polycepta.cli import main
+
+    monkeypatch.setenv("POLYCEPTA_DATA", str(tmp_path))
+    assert main(["bench", "--random-backbone"]) == 2
+    err = capsys.readouterr().err
+    assert "POLYCEPTA_DATA" in err and str(tmp_path) in err
