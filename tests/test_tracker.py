@@ -285,15 +285,15 @@ def test_output_box_kalman_or_detection_and_det_index():
         np.testing.assert_array_equal(out[:, 5], frames[-1][det_index, 4])
 
 
-def test_duplicate_of_a_lost_track_is_dropped():
+def test_a_track_on_top_of_a_lost_one_is_kept():
     # Without a valid motion estimate and without appearance a lost track cannot be matched,
-    # so the box starts a new track on top of it: ByteTrack drops the younger duplicate.
+    # so the box starts a new track on top of it. ByteTrack would drop the younger of the two
+    # as a duplicate; that removal is left out (it cost HOTA, docs/experiments.md).
     scenario = [dets(box(100))] * 5 + [dets()] + [dets(box(100))] * 3
-    for duplicate_iou, expected in ((0.85, []), (None, [2])):
-        cfg = TrackerConfig(motion_valid_frames=0, duplicate_iou=duplicate_iou)
-        tracker = Tracker(cfg)
-        outs = [tracker.update(f) for f in scenario]
-        assert ids_of(outs[-1]) == expected
+    tracker = Tracker(TrackerConfig(motion_valid_frames=0))
+    outs = [tracker.update(f) for f in scenario]
+    assert ids_of(outs[-1]) == [2]
+    assert sorted(tracker.track_ids.tolist()) == [1, 2]  # the lost track waits beside it
 
 
 def test_thousands_of_detections_in_a_frame():

@@ -2,8 +2,9 @@
 
 Every threshold the tracker uses is a field here. Without an appearance cue the defaults are
 ByteTrack's (Zhang et al., ECCV 2022, ``yolox/tracker/byte_tracker.py``) except that its
-duplicate removal is off (see ``duplicate_iou``); the tracker also Kalman-predicts tentative
-tracks (ByteTrack leaves them in place) and computes IoU without ByteTrack's +1 pixel.
+duplicate removal is left out (measured and not kept: docs/experiments.md); the tracker also
+Kalman-predicts tentative tracks (ByteTrack leaves them in place) and computes IoU without
+ByteTrack's +1 pixel.
 Score thresholds refer to detection scores in [0, 1].
 """
 
@@ -129,11 +130,6 @@ class TrackerConfig:
             (gamma_k = 1) for this many frames after its last match; after that it can only be
             matched by appearance. Tracks that are not lost always have a valid estimate.
             None: always valid (plain ByteTrack).
-        duplicate_iou: a tracked and a lost track whose boxes overlap with IoU above this are
-            duplicates; the younger one is dropped (ByteTrack: 0.85, i.e. IoU distance < 0.15).
-            None (default) disables the check: on MOT16-09 and PETS09-S2L1 public detections,
-            motion only, ByteTrack's 0.85 cost 1.1 and 1.3 HOTA (it drops the visible one of
-            two crossing people when the occluded one's track is older).
         std_weight_position: Kalman process/measurement noise of positions, relative to the box
             height (ByteTrack/DeepSORT 1/20).
         std_weight_velocity: Kalman process noise of velocities, relative to the box height
@@ -160,7 +156,6 @@ class TrackerConfig:
     max_age: int | None = None
     buffer_seconds: float = 1.0
     motion_valid_frames: int | None = None
-    duplicate_iou: float | None = None
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
     fusion: FusionConfig = field(default_factory=FusionConfig)

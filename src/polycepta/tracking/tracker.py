@@ -24,7 +24,6 @@ from polycepta.tracking.cost import (
     FORBIDDEN,
     appearance_similarity,
     fuse_costs,
-    iou_matrix,
     motion_cost,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
@@ -121,7 +120,6 @@ class Tracker:
         self._id = np.zeros(0, np.int64)
         self._state = np.zeros(0, np.int64)
         self._hits = np.zeros(0, np.int64)
-        self._start = np.zeros(0, np.int64)  # frame the track started
         self._last = np.zeros(0, np.int64)  # frame of its last match
         self._score = np.zeros(0)  # score of its last matched detection
         self._cls = np.zeros(0, np.int64)
@@ -349,7 +347,6 @@ class Tracker:
         removed = np.concatenate([removed, np.zeros(len(new_pos), dtype=bool)])
 
         removed |= (self._state == LOST) & (now - self._last > self.max_age)
-        removed |= self._duplicates()
         self._drop(removed)
 
         self.last_association = Association(
@@ -370,34 +367,10 @@ class Tracker:
         self._id = np.concatenate([self._id, ids])
         self._state = np.concatenate([self._state, np.full(k, TRACKED if confirmed else TENTATIVE)])
         self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
-        self._start = np.concatenate([self._start, np.full(k, now, np.int64)])
         self._last = np.concatenate([self._last, np.full(k, now, np.int64)])
         self._score = np.concatenate([self._score, scores[det_idx]])
         self._cls = np.concatenate([self._cls, cls[det_idx]])
         self._det = np.concatenate([self._det, det_idx])
-
-    def _duplicates(self) -> np.ndarray:
-        """(m,) bool: ByteTrack's duplicate removal between lost and not-lost tracks.
-
-        Of a (not lost, lost) pair overlapping with IoU > ``duplicate_iou``, the one that was
-        followed for fewer frames (start to last match) goes; ties drop the not-lost one.
-        """
-        dup = np.zeros(len(self._id), dtype=bool)
-        thr = self.config.duplicate_iou
-        lost = np.flatnonzero(self._state == LOST)
-        active = np.flatnonzero(self._state != LOST)
-        if thr is None or len(lost) == 0 or len(active) == 0:
-            return dup
-        boxes = xyah_to_xyxy(self._mean)
-        pa, pl = np.nonzero(iou_matrix(boxes[active], boxes[lost]) > thr)
-        if len(pa) == 0:
-            return dup
-        span = self._last - self._start
-        a, b = active[pa], lost[pl]
-        active_older = span[a] > span[b]
-        dup[b[active_older]] = True
-        dup[a[~active_older]] = True
-        return dup
 
     def _drop(self, removed: np.ndarray) -> None:
         if not removed.any():
@@ -410,7 +383,6 @@ class Tracker:
             "_id",
             "_state",
             "_hits",
-            "_start",
             "_last",
             "_score",
             "_cls",
