@@ -38,7 +38,7 @@ from polycepta.tracking.build import (
     build_tracker,
 )
 from polycepta.tracking.config import FusionConfig, TrackerConfig
-from polycepta.tracking.tracker import track_sequence
+from polycepta.tracking.sequence import track_sequence
 
 FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)}
 

@@ -75,7 +75,7 @@ def test_track_reads_the_checkpoint_once_for_a_dataset(
 
 def test_factory_trackers_start_fresh(synthetic_sequence):
     from polycepta.io.mot import load_sequence
-    from polycepta.tracking.tracker import track_sequence
+    from polycepta.tracking.sequence import track_sequence
 
     seq = load_sequence(synthetic_sequence, with_gt=False)
     factory = TrackerFactory(TrackerConfig(), AppearanceOptions(cue="none"))

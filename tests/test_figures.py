@@ -70,7 +70,7 @@ def test_appearance_beats_motion_only_on_the_demo_scene(tmp_path):
     from polycepta.io.mot import load_sequence, write_results
     from polycepta.tracking.build import AppearanceOptions, build_tracker
     from polycepta.tracking.config import TrackerConfig
-    from polycepta.tracking.tracker import track_sequence
+    from polycepta.tracking.sequence import track_sequence
 
     folder = write_sequence(tmp_path, people_crossing_scenario(2, "SYN-TEST", 300))
     seq = load_sequence(folder, with_gt=False)

@@ -35,7 +35,8 @@ from polycepta.io.mot import (
 )
 from polycepta.structures import InputError, SequenceInfo
 from polycepta.tracking.cues import make_cue
-from polycepta.tracking.tracker import Tracker, track_sequence
+from polycepta.tracking.sequence import track_sequence
+from polycepta.tracking.tracker import Tracker
 
 SMALL_CROP = CropConfig(64, 32)  # the random backbone only has to run, not to see well
 DENSE_BOXES = 3_000

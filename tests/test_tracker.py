@@ -11,15 +11,13 @@ import pytest
 from polycepta.structures import BoxTable, PolyceptaError, Sequence, SequenceInfo
 from polycepta.tracking.config import FusionConfig, ReidConfig, TrackerConfig
 from polycepta.tracking.cues import NoAppearance, PolyceptaCue, ReidCue, make_cue
-from polycepta.tracking.tracker import (
-    COL_TRACK_ID,
+from polycepta.tracking.sequence import (
     DIAGNOSTIC_COLUMNS,
-    LOST,
     MatchDiagnostics,
-    Tracker,
     track_sequence,
     write_diagnostics_csv,
 )
+from polycepta.tracking.tracker import COL_TRACK_ID, LOST, Tracker
 
 DIM = 576
 

@@ -21,7 +21,7 @@ from polycepta.eval.report import format_table, write_csv
 from polycepta.io.mot import load_sequence, read_seqinfo, write_results
 from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
 from polycepta.tracking.config import TrackerConfig
-from polycepta.tracking.tracker import track_sequence
+from polycepta.tracking.sequence import track_sequence
 from polycepta.train.dataset import DataConfig, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
 

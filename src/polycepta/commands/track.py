@@ -252,7 +252,7 @@ def _writing(path: Path):
 def run(args: argparse.Namespace) -> int:
     from polycepta.io.mot import write_results
     from polycepta.tracking.build import TrackerFactory
-    from polycepta.tracking.tracker import MatchDiagnostics, track_sequence, write_diagnostics_csv
+    from polycepta.tracking.sequence import MatchDiagnostics, track_sequence, write_diagnostics_csv
 
     config = tracker_config_from(args)
     options = appearance_options_from(args)

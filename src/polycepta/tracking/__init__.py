@@ -12,9 +12,9 @@ _PUBLIC = {
     "ReidConfig": "polycepta.tracking.config",
     "TrackerConfig": "polycepta.tracking.config",
     "make_cue": "polycepta.tracking.cues",
-    "MatchDiagnostics": "polycepta.tracking.tracker",
+    "MatchDiagnostics": "polycepta.tracking.sequence",
     "Tracker": "polycepta.tracking.tracker",
-    "track_sequence": "polycepta.tracking.tracker",
+    "track_sequence": "polycepta.tracking.sequence",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -1,0 +1,190 @@
+"""A tracker over whole sequences: :func:`track_sequence` runs it frame by frame from a fresh
+state, :class:`TrackHistory` gathers its outputs into a BoxTable, :class:`MatchDiagnostics`
+keeps one row per match (``track --diagnostics``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence, SequenceInfo
+from polycepta.tracking.tracker import (
+    COL_BOX,
+    COL_CLASS,
+    COL_SCORE,
+    COL_TRACK_ID,
+    Association,
+    Tracker,
+)
+
+DIAGNOSTIC_COLUMNS = (
+    "frame",
+    "track_id",
+    "det_index",
+    "stage",
+    "motion_cost",
+    "appearance_sim",
+    "fused_cost",
+    "mean_gate",
+    "memory_gate",
+)
+
+
+class MatchDiagnostics:
+    """Collects one row per match over a sequence (see :data:`DIAGNOSTIC_COLUMNS`).
+
+    ``mean_gate`` is the appearance cue's mean update gate U of the update made with that very
+    match, ``memory_gate`` the gate g with which its appearance memory took the crop in (ours;
+    NaN when the match did not update the appearance, or the cue has no such gate).
+    """
+
+    def __init__(self) -> None:
+        self._rows: list[np.ndarray] = []
+
+    def add(self, frame: int, association: Association, gates: np.ndarray) -> None:
+        """gates: (k, 2) mean update gate and memory gate per match of ``association``."""
+        k = len(association.track_id)
+        gate = np.where(association.appearance_updated[:, None], gates, np.nan)
+        self._rows.append(
+            np.column_stack(
+                [
+                    np.full(k, frame),
+                    association.track_id,
+                    association.det_index,
+                    association.stage,
+                    association.motion_cost,
+                    association.appearance_sim,
+                    association.fused_cost,
+                    gate,
+                ]
+            )
+        )
+
+    def table(self) -> np.ndarray:
+        """(N, 9) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
+        if not self._rows:
+            return np.zeros((0, len(DIAGNOSTIC_COLUMNS)))
+        return np.concatenate(self._rows)
+
+    def __len__(self) -> int:
+        return sum(len(r) for r in self._rows)
+
+
+def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> None:
+    """Write the collected matches as CSV with a header row (NaN written as ``nan``)."""
+    fmt = ["%d"] * 4 + ["%.6g"] * (len(DIAGNOSTIC_COLUMNS) - 4)
+    np.savetxt(
+        path,
+        diagnostics.table(),
+        delimiter=",",
+        fmt=fmt,
+        header=",".join(DIAGNOSTIC_COLUMNS),
+        comments="",
+    )
+
+
+def _read_frame(info: SequenceInfo, frame: int) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB image of a 1-based frame, which must have the size seqinfo.ini
+    gives: boxes are clipped to that size, so an image of another size is another sequence."""
+    from polycepta.io.frames import read_image
+
+    path = info.image_path(frame)
+    image = read_image(path)
+    if image.shape[:2] != (info.height, info.width):
+        raise InputError(
+            path,
+            f"image is {image.shape[1]}x{image.shape[0]}, seqinfo.ini says "
+            f"{info.width}x{info.height}",
+        )
+    return image
+
+
+def track_sequence(
+    sequence: Sequence,
+    tracker: Tracker,
+    frames=None,
+    progress: bool = True,
+    diagnostics: MatchDiagnostics | None = None,
+    frame_source=None,
+) -> BoxTable:
+    """Run ``tracker`` over a sequence's detections, frame by frame, from a fresh state.
+
+    The tracker is reset with the sequence's frame rate first. Images are read only when the
+    tracker's appearance cue needs them. Detections are passed with their class column.
+
+    Args:
+        sequence: with ``det`` set.
+        tracker: any configured tracker (its previous state is discarded).
+        frames: iterable of 1-based frames, in order; default every frame of the sequence.
+        progress: show a tqdm progress bar.
+        diagnostics: when given, one row per match is added to it.
+        frame_source: iterable of (frame, image (H, W, 3) uint8 RGB), e.g. a
+            :class:`~polycepta.io.frames.VideoSource`; default: the sequence's image folder,
+            read only when needed.
+
+    Returns:
+        The tracker output as a BoxTable (score = matched detection score, visibility 1).
+    """
+    from tqdm import tqdm
+
+    info = sequence.info
+    if sequence.det is None:
+        raise PolyceptaError(f"sequence {info.name} has no detections to track")
+    det = sequence.det
+    tracker.reset(frame_rate=info.frame_rate)
+    needs_image = tracker.appearance.needs_image
+    if needs_image and frame_source is None and info.image_dir is None:
+        raise InputError(
+            sequence.root,
+            "no image folder (imDir of seqinfo.ini), and the appearance cue needs the frames",
+        )
+    if frame_source is not None:
+        pairs = iter(frame_source)
+    else:
+        numbers = range(1, info.length + 1) if frames is None else frames
+        pairs = ((f, None) for f in numbers)
+    history = TrackHistory()
+    total = info.length if frames is None else None
+    for frame, image in tqdm(
+        pairs, desc=info.name, unit="frame", disable=not progress, total=total
+    ):
+        dets = det.detections(frame)
+        if image is None and needs_image and len(dets):
+            image = _read_frame(info, frame)
+        out = tracker.update(dets, image if needs_image else None)
+        if diagnostics is not None:
+            assoc = tracker.last_association
+            diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))
+        history.add(frame, out)
+    return history.table()
+
+
+class TrackHistory:
+    """The outputs of :meth:`Tracker.update`, frame by frame, gathered into a BoxTable (what
+    :func:`polycepta.io.mot.write_results` writes)."""
+
+    def __init__(self) -> None:
+        self._chunks: list[np.ndarray] = []
+        self._frames: list[np.ndarray] = []
+
+    def add(self, frame: int, tracks: np.ndarray) -> None:
+        """tracks: (k, 7) or (k, 8) rows returned by ``update`` for 1-based ``frame``."""
+        tracks = np.asarray(tracks, dtype=np.float64)
+        if tracks.shape[1] == 7:  # no class column: class -1, as for detections without one
+            tracks = np.insert(tracks, COL_CLASS, -1.0, axis=1)
+        self._chunks.append(tracks)
+        self._frames.append(np.full(len(tracks), frame, np.int64))
+
+    def table(self) -> BoxTable:
+        if not sum(len(c) for c in self._chunks):
+            return BoxTable.empty()
+        out = np.concatenate(self._chunks)
+        return BoxTable(
+            frame=np.concatenate(self._frames),
+            track_id=out[:, COL_TRACK_ID].astype(np.int64),
+            box=out[:, COL_BOX],
+            score=out[:, COL_SCORE],
+            cls=out[:, COL_CLASS].astype(np.int64),
+            visibility=np.ones(len(out)),
+        )
