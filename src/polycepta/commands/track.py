@@ -185,7 +185,7 @@ def appearance_options_from(args: argparse.Namespace):
 
 
 def score_rule_from(args: argparse.Namespace):
-    from polycepta.io.mot import ScoreRule
+    from polycepta.io.scores import ScoreRule
 
     if args.score_map == "auto" and args.min_score is None:
         return "auto"
@@ -195,7 +195,8 @@ def score_rule_from(args: argparse.Namespace):
 
 def _read_det_file(args, info):
     """The --det file, scores mapped by the --min-score / --score-map rule."""
-    from polycepta.io.mot import apply_score_rule, auto_score_rule, read_detections
+    from polycepta.io.mot import read_detections
+    from polycepta.io.scores import apply_score_rule, auto_score_rule
 
     det = read_detections(args.det, info)
     rule = score_rule_from(args)

@@ -156,7 +156,7 @@ class Tracker:
             raise PolyceptaError(
                 "detection scores must lie in [0, 1] (got "
                 f"{scores[finite].min():g}..{scores[finite].max():g}): map raw detector scores "
-                "first, e.g. with polycepta.io.mot.apply_score_rule(table, auto_score_rule(...)) "
+                "first, e.g. with polycepta.io.apply_score_rule(table, auto_score_rule(...)) "
                 "as the CLI does, or load the sequence with polycepta.io.load_sequence"
             )
         cls = dets[:, 5].astype(np.int64) if has_cls else np.full(len(dets), -1, np.int64)
