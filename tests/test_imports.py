@@ -8,7 +8,13 @@ import sys
 
 import pytest
 
-LIGHT = ["polycepta.tracking.config", "polycepta.tracking", "polycepta.eval", "polycepta.study"]
+LIGHT = [
+    "polycepta.tracking.config",
+    "polycepta.tracking",
+    "polycepta.eval",
+    "polycepta.eval.results",
+    "polycepta.study",
+]
 
 
 @pytest.mark.parametrize("module", LIGHT)

@@ -18,7 +18,8 @@ from hypothesis import strategies as st
 
 from conftest import data_root
 from polycepta.eval import metrics, report
-from polycepta.eval.metrics import COMBINED, evaluate, evaluate_tables
+from polycepta.eval.metrics import evaluate, evaluate_tables
+from polycepta.eval.results import COMBINED
 from polycepta.io.mot import read_gt, read_seqinfo
 from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence
 

@@ -14,7 +14,7 @@ import math
 from collections.abc import Iterable
 from pathlib import Path
 
-from polycepta.eval.metrics import COMBINED, EvalResult
+from polycepta.eval.results import COMBINED, EvalResult
 from polycepta.io.files import write_text_atomic
 
 # The terminal table's columns (those the result has): the headline numbers of peers.md and
