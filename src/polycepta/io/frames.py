@@ -64,9 +64,7 @@ def read_image(path: str | Path) -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
-def read_ahead(
-    items: Iterable, load: Callable, depth: int = 2
-) -> Iterator[tuple[object, object]]:
+def read_ahead(items: Iterable, load: Callable, depth: int = 2) -> Iterator[tuple[object, object]]:
     """``(item, load(item))`` for every item, in order, with up to ``depth`` loads done ahead
     in one background thread: JPEG decoding (which releases the GIL) overlaps the caller's
     work on the frame before. An exception in ``load`` is raised here, at its item."""
