@@ -14,10 +14,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import os
 import tempfile
 from pathlib import Path
 
+from paths import data_root
 from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
@@ -38,7 +38,7 @@ from polycepta.tracking.build import (
     build_tracker,
 )
 from polycepta.tracking.config import FusionConfig, TrackerConfig
-from polycepta.tracking.tracker import track_sequence
+from polycepta.tracking.sequence import track_sequence
 
 FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)}
 
@@ -63,10 +63,8 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     reid_model = point.pop("reid_model", None)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
     config = TrackerConfig(**point, fusion=FusionConfig(**fusion))
-    name, _, mode = cue.partition("-")
     return config, AppearanceOptions(
-        cue=name,
-        reid_mode=mode or "ema",
+        cue=cue,  # every spelling AppearanceOptions takes: none, reid-last, reid-ema, ...
         model=Path(model) if model else None,
         reid_model=Path(reid_model) if reid_model else None,
     )
@@ -77,11 +75,7 @@ def main() -> None:
     parser.add_argument(
         "--data",
         type=Path,
-        default=Path(
-            os.environ.get(
-                "POLYCEPTA_DATA", Path(__file__).resolve().parents[2] / "shared" / "data"
-            )
-        ),
+        default=data_root(),
     )
     parser.add_argument("--grid", type=Path, required=True)
     parser.add_argument("--split", choices=("train", "val"), default="train")

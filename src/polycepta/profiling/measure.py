@@ -1,0 +1,350 @@
+"""The paper's efficiency table (Table "Computational throughput"), measured on a real sequence.
+
+:func:`measure_throughput` runs the pipeline's stages over the same frames of one sequence, each
+timed on its own with :func:`time.perf_counter` around exactly that stage, on a fixed number of
+CPU threads (torch, onnxruntime and OpenCV):
+
+* image decoding: :func:`polycepta.io.frames.read_image` of each frame (JPEG read + decode);
+* feature extraction: ``crop_batch`` + backbone on the frame's detections, for torch eager
+  (NCHW), torch channels_last and onnxruntime (BatchNorm folded, as the tracker runs them);
+  images are decoded outside the timed region;
+* Polycepta state evolution: the state-bank operations (predict, update, add, remove) the
+  tracker made on each frame, replayed on a fresh bank; and the bare step
+  ``(x (k, 576), h (k, 24)) -> (x_hat, h)`` on the same per-frame batches, eager and TorchScript;
+* object association: ``Tracker.update`` with the Polycepta cue but embeddings precomputed; the
+  state-bank time inside it is measured too, so the fusion + assignment part is reported alone;
+  and the motion-only tracker (no appearance cue);
+* the full system: decode + crops + backbone + states + fusion + assignment, per frame, with
+  onnxruntime and with torch (channels_last) as the backbone runtime.
+
+Every stage and variant gets its own pass over the frames (see :func:`_time_frames` for why they
+do not take turns). The first ``warmup_frames`` frames of every pass are run but not timed
+(first calls allocate, create oneDNN primitives and let TorchScript profile). Rates are frames
+(or crops) divided by the summed per-frame seconds.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from polycepta.appearance.checkpoint import DEFAULT_MODEL, load_polycepta
+from polycepta.appearance.model import Polycepta
+from polycepta.appearance.states import AppearanceStateBank
+from polycepta.embedding.backbone import backbone_fingerprint, load_backbone
+from polycepta.embedding.cache import EmbeddingTable
+from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, crop_batch
+from polycepta.embedding.embedder import (
+    TorchEmbedder,
+    cached_onnx_embedder,
+    onnxruntime_available,
+)
+from polycepta.io.frames import read_image
+from polycepta.profiling.machine import load_average, machine_info, thread_limits
+from polycepta.profiling.report import STAGES, StageRate, ThroughputReport
+from polycepta.profiling.states import RecordingBank, evolve_states, update_ids
+from polycepta.profiling.timing import time_frames
+from polycepta.structures import PolyceptaError, Sequence
+from polycepta.tracking.build import PrecomputedEmbedder, check_model_backbone
+from polycepta.tracking.config import TrackerConfig
+from polycepta.tracking.cues import make_cue
+from polycepta.tracking.tracker import Tracker
+
+BACKENDS = ("auto", "torch", "onnx")
+
+
+@dataclass(frozen=True)
+class ThroughputConfig:
+    """What to measure and how.
+
+    Attributes:
+        max_frames: process frames 1..max_frames (None: the whole sequence); the first
+            ``warmup_frames`` of them are not timed.
+        warmup_frames: untimed frames at the start of every stage (first calls are slow).
+        threads: intra-op threads of torch, onnxruntime and OpenCV (the tracking issue's 2 cores).
+        backend: "auto" measures torch eager, torch channels_last and onnxruntime (full system
+            with onnxruntime and torch); "torch" or "onnx" measures only that runtime.
+        weights: backbone file; None: the shipped backbone (see ``load_backbone``).
+        random_backbone: random backbone weights instead of a file (same cost, no meaning).
+        model: Polycepta checkpoint; None: the shipped default model, or an untrained
+            (identity-initialised) ``Polycepta()`` when the package ships none.
+        tracker: tracker settings of the association and full-system stages.
+        crop: crop size of the backbone input.
+        onnx_cache_dir: where the ONNX export of the backbone is kept (None: the user cache).
+    """
+
+    max_frames: int | None = None
+    warmup_frames: int = 10
+    threads: int = 2
+    backend: str = "auto"
+    weights: Path | None = None
+    random_backbone: bool = False
+    model: Path | None = None
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
+    crop: CropConfig = DEFAULT_CROP
+    onnx_cache_dir: Path | None = None
+
+    def __post_init__(self) -> None:
+        if self.backend not in BACKENDS:
+            raise PolyceptaError(f"backend must be one of {', '.join(BACKENDS)}: {self.backend!r}")
+        if self.threads < 1:
+            raise PolyceptaError(f"threads must be >= 1, got {self.threads}")
+        if self.warmup_frames < 0:
+            raise PolyceptaError(f"warmup_frames must be >= 0, got {self.warmup_frames}")
+        if self.max_frames is not None and self.max_frames < 1:
+            raise PolyceptaError(f"max_frames must be >= 1, got {self.max_frames}")
+
+
+def resolve_model(path: Path | None) -> tuple[Polycepta, str, dict]:
+    """The Polycepta cell to run, a description of it, and its checkpoint metadata."""
+    if path is not None:
+        model, meta = load_polycepta(path)
+        return model, f"checkpoint {path}", meta
+    if DEFAULT_MODEL.is_file():
+        model, meta = load_polycepta(None)
+        return model, f"shipped default model {DEFAULT_MODEL.name}", meta
+    return (
+        Polycepta().eval(),
+        "untrained Polycepta() (identity-initialised; no --model given and no shipped default)",
+        {},
+    )
+
+
+# --------------------------------------------------------------------------- measurement
+
+
+@dataclass
+class _Frames:
+    """The processed frames' detections, prepared outside every timed region."""
+
+    numbers: list[int]  # 1-based frames
+    dets: list[np.ndarray]  # per frame (n, 6) x1, y1, x2, y2, score, cls
+    paths: list[Path]
+
+
+def _prepare_frames(sequence: Sequence, max_frames: int | None) -> _Frames:
+    info, det = sequence.info, sequence.det
+    if det is None:
+        raise PolyceptaError(f"sequence {info.name} has no detections to benchmark with")
+    if info.image_dir is None:
+        raise PolyceptaError(f"sequence {info.name} has no image folder: frames cannot be read")
+    last = info.length if max_frames is None else min(max_frames, info.length)
+    numbers = list(range(1, last + 1))
+    dets = []
+    for frame in numbers:
+        rows = det.rows_at(frame)
+        dets.append(np.column_stack([det.box[rows], det.score[rows], det.cls[rows]]))
+    return _Frames(numbers, dets, [info.image_path(f) for f in numbers])
+
+
+def _embedders(config: ThroughputConfig, weights: Path | None) -> tuple[dict, str]:
+    """{label: embedder} of the measured runtimes, and the backbone fingerprint."""
+    backbone = load_backbone(weights, random_init=config.random_backbone)
+    out = {}
+    if config.backend in ("auto", "torch"):
+        out["torch eager"] = TorchEmbedder(backbone, config.crop, channels_last=False)
+        out["torch channels_last"] = TorchEmbedder(backbone, config.crop, channels_last=True)
+    if config.backend == "onnx" and not onnxruntime_available():
+        raise PolyceptaError("backend 'onnx' needs onnxruntime: pip install 'polycepta[onnx]'")
+    if config.backend == "onnx" or (config.backend == "auto" and onnxruntime_available()):
+        out["onnxruntime"] = cached_onnx_embedder(
+            backbone, config.crop, config.threads, config.onnx_cache_dir
+        )
+    return out, backbone_fingerprint(backbone)
+
+
+def _embed(embedder, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """crop_batch + backbone, as the embedders do: -> (n, d_f) float32, valid (n,)."""
+    batch, valid = crop_batch(
+        image, boxes, embedder.crop, channels_last=getattr(embedder, "channels_last", False)
+    )
+    emb = np.zeros((len(valid), embedder.dim), np.float32)
+    if valid.any():
+        emb[valid] = embedder.embed_crops(batch if valid.all() else batch[torch.from_numpy(valid)])
+    return emb, valid
+
+
+def _slug(label: str) -> str:
+    return label.replace(" ", "-").replace("_", "-")
+
+
+def _decode_and_features(frames: _Frames, embedders: dict):
+    """Decoding alone, then each runtime's crop_batch + backbone on frames decoded untimed.
+
+    Returns ({"decode" or runtime label: seconds (F,)}, embeddings (n, d_f) per frame of the
+    last runtime, valid (n,) per frame).
+    """
+    n = len(frames.dets)
+    seconds = {"decode": time_frames(n, lambda i: read_image(frames.paths[i]))}
+    image: list[np.ndarray] = []  # the current frame, decoded by ``prepare``
+    embeddings: list[np.ndarray | None] = [None] * n
+    valids: list[np.ndarray | None] = [None] * n
+
+    def decode(i: int) -> None:
+        image[:] = [read_image(frames.paths[i])]
+
+    for label, embedder in embedders.items():
+
+        def work(i: int, embedder=embedder) -> None:
+            embeddings[i], valids[i] = _embed(embedder, image[0], frames.dets[i][:, :4])
+
+        seconds[label] = time_frames(n, work, prepare=decode)
+    return seconds, embeddings, valids
+
+
+def _embedding_table(frames: _Frames, embeddings, valids) -> EmbeddingTable:
+    counts = [len(d) for d in frames.dets]
+    n = sum(counts)
+    return EmbeddingTable(
+        frame=np.repeat(np.array(frames.numbers, np.int64), counts),
+        track_id=np.full(n, -1, np.int64),
+        box=np.concatenate([d[:, :4] for d in frames.dets]),
+        visibility=np.ones(n),
+        embedding=np.concatenate(embeddings),
+        valid=np.concatenate(valids),
+    )
+
+
+def _associate(frames: _Frames, config: TrackerConfig, frame_rate: float, cue, recording):
+    """The Polycepta-cue tracker (embeddings precomputed, bank recorded), then the motion-only
+    tracker. Returns {"tracker", "motion": seconds (F,)}."""
+    n = len(frames.dets)
+    with_cue = Tracker(config, cue, frame_rate=frame_rate)
+    motion = Tracker(config, frame_rate=frame_rate)
+    return {
+        "tracker": time_frames(
+            n, lambda i: with_cue.update(frames.dets[i]), prepare=lambda i: recording.next_frame()
+        ),
+        "motion": time_frames(n, lambda i: motion.update(frames.dets[i])),
+    }
+
+
+def _full_system(frames: _Frames, trackers: dict[str, Tracker]) -> dict[str, np.ndarray]:
+    """Decode + Tracker.update with a real embedder, one pass per runtime."""
+    seconds = {}
+    for label, tracker in trackers.items():
+
+        def work(i: int, tracker=tracker) -> None:
+            tracker.update(frames.dets[i], read_image(frames.paths[i]))
+
+        seconds[label] = time_frames(len(frames.dets), work)
+    return seconds
+
+
+def _high_count(dets: np.ndarray, high_thresh: float) -> int:
+    """Detections (n, 6) the tracker embeds: usable boxes scoring above ``high_thresh``."""
+    usable = (dets[:, 2] > dets[:, 0]) & (dets[:, 3] > dets[:, 1])
+    return int((usable & (dets[:, 4] > high_thresh)).sum())
+
+
+def measure_throughput(
+    sequence: Sequence, config: ThroughputConfig | None = None
+) -> ThroughputReport:
+    """Time every stage of the pipeline over the first frames of ``sequence``.
+
+    One pass over the same frames per stage and variant, each from frame 1 (trackers need the
+    whole history); the first ``warmup_frames`` frames of every pass are run and dropped.
+
+    Args:
+        sequence: with ``det`` (scores already mapped, e.g. by ``load_sequence``'s auto rule)
+            and an image folder.
+        config: see :class:`ThroughputConfig`.
+    Raises:
+        PolyceptaError: no detections or images, too few frames for the warm-up, missing
+            weights (unless ``random_backbone``), or a model trained on other weights.
+    """
+    config = config or ThroughputConfig()
+    frames = _prepare_frames(sequence, config.max_frames)
+    warmup = config.warmup_frames
+    if len(frames.numbers) <= warmup:
+        raise PolyceptaError(
+            f"{len(frames.numbers)} frames leave none to time after {warmup} warm-up frames"
+        )
+    model, model_description, meta = resolve_model(config.model)
+    load_before = load_average()
+    with thread_limits(config.threads):
+        seconds, valids, recording = _time_stages(
+            frames, config, model, meta, sequence.info.frame_rate
+        )
+    timed = slice(warmup, None)
+    crops = int(sum(int(v.sum()) for v in valids[timed]))
+    n_updates = sum(len(x) for ops in recording.frames[timed] for x in update_ids(ops))
+    counted = {"features": (crops, "crops"), "states": (n_updates, "track updates")}
+    stages = [
+        StageRate.from_times(
+            key,
+            label,
+            component,
+            seconds[key][timed],
+            *counted.get(key.split("/")[0], (None, None)),
+        )
+        for key, (label, component) in STAGES.items()
+        if key in seconds
+    ]
+    timed_dets = frames.dets[timed]
+    machine = machine_info()
+    machine["load_average_before"] = load_before
+    machine["load_average_after"] = load_average()
+    return ThroughputReport(
+        sequence=sequence.info.name,
+        frames=len(timed_dets),
+        warmup_frames=warmup,
+        threads=config.threads,
+        image_size=(sequence.info.width, sequence.info.height),
+        mean_detections=float(np.mean([len(d) for d in timed_dets])),
+        mean_embedded=float(
+            np.mean([_high_count(d, config.tracker.high_thresh) for d in timed_dets])
+        ),
+        mean_state_updates=n_updates / len(timed_dets),
+        model=model_description,
+        weights=_weights_description(config),
+        stages=stages,
+        machine=machine,
+    )
+
+
+def _weights_description(config: ThroughputConfig) -> str:
+    if config.random_backbone:
+        return "random initialisation"
+    return str(config.weights) if config.weights is not None else "the shipped backbone"
+
+
+def _time_stages(
+    frames: _Frames, config: ThroughputConfig, model: Polycepta, meta: dict, frame_rate: float
+) -> tuple[dict[str, np.ndarray], list[np.ndarray], RecordingBank]:
+    """Every stage's pass: -> ({stage key: seconds (F,)}, valid crops (n,) per frame, the
+    recorded state-bank operations of the association pass)."""
+    weights = None if config.random_backbone else config.weights
+    embedders, fingerprint = _embedders(config, weights)
+    check_model_backbone(meta, fingerprint, config.random_backbone)
+    image_seconds, embeddings, valids = _decode_and_features(frames, embedders)
+    recording = RecordingBank(AppearanceStateBank(model))
+    precomputed = PrecomputedEmbedder(
+        _embedding_table(frames, embeddings, valids), config.crop, fingerprint
+    )
+    cue = make_cue("polycepta", precomputed, bank=recording)
+    assoc = _associate(frames, config.tracker, frame_rate, cue, recording)
+    full_runtimes = [rt for rt in ("onnxruntime", "torch channels_last") if rt in embedders]
+    trackers = {
+        label: Tracker(
+            config.tracker,
+            make_cue("polycepta", embedders[label], bank=AppearanceStateBank(model)),
+            frame_rate=frame_rate,
+        )
+        for label in full_runtimes
+    }
+    seconds = {"decode": image_seconds["decode"]}
+    seconds |= {f"features/{_slug(label)}": image_seconds[label] for label in embedders}
+    seconds |= {f"states/{name}": t for name, t in evolve_states(model, recording).items()}
+    seconds["association/tracker"] = assoc["tracker"]
+    seconds["association/fusion-assignment"] = assoc["tracker"] - np.array(recording.seconds)
+    seconds["association/motion-only"] = assoc["motion"]
+    seconds |= {f"full/{_slug(label)}": t for label, t in _full_system(frames, trackers).items()}
+    if full_runtimes:
+        # What the full system should cost if the stages are measured right.
+        parts = ("decode", f"features/{_slug(full_runtimes[0])}", "association/tracker")
+        seconds["full/stages-summed"] = sum(seconds[k] for k in parts)
+    return seconds, valids, recording
