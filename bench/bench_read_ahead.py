@@ -1,12 +1,14 @@
-"""Frames per second of the whole tracking loop with and without reading frames ahead.
+"""Frames per second of the whole tracking loop: serial decoding, read-ahead, reduced decoding.
 
     python bench/bench_read_ahead.py [SEQ ...] [--cue reid] [--repeats 3]
 
 Each sequence (default: MOT16-09 and the first 30 frames of MOT16-04 under the shared data) is
-tracked with the defaults, JPEG decoding included, once reading each frame when the tracker
-needs it and once with :func:`polycepta.io.frames.read_ahead` decoding the next frames in a
-background thread; the two are alternated ``--repeats`` times in one run and the best of each
-is printed with their ratio (machines are noisy). The tracks must be identical.
+tracked with the defaults, JPEG decoding included, three ways: reading each full-size frame
+when the tracker needs it (the code before), with :func:`polycepta.io.frames.read_ahead`
+decoding the next frames in a background thread, and read-ahead with the default reduced
+decoding (``auto_decode_reduce``: half size for 1080p). They are alternated ``--repeats`` times
+in one run and the best of each is printed with its ratio to the first (machines are noisy).
+Serial and read-ahead tracks must be identical.
 """
 
 from __future__ import annotations
@@ -17,23 +19,32 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.io.frames import ImageFolderSource, read_ahead
+from paths import data_root
+from polycepta.io.frames import ImageFolderSource
 from polycepta.io.mot import load_sequence
 from polycepta.tracking.build import AppearanceOptions, build_embedder, build_tracker
 from polycepta.tracking.config import TrackerConfig
-from polycepta.tracking.tracker import track_sequence
+from polycepta.tracking.sequence import track_sequence
 
-DATA = Path(__file__).resolve().parents[2] / "shared" / "data"
-DEFAULT_SEQUENCES = [DATA / "MOT16/train/MOT16-09", DATA / "MOT16/train-first30/MOT16-04"]
+DEFAULT_SEQUENCES = [
+    data_root() / "MOT16/train/MOT16-09",
+    data_root() / "MOT16/train-first30/MOT16-04",
+]
 
 
-def _run(seq, tracker, ahead: bool) -> tuple[float, np.ndarray]:
-    source = None
-    if ahead:
-        images = ImageFolderSource(seq.info)
-        source = read_ahead(range(1, seq.info.length + 1), images.read)
+MODES = ("serial", "read-ahead", "read-ahead + auto reduce")
+
+
+def _run(seq, tracker, mode: str) -> tuple[float, np.ndarray]:
+    images = ImageFolderSource(seq.info)
+    frames = range(1, seq.info.length + 1)
+    source, reduce = None, None  # the defaults: read-ahead, auto reduction
+    if mode == "serial":
+        source = ((f, images.read(f)) for f in frames)  # each frame when the tracker needs it
+    elif mode == "read-ahead":
+        reduce = 1
     started = time.perf_counter()
-    table = track_sequence(seq, tracker, progress=False, frame_source=source)
+    table = track_sequence(seq, tracker, progress=False, frame_source=source, decode_reduce=reduce)
     return time.perf_counter() - started, np.column_stack([table.frame, table.track_id, table.box])
 
 
@@ -45,28 +56,24 @@ def main() -> None:
     args = parser.parse_args()
     options = AppearanceOptions(cue=args.cue)
     embedder = build_embedder(options)
-    print("| sequence | frames | dets/frame | serial fps | read-ahead fps | ratio |")
-    print("|---|---|---|---|---|---|")
+    print("| sequence | frames | dets/frame | " + " | ".join(f"{m} fps" for m in MODES) + " |")
+    print("|---|---|---|" + "---|" * len(MODES))
     for folder in args.sequences:
         seq = load_sequence(folder)
         tracker = build_tracker(TrackerConfig(), options, seq.info.frame_rate, embedder=embedder)
-        _run(seq, tracker, True)  # warm-up: caches, ONNX sessions, page cache
-        best = {False: np.inf, True: np.inf}
+        _run(seq, tracker, MODES[-1])  # warm-up: caches, ONNX sessions, page cache
+        best = dict.fromkeys(MODES, np.inf)
         rows = {}
         for _ in range(args.repeats):
-            for ahead in (False, True):
-                seconds, rows[ahead] = _run(seq, tracker, ahead)
-                best[ahead] = min(best[ahead], seconds)
-        if not np.array_equal(rows[False], rows[True]):  # same tracks, same order
+            for mode in MODES:
+                seconds, rows[mode] = _run(seq, tracker, mode)
+                best[mode] = min(best[mode], seconds)
+        if not np.array_equal(rows[MODES[0]], rows[MODES[1]]):  # same tracks, same order
             raise SystemExit(f"{seq.info.name}: tracks differ with read-ahead")
         n = seq.info.length
-        per_frame = len(seq.det) / n
-        serial, ahead = n / best[False], n / best[True]
-        print(
-            f"| {seq.info.name} | {n} | {per_frame:.1f} | {serial:.1f} | {ahead:.1f} | "
-            f"{ahead / serial:.2f} |",
-            flush=True,
-        )
+        fps = [n / best[m] for m in MODES]
+        cells = " | ".join(f"{f:.1f} ({f / fps[0]:.2f}x)" for f in fps)
+        print(f"| {seq.info.name} | {n} | {len(seq.det) / n:.1f} | {cells} |", flush=True)
 
 
 if __name__ == "__main__":

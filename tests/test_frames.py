@@ -267,3 +267,12 @@ def test_read_ahead_keeps_order_overlaps_work_and_raises_at_the_item():
             break  # leaving early stops the reader
     time.sleep(0.05)
     assert threading.active_count() <= before
+
+
+def test_read_image_decodes_smaller_on_request(tmp_path):
+    path = save(tmp_path / "a.jpg", rgb_image(250))
+    half = read_image(path, reduce=2)
+    assert half.shape == (-(-H // 2), -(-W // 2), 3)
+    np.testing.assert_allclose(half[H // 4, W // 4], [250, 100, 200], atol=6)
+    with pytest.raises(ValueError, match="reduce"):
+        read_image(path, reduce=3)

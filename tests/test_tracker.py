@@ -548,3 +548,28 @@ def test_track_sequence_reads_images_for_cues(tmp_path):
     assert seen == [(48, 64, 3)] * 3
     with pytest.raises(PolyceptaError, match="no detections"):
         track_sequence(replace(sequence, det=None), Tracker(), progress=False)
+
+
+def test_track_sequence_decodes_smaller_frames_and_halves_the_crop_boxes(tmp_path):
+    cv2 = pytest.importorskip("cv2")
+    sequence = _tiny_sequence(3)
+    for f in range(1, 4):
+        cv2.imwrite(str(tmp_path / f"{f:06d}.png"), np.full((48, 64, 3), 40 * f, np.uint8))
+    sequence.info = replace(
+        sequence.info, image_dir=tmp_path, image_ext=".png", width=64, height=48
+    )
+    seen = {}
+
+    class RecordingEmbedder(SwapEmbedder):
+        def __call__(self, image, boxes):
+            seen.setdefault(image.shape, []).append(np.array(boxes))
+            return super().__call__(image, boxes)
+
+    for reduce in (1, 2):
+        cue = make_cue("reid", embedder=RecordingEmbedder())
+        tracker = Tracker(TrackerConfig(), appearance=cue)
+        track_sequence(sequence, tracker, progress=False, decode_reduce=reduce)
+    full, half = seen[(48, 64, 3)], seen[(24, 32, 3)]
+    assert len(full) == len(half) == 3
+    for a, b in zip(full, half, strict=True):
+        np.testing.assert_allclose(b, a / 2)

@@ -1,5 +1,5 @@
 """The per-track appearance state bank: the state H and the last estimate X_hat of every live
-track in one tensor, keyed by track id (paper: Integration into MOT Benchmarks; Polycepta is
+track in one table, keyed by track id (paper: Integration into MOT Benchmarks; Polycepta is
 updated like the Kalman filter, with the matched pairs of each frame).
 
 Rows of removed tracks are recycled, so a stream that runs for hours keeps a bank whose size
@@ -20,8 +20,8 @@ _INITIAL_CAPACITY = 64
 
 
 def _onnx_step(model: Polycepta):
-    """The step as an onnxruntime session wrapped to take and return tensors, or None where
-    onnxruntime (or the export) is unavailable."""
+    """The step as an onnxruntime session on NumPy arrays, or None where onnxruntime (or the
+    export) is unavailable."""
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the legacy exporter's deprecation notices
@@ -31,11 +31,21 @@ def _onnx_step(model: Polycepta):
     except Exception:  # onnxruntime is optional: any failure falls back to TorchScript
         return None
 
-    def step(x: torch.Tensor, h: torch.Tensor):
-        outputs = session.run(None, {"x": x.numpy(), "h": h.contiguous().numpy()})
-        return tuple(torch.from_numpy(o) for o in outputs)
+    def step(x: np.ndarray, h: np.ndarray):
+        return tuple(session.run(None, {"x": x, "h": h}))
 
     return step
+
+
+def _on_arrays(step):
+    """A torch step (tensors in and out) as a step on NumPy arrays."""
+
+    def run(x: np.ndarray, h: np.ndarray):
+        with torch.inference_mode():
+            outputs = step(torch.from_numpy(x), torch.from_numpy(h))
+        return tuple(o.numpy() for o in outputs)
+
+    return run
 
 
 def _scripted_step(model: Polycepta):
@@ -83,13 +93,17 @@ class AppearanceStateBank:
                 return step
             if runtime == "onnx":
                 raise RuntimeError("onnxruntime is not available for the state bank")
-        return _scripted_step(self.model) if runtime == "torchscript" else self.model.step_with_gate
+        step = _scripted_step(self.model) if runtime == "torchscript" else self.model.step_with_gate
+        return _on_arrays(step)
 
     def _clear(self) -> None:
         capacity, cfg = self._initial_capacity, self.model.config
         self._rows = TrackRows(capacity)
-        self._states = torch.zeros(capacity, cfg.state_width)  # (capacity, w)
-        self._estimates = torch.zeros(capacity, cfg.d_feature)  # (capacity, d_f)
+        # NumPy tables: row gathers and scatters stay on the calling thread (torch's index_put
+        # waits for its second intra-op thread on a busy 2-core machine: 2.0 ms against 0.39 ms
+        # for 18 tracks, docs/results.md).
+        self._states = np.zeros((capacity, cfg.state_width), np.float32)  # (capacity, w)
+        self._estimates = np.zeros((capacity, cfg.d_feature), np.float32)  # (capacity, d_f)
         self._has_estimate = np.zeros(capacity, dtype=bool)
         self._gate = np.full(capacity, np.nan)  # mean U of the last update, for diagnostics
         self._memory_gate = np.full(capacity, np.nan)  # memory gate g of the last update
@@ -123,12 +137,8 @@ class AppearanceStateBank:
         """Pad the per-row arrays to the row store's capacity after it grew."""
         extra = self._rows.capacity - self.capacity
         if extra > 0:
-            self._states = torch.cat(
-                [self._states, self._states.new_zeros(extra, self._states.shape[1])]
-            )
-            self._estimates = torch.cat(
-                [self._estimates, self._estimates.new_zeros(extra, self._estimates.shape[1])]
-            )
+            self._states = np.pad(self._states, ((0, extra), (0, 0)))
+            self._estimates = np.pad(self._estimates, ((0, extra), (0, 0)))
             self._has_estimate = np.concatenate([self._has_estimate, np.zeros(extra, bool)])
             self._gate = np.concatenate([self._gate, np.full(extra, np.nan)])
             self._memory_gate = np.concatenate([self._memory_gate, np.full(extra, np.nan)])
@@ -140,9 +150,8 @@ class AppearanceStateBank:
             raise ValueError("track ids to add must be new and unique")
         rows = self._rows.assign(ids)
         self._fit()
-        index = torch.from_numpy(rows)
-        self._states[index] = 0.0
-        self._estimates[index] = 0.0
+        self._states[rows] = 0.0
+        self._estimates[rows] = 0.0
         self._has_estimate[rows] = False
         self._gate[rows] = np.nan
         self._memory_gate[rows] = np.nan
@@ -154,17 +163,15 @@ class AppearanceStateBank:
             return
         if len(np.unique(rows)) != len(rows):
             raise ValueError("each track can be updated once per step")
-        index = torch.from_numpy(rows)
-        x = torch.as_tensor(np.asarray(embeddings, dtype=np.float32))  # (k, d_f)
-        with torch.inference_mode():
-            x_hat, h, u = self._step(x, self._states[index])
-        self._states[index] = h
-        self._estimates[index] = x_hat
+        x = np.ascontiguousarray(embeddings, dtype=np.float32).reshape(len(rows), -1)  # (k, d_f)
+        x_hat, h, u = self._step(x, self._states[rows])
+        self._states[rows] = h
+        self._estimates[rows] = x_hat
         self._has_estimate[rows] = True
         d_s = self.model.config.d_state
-        self._gate[rows] = u[:, :d_s].mean(dim=-1).numpy()
+        self._gate[rows] = u[:, :d_s].mean(axis=-1)
         if u.shape[1] > d_s:
-            self._memory_gate[rows] = u[:, d_s].numpy()
+            self._memory_gate[rows] = u[:, d_s]
 
     def predict(
         self, track_ids: np.ndarray, gaps: np.ndarray | None = None
@@ -175,18 +182,17 @@ class AppearanceStateBank:
         memory for that gap (:meth:`Polycepta.read_memory`, ours); without gaps, or for the
         paper's cell, the estimate is the last step's (the next frame's)."""
         rows = self._held_rows(track_ids)
-        index = torch.from_numpy(rows)
-        x_hat = self._estimates[index]
+        x_hat = self._estimates[rows]  # (k, d_f), a copy
         if gaps is not None and self.model.use_memory:
-            memory = self._states[index, self.model.d_state :]
+            memory = torch.from_numpy(self._states[rows, self.model.d_state :])
             gap = torch.as_tensor(np.asarray(gaps, dtype=np.float32).reshape(len(rows)))
             with torch.inference_mode():
-                x_hat = self.model.read_memory(x_hat, memory, gap)
-        return x_hat.numpy(), self._has_estimate[rows].copy()
+                x_hat = self.model.read_memory(torch.from_numpy(x_hat), memory, gap).numpy()
+        return x_hat, self._has_estimate[rows].copy()
 
     def states(self, track_ids: np.ndarray) -> np.ndarray:
         """Appearance states, (k, w) float32: H (d_s), then the memory M (d_f) if any."""
-        return self._states[torch.from_numpy(self._held_rows(track_ids))].numpy()
+        return self._states[self._held_rows(track_ids)]
 
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray:
         """Mean update gate U of each track's last update, (k,) float64 (NaN before one)."""

@@ -76,6 +76,14 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         default=1.0,
         help="with --score-map logistic: the logistic takes score / scale (default 1)",
     )
+    p.add_argument(
+        "--decode-reduce",
+        choices=("auto", "1", "2", "4"),
+        default="auto",
+        help="decode image-folder frames this many times smaller on each side and cut the "
+        "crops from them (faster JPEG decoding; default auto: 2 for frames 1000 px tall or "
+        "more, where scores measured level with full size, else 1)",
+    )
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -272,6 +280,7 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.quiet,
             diagnostics=diagnostics,
             frame_source=frame_source,
+            decode_reduce=None if args.decode_reduce == "auto" else int(args.decode_reduce),
         )
         # Named after the folder, as TrackEval (and `polycepta eval`) look results up.
         name = seq.root.name if frame_source is None else seq.info.name

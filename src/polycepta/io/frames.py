@@ -42,8 +42,28 @@ class FrameSource(Protocol):
     def __len__(self) -> int: ...
 
 
-def read_image(path: str | Path) -> np.ndarray:
-    """Decode one image file to (H, W, 3) uint8 RGB; any problem is an InputError naming it."""
+DECODE_FLAGS = {  # reduction factor -> OpenCV flag (JPEG is decoded at that size, ~2x faster)
+    1: cv2.IMREAD_COLOR,
+    2: cv2.IMREAD_REDUCED_COLOR_2,
+    4: cv2.IMREAD_REDUCED_COLOR_4,
+}
+
+
+# Frames at least this tall are decoded at half size by default: on the 1080p shared sequences
+# (MOT16-09, the MOT16 cuts) tracking scores are level with full-size decoding (HOTA 37.9 vs
+# 37.8, 40.6 vs 40.6) for half the decoding time; a quarter loses 0.1-0.3 (docs/results.md).
+AUTO_REDUCE_MIN_HEIGHT = 1000
+
+
+def auto_decode_reduce(height: int) -> int:
+    """The default decoding reduction for frames ``height`` pixels tall: 2 from
+    AUTO_REDUCE_MIN_HEIGHT up, else 1."""
+    return 2 if height >= AUTO_REDUCE_MIN_HEIGHT else 1
+
+
+def read_image(path: str | Path, reduce: int = 1) -> np.ndarray:
+    """Decode one image file to (H, W, 3) uint8 RGB, ``reduce`` (1, 2 or 4) times smaller on
+    each side (H and W rounded up); any problem is an InputError naming it."""
     path = Path(path)
     try:
         data = np.fromfile(path, dtype=np.uint8)
@@ -58,7 +78,9 @@ def read_image(path: str | Path) -> np.ndarray:
         raise InputError(path, "truncated JPEG (no end-of-image marker)")
     if head.startswith(_PNG_START) and not data[-len(_PNG_END) :].tobytes() == _PNG_END:
         raise InputError(path, "truncated PNG (no IEND chunk)")
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if reduce not in DECODE_FLAGS:
+        raise ValueError(f"reduce must be one of {sorted(DECODE_FLAGS)}, got {reduce}")
+    image = cv2.imdecode(data, DECODE_FLAGS[reduce])
     if image is None or image.size == 0:
         raise InputError(path, "not a readable image")
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)

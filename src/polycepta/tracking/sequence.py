@@ -84,14 +84,15 @@ def write_diagnostics_csv(path: str | Path, diagnostics: MatchDiagnostics) -> No
     )
 
 
-def _read_frame(info: SequenceInfo, frame: int) -> np.ndarray:
-    """The (H, W, 3) uint8 RGB image of a 1-based frame, which must have the size seqinfo.ini
-    gives: boxes are clipped to that size, so an image of another size is another sequence."""
+def _read_frame(info: SequenceInfo, frame: int, reduce: int = 1) -> np.ndarray:
+    """The (H, W, 3) uint8 RGB image of a 1-based frame, decoded ``reduce`` times smaller,
+    which must have the size seqinfo.ini gives: boxes are clipped to that size, so an image of
+    another size is another sequence."""
     from polycepta.io.frames import read_image
 
     path = info.image_path(frame)
-    image = read_image(path)
-    if image.shape[:2] != (info.height, info.width):
+    image = read_image(path, reduce)
+    if image.shape[:2] != (-(-info.height // reduce), -(-info.width // reduce)):
         raise InputError(
             path,
             f"image is {image.shape[1]}x{image.shape[0]}, seqinfo.ini says "
@@ -107,6 +108,7 @@ def track_sequence(
     progress: bool = True,
     diagnostics: MatchDiagnostics | None = None,
     frame_source=None,
+    decode_reduce: int | None = None,
 ) -> BoxTable:
     """Run ``tracker`` over a sequence's detections, frame by frame, from a fresh state.
 
@@ -122,6 +124,10 @@ def track_sequence(
         frame_source: iterable of (frame, image (H, W, 3) uint8 RGB), e.g. a
             :class:`~polycepta.io.frames.VideoSource`; default: the sequence's image folder,
             read only when needed.
+        decode_reduce: decode the sequence's frames this many times smaller on each side
+            (1, 2 or 4; crops are cut from the smaller frame, see ``Tracker.update``'s
+            ``frame_scale``); None: :func:`polycepta.io.frames.auto_decode_reduce` of the
+            frame height (2 for 1080p). Not for ``frame_source``.
 
     Returns:
         The tracker output as a BoxTable (score = matched detection score, visibility 1).
@@ -133,6 +139,10 @@ def track_sequence(
         raise PolyceptaError(f"sequence {info.name} has no detections to track")
     det = sequence.det
     tracker.reset(frame_rate=info.frame_rate)
+    if decode_reduce is None:
+        from polycepta.io.frames import auto_decode_reduce
+
+        decode_reduce = auto_decode_reduce(info.height)
     needs_image = tracker.appearance.needs_image
     if needs_image and frame_source is None and info.image_dir is None:
         raise InputError(
@@ -144,6 +154,17 @@ def track_sequence(
     else:
         numbers = range(1, info.length + 1) if frames is None else frames
         pairs = ((f, None) for f in numbers)
+        if needs_image:
+            # Decode the next frames in a background thread while this one is tracked (JPEG
+            # decoding releases the GIL): MOT16-09 1.8x faster (bench/bench_read_ahead.py).
+            from polycepta.io.frames import read_ahead
+
+            def load(frame: int) -> np.ndarray | None:
+                has_rows = len(det.rows_at(frame))
+                return _read_frame(info, frame, decode_reduce) if has_rows else None
+
+            pairs = read_ahead(numbers, load)
+    scale = 1.0 if frame_source is not None else 1.0 / decode_reduce
     history = TrackHistory()
     total = info.length if frames is None else None
     for frame, image in tqdm(
@@ -151,8 +172,8 @@ def track_sequence(
     ):
         dets = det.detections(frame)
         if image is None and needs_image and len(dets):
-            image = _read_frame(info, frame)
-        out = tracker.update(dets, image if needs_image else None)
+            image = _read_frame(info, frame, decode_reduce)
+        out = tracker.update(dets, image if needs_image else None, scale)
         if diagnostics is not None:
             assoc = tracker.last_association
             diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))

@@ -243,7 +243,9 @@ class Tracker:
         )
         return rows, pos, tracks[u_tracks], u_dets, record
 
-    def update(self, detections: np.ndarray, frame: np.ndarray | None = None) -> np.ndarray:
+    def update(
+        self, detections: np.ndarray, frame: np.ndarray | None = None, frame_scale: float = 1.0
+    ) -> np.ndarray:
         """Advance one frame.
 
         Args:
@@ -251,6 +253,8 @@ class Tracker:
                 non-positive width or height, and rows with a NaN or infinite box or score, are
                 ignored.
             frame: (H, W, 3) uint8 RGB image, needed only when the appearance cue embeds crops.
+            frame_scale: the frame's size over the size the boxes are given in (0.5 for a frame
+                decoded at half size); crops are cut at the boxes times this.
 
         Returns:
             (k, 7) ``x1, y1, x2, y2, track_id, score, det_index`` or, when the input has a class
@@ -279,7 +283,7 @@ class Tracker:
         # Only high-score detections are embedded: low-score ones are mostly occluded, and
         # ByteTrack-family trackers with ReID (BoT-SORT) do not update features from them.
         det_emb, det_valid = self.appearance.observe(
-            frame if self.appearance.needs_image else None, boxes[high]
+            frame if self.appearance.needs_image else None, boxes[high] * frame_scale
         )
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
