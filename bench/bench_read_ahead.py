@@ -1,6 +1,6 @@
 """Frames per second of the whole tracking loop: serial decoding, read-ahead, reduced decoding.
 
-    python bench/bench_read_ahead.py [SEQ ...] [--cue reid] [--repeats 3]
+    python bench/bench_read_ahead.py [SEQ ...] [--cue reid] [--repeats 3] [--threads 2]
 
 Each sequence (default: MOT16-09 and the first 30 frames of MOT16-04 under the shared data) is
 tracked with the defaults, JPEG decoding included, three ways: reading each full-size frame
@@ -53,8 +53,9 @@ def main() -> None:
     parser.add_argument("sequences", nargs="*", type=Path, default=DEFAULT_SEQUENCES)
     parser.add_argument("--cue", default="reid")
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--threads", type=int, default=2, help="embedder threads (default 2)")
     args = parser.parse_args()
-    options = AppearanceOptions(cue=args.cue)
+    options = AppearanceOptions(cue=args.cue, threads=args.threads)
     embedder = build_embedder(options)
     print("| sequence | frames | dets/frame | " + " | ".join(f"{m} fps" for m in MODES) + " |")
     print("|---|---|---|" + "---|" * len(MODES))

@@ -12,6 +12,7 @@ from polycepta.tracking.assignment import _solve_extended, linear_assignment
 from polycepta.tracking.config import FusionConfig
 from polycepta.tracking.cost import (
     appearance_similarity,
+    clear_by_motion,
     fuse_costs,
     iou_matrix,
     motion_cost,
@@ -221,3 +222,24 @@ def test_assignment_matches_scipy_extension(m, n, seed):
     assert _objective(cost, matches, threshold) == pytest.approx(
         _objective(cost, scipy_matches, threshold)
     )
+
+
+def test_clear_by_motion_needs_one_candidate_on_each_side():
+    iou = np.array(
+        [
+            [0.8, 0.0, 0.0, 0.0],  # track 0: only detection 0, well overlapped -> clear
+            [0.0, 0.6, 0.3, 0.0],  # track 1 touches detections 1 and 2 -> neither clear
+            [0.0, 0.0, 0.0, 0.45],  # track 2: detection 3 below clear_iou 0.5 -> not clear
+        ]
+    )
+    fresh = np.zeros(3, dtype=bool)
+    assert clear_by_motion(iou, fresh, 0.5, 0.1).tolist() == [True, False, False, False]
+    # A stale appearance asks for a crop even when the pair is clear.
+    assert not clear_by_motion(iou, np.array([True, False, False]), 0.5, 0.1).any()
+    # A second track near detection 0 (IoU 0.2 > apart_iou) makes it doubtful.
+    crowded = np.vstack([iou, [0.2, 0.0, 0.0, 0.0]])
+    assert not clear_by_motion(crowded, np.zeros(4, dtype=bool), 0.5, 0.1)[0]
+    assert clear_by_motion(np.zeros((0, 2)), np.zeros(0, dtype=bool), 0.5, 0.1).tolist() == [
+        False,
+        False,
+    ]

@@ -417,7 +417,8 @@ def test_reid_cue_recycles_rows_and_grows():
 def test_polycepta_cue_follows_the_track_life_cycle():
     bank = FakeBank()
     cue = PolyceptaCue(SwapEmbedder(), bank)
-    tracker = Tracker(TrackerConfig(max_age=3, min_crop_width=1, min_crop_height=1), appearance=cue)
+    config = TrackerConfig(max_age=3, min_crop_width=1, min_crop_height=1, embed_when_clear=True)
+    tracker = Tracker(config, appearance=cue)
     image = np.zeros((4, 4, 3), np.uint8)
     for _ in range(4):
         tracker.update(dets(box(100), box(300)), image)
@@ -509,7 +510,8 @@ def test_track_sequence_and_diagnostics_csv(tmp_path):
 
 def test_diagnostics_record_similarity_and_gate_with_a_cue():
     cue = PolyceptaCue(SwapEmbedder(), FakeBank())
-    tracker = Tracker(TrackerConfig(min_crop_width=1, min_crop_height=1), appearance=cue)
+    config = TrackerConfig(min_crop_width=1, min_crop_height=1, embed_when_clear=True)
+    tracker = Tracker(config, appearance=cue)
     image = np.zeros((2, 2, 3), np.uint8)
     for t in range(3):
         out = tracker.update(dets(box(100 + 2 * t), box(300 - 2 * t)), image)
@@ -544,7 +546,8 @@ def test_track_sequence_reads_images_for_cues(tmp_path):
             return super().__call__(image, boxes)
 
     cue = make_cue("reid", embedder=RecordingEmbedder())
-    track_sequence(sequence, Tracker(TrackerConfig(), appearance=cue), progress=False)
+    tracker = Tracker(TrackerConfig(embed_when_clear=True), appearance=cue)  # every crop
+    track_sequence(sequence, tracker, progress=False)
     assert seen == [(48, 64, 3)] * 3
     with pytest.raises(PolyceptaError, match="no detections"):
         track_sequence(replace(sequence, det=None), Tracker(), progress=False)
@@ -567,9 +570,31 @@ def test_track_sequence_decodes_smaller_frames_and_halves_the_crop_boxes(tmp_pat
 
     for reduce in (1, 2):
         cue = make_cue("reid", embedder=RecordingEmbedder())
-        tracker = Tracker(TrackerConfig(), appearance=cue)
+        tracker = Tracker(TrackerConfig(embed_when_clear=True), appearance=cue)
         track_sequence(sequence, tracker, progress=False, decode_reduce=reduce)
     full, half = seen[(48, 64, 3)], seen[(24, 32, 3)]
     assert len(full) == len(half) == 3
     for a, b in zip(full, half, strict=True):
         np.testing.assert_allclose(b, a / 2)
+
+
+def test_clear_pairs_skip_their_crops_until_the_appearance_is_stale():
+    class CountingEmbedder(SwapEmbedder):
+        boxes = 0
+
+        def __call__(self, image, boxes):
+            CountingEmbedder.boxes += len(boxes)
+            return super().__call__(image, boxes)
+
+    image = np.zeros((480, 640, 3), np.uint8)
+    counts = {}
+    for skip in (False, True):
+        CountingEmbedder.boxes = 0
+        config = TrackerConfig(embed_when_clear=not skip, refresh_frames=5)
+        tracker = Tracker(config, appearance=make_cue("reid", embedder=CountingEmbedder()))
+        for t in range(12):  # two people far apart, moving slowly: every pair is clear
+            tracker.update(dets(box(100 + 2 * t), box(400 - 2 * t)), image)
+        counts[skip] = CountingEmbedder.boxes
+    assert counts[False] == 24
+    # Frame 1 (no tracks yet) and the refreshes at frames 6 and 11: 3 frames x 2 crops.
+    assert counts[True] == 6

@@ -142,6 +142,14 @@ class TrackerConfig:
             estimate has drifted; tracked tracks are associated by motion alone.
         output_box: "kalman" (Kalman-updated box, as ByteTrack) or "detection" (the matched
             detection box).
+        embed_when_clear: embed every high detection. The default False skips the crops whose
+            match is clear by motion alone (:func:`polycepta.tracking.cost.clear_by_motion`:
+            exactly one track overlaps the detection, at IoU >= ``clear_iou``, and neither
+            overlaps anything else at IoU > ``apart_iou``), unless that track's appearance is
+            ``refresh_frames`` or more frames old; such pairs are fused on motion alone and
+            the track's appearance keeps its last crop. It embeds 0.38-0.85 of the crops on the
+            shared sequences (MOT16-04: 51.8 -> 61.1 frames/s) with scores within 0.2 HOTA
+            (docs/results.md).
     """
 
     high_thresh: float = 0.5
@@ -164,8 +172,16 @@ class TrackerConfig:
     per_class: bool = False
     appearance_lost_only: bool = False
     output_box: str = "kalman"
+    embed_when_clear: bool = False
+    clear_iou: float = 0.5
+    apart_iou: float = 0.1
+    refresh_frames: int = 10
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.apart_iou < self.clear_iou <= 1.0:
+            raise PolyceptaError(
+                f"need 0 <= apart_iou < clear_iou <= 1, got {self.apart_iou}, {self.clear_iou}"
+            )
         if self.low_thresh > self.high_thresh:
             raise PolyceptaError(
                 f"low_thresh ({self.low_thresh}) must not exceed high_thresh ({self.high_thresh})"

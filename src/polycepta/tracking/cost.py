@@ -126,3 +126,26 @@ def fuse_costs(
     if config.motion_gate:
         fused = np.where(gamma_k & (motion_cost >= beta_k), FORBIDDEN, fused)
     return fused
+
+
+def clear_by_motion(
+    iou: np.ndarray, stale: np.ndarray, clear_iou: float, apart_iou: float
+) -> np.ndarray:
+    """Detections whose match needs no appearance, (n,) bool, from the IoU of every track with
+    every detection (m, n) and whether each track's appearance is stale (m,) bool.
+
+    A detection is clear when exactly one track overlaps it at IoU > ``apart_iou``, at IoU >=
+    ``clear_iou``, that track overlaps no other detection at IoU > ``apart_iou``, and its
+    appearance is not stale: no other candidate exists for either side of the pair.
+    """
+    m, n = iou.shape
+    if m == 0 or n == 0:
+        return np.zeros(n, dtype=bool)
+    overlaps = iou > apart_iou  # (m, n)
+    best = iou.argmax(axis=0)  # (n,) the best track of each detection
+    return (
+        (overlaps.sum(axis=0) == 1)
+        & (iou[best, np.arange(n)] >= clear_iou)
+        & (overlaps.sum(axis=1)[best] == 1)
+        & ~np.asarray(stale, dtype=bool)[best]
+    )

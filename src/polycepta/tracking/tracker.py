@@ -22,7 +22,9 @@ from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import (
     FORBIDDEN,
     appearance_similarity,
+    clear_by_motion,
     fuse_costs,
+    iou_matrix,
     motion_cost,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
@@ -120,6 +122,7 @@ class Tracker:
         self._state = np.zeros(0, np.int64)
         self._hits = np.zeros(0, np.int64)
         self._last = np.zeros(0, np.int64)  # frame of its last match
+        self._seen = np.zeros(0, np.int64)  # frame its appearance was last given a crop
         self._score = np.zeros(0)  # score of its last matched detection
         self._cls = np.zeros(0, np.int64)
         self._det = np.zeros(0, np.int64)  # detection matched this frame, -1 if none
@@ -282,9 +285,7 @@ class Tracker:
         low = np.flatnonzero(usable & (scores > cfg.low_thresh) & (scores <= cfg.high_thresh))
         # Only high-score detections are embedded: low-score ones are mostly occluded, and
         # ByteTrack-family trackers with ReID (BoT-SORT) do not update features from them.
-        det_emb, det_valid = self.appearance.observe(
-            frame if self.appearance.needs_image else None, boxes[high] * frame_scale
-        )
+        det_emb, det_valid = self._observe(frame, frame_scale, track_boxes, boxes[high], now)
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
@@ -337,9 +338,11 @@ class Tracker:
         removed[unconfirmed_missed] = True
 
         appearance_pos = np.concatenate([pos1, pos3])
+        appearance_tracks = np.concatenate([t1, t3])
         self.appearance.on_matched(
-            self._id[np.concatenate([t1, t3])], det_emb[appearance_pos], det_valid[appearance_pos]
+            self._id[appearance_tracks], det_emb[appearance_pos], det_valid[appearance_pos]
         )
+        self._seen[appearance_tracks[det_valid[appearance_pos]]] = now
 
         # Stage 4: new tracks from the high-score detections nobody took.
         new_pos = high_left[u_left]
@@ -371,6 +374,7 @@ class Tracker:
         self._state = np.concatenate([self._state, np.full(k, TRACKED if confirmed else TENTATIVE)])
         self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
         self._last = np.concatenate([self._last, np.full(k, now, np.int64)])
+        self._seen = np.concatenate([self._seen, np.full(k, now, np.int64)])
         self._score = np.concatenate([self._score, scores[det_idx]])
         self._cls = np.concatenate([self._cls, cls[det_idx]])
         self._det = np.concatenate([self._det, det_idx])
@@ -387,11 +391,31 @@ class Tracker:
             "_state",
             "_hits",
             "_last",
+            "_seen",
             "_score",
             "_cls",
             "_det",
         ):
             setattr(self, name, getattr(self, name)[keep])
+
+    def _observe(self, frame, frame_scale, track_boxes, det_boxes, now):
+        """Embeddings (n, d) and validity (n,) of the high detections: all of them, or with
+        ``embed_when_clear`` off only those whose match motion alone does not settle."""
+        cfg = self.config
+        if not self.appearance.needs_image:
+            return self.appearance.observe(None, det_boxes)
+        embed = np.ones(len(det_boxes), dtype=bool)
+        if not cfg.embed_when_clear:
+            stale = now - self._seen >= cfg.refresh_frames
+            iou = iou_matrix(track_boxes, det_boxes)
+            embed = ~clear_by_motion(iou, stale, cfg.clear_iou, cfg.apart_iou)
+        if embed.all():
+            return self.appearance.observe(frame, det_boxes * frame_scale)
+        emb, valid = self.appearance.observe(frame, det_boxes[embed] * frame_scale)
+        det_emb = np.zeros((len(det_boxes), emb.shape[1]), np.float32)
+        det_valid = np.zeros(len(det_boxes), dtype=bool)
+        det_emb[embed], det_valid[embed] = emb, valid
+        return det_emb, det_valid
 
     def _output(self, boxes: np.ndarray, has_cls: bool, now: int) -> np.ndarray:
         shown = np.flatnonzero((self._state == TRACKED) & (self._last == now))
