@@ -1,14 +1,15 @@
-"""Frames per second of the whole tracking loop: serial decoding, read-ahead, reduced decoding.
+"""Frames per second of the whole tracking loop, lever by lever, side by side.
 
     python bench/bench_read_ahead.py [SEQ ...] [--cue reid] [--repeats 3] [--threads 2]
 
 Each sequence (default: MOT16-09 and the first 30 frames of MOT16-04 under the shared data) is
-tracked with the defaults, JPEG decoding included, three ways: reading each full-size frame
-when the tracker needs it (the code before), with :func:`polycepta.io.frames.read_ahead`
-decoding the next frames in a background thread, and read-ahead with the default reduced
-decoding (``auto_decode_reduce``: half size for 1080p). They are alternated ``--repeats`` times
-in one run and the best of each is printed with its ratio to the first (machines are noisy).
-Serial and read-ahead tracks must be identical.
+tracked, JPEG decoding included, four ways that add one lever each: "before" (each full-size
+frame read when the tracker needs it, every high detection embedded), "+ skip clear crops"
+(``TrackerConfig.embed_when_clear=False``), "+ read-ahead" (:func:`polycepta.io.frames.
+read_ahead` decodes the next frames in a background thread) and "+ auto reduce" (1080p
+decoded at half size): the last is the defaults. They are alternated ``--repeats`` times in
+one run and the best of each is printed with its ratio to the first (machines are noisy).
+Read-ahead must not change the tracks.
 """
 
 from __future__ import annotations
@@ -32,16 +33,17 @@ DEFAULT_SEQUENCES = [
 ]
 
 
-MODES = ("serial", "read-ahead", "read-ahead + auto reduce")
+MODES = ("before", "+ skip clear crops", "+ read-ahead", "+ auto reduce")
 
 
-def _run(seq, tracker, mode: str) -> tuple[float, np.ndarray]:
+def _run(seq, trackers, mode: str) -> tuple[float, np.ndarray]:
     images = ImageFolderSource(seq.info)
     frames = range(1, seq.info.length + 1)
+    tracker = trackers[mode == "before"]
     source, reduce = None, None  # the defaults: read-ahead, auto reduction
-    if mode == "serial":
+    if mode in MODES[:2]:
         source = ((f, images.read(f)) for f in frames)  # each frame when the tracker needs it
-    elif mode == "read-ahead":
+    elif mode == "+ read-ahead":
         reduce = 1
     started = time.perf_counter()
     table = track_sequence(seq, tracker, progress=False, frame_source=source, decode_reduce=reduce)
@@ -61,15 +63,18 @@ def main() -> None:
     print("|---|---|---|" + "---|" * len(MODES))
     for folder in args.sequences:
         seq = load_sequence(folder)
-        tracker = build_tracker(TrackerConfig(), options, seq.info.frame_rate, embedder=embedder)
-        _run(seq, tracker, MODES[-1])  # warm-up: caches, ONNX sessions, page cache
+        trackers = [
+            build_tracker(config, options, seq.info.frame_rate, embedder=embedder)
+            for config in (TrackerConfig(), TrackerConfig(embed_when_clear=True))
+        ]
+        _run(seq, trackers, MODES[-1])  # warm-up: caches, ONNX sessions, page cache
         best = dict.fromkeys(MODES, np.inf)
         rows = {}
         for _ in range(args.repeats):
             for mode in MODES:
-                seconds, rows[mode] = _run(seq, tracker, mode)
+                seconds, rows[mode] = _run(seq, trackers, mode)
                 best[mode] = min(best[mode], seconds)
-        if not np.array_equal(rows[MODES[0]], rows[MODES[1]]):  # same tracks, same order
+        if not np.array_equal(rows[MODES[1]], rows[MODES[2]]):  # same tracks, same order
             raise SystemExit(f"{seq.info.name}: tracks differ with read-ahead")
         n = seq.info.length
         fps = [n / best[m] for m in MODES]
