@@ -13,7 +13,12 @@ from polycepta.appearance.export import check_onnx, export_onnx, script_step
 from polycepta.appearance.model import Polycepta, PolyceptaConfig, with_memory, without_memory
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.data.sequences import ObjectSequence
-from polycepta.train.memory_fit import MemoryFitConfig, fit_memory, memory_report
+from polycepta.train.memory_fit import (
+    MemoryFitConfig,
+    fit_memory,
+    memory_estimates,
+    memory_report,
+)
 
 MEMORY = PolyceptaConfig(memory="gated")
 
@@ -201,3 +206,19 @@ def test_train_memory_gated_writes_a_memory_cell_that_tracks(synthetic_sequence,
     track = ["track", synthetic_sequence, "--cue", "polycepta", "--model", out, "--out", result]
     assert main([str(a) for a in [*track, "--quiet"]]) == 0
     assert result.stat().st_size > 0
+
+
+def test_study_reads_a_memory_cell_for_each_gap():
+    from polycepta.study.rows import ROW_BY_KEY
+    from polycepta.study.table import method_estimates
+
+    objects = _crossing_objects()
+    cell = _cell()
+    with torch.no_grad():
+        cell.memory_readout.copy_(torch.tensor([0.0, -3.0, 0.0]))  # w_1 = 0.5, w_4 = 0.01
+    outputs = method_estimates(ROW_BY_KEY["full"], cell, objects, (1, 4))
+    for gap in (1, 4):
+        np.testing.assert_allclose(outputs.at(gap), memory_estimates(cell, objects, gap), atol=1e-6)
+    assert not np.allclose(outputs.at(1), outputs.at(4))
+    paper = method_estimates(ROW_BY_KEY["full"], without_memory(cell), objects, (1, 4))
+    assert paper.by_gap is None and paper.at(4) is paper.estimates

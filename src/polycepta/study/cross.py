@@ -31,6 +31,7 @@ from polycepta.study.table import (
     Trainers,
     TrainInfo,
     evaluate_estimates,
+    evaluated_gaps,
     method_estimates,
     train_row,
 )
@@ -239,7 +240,10 @@ def run_cross_category(
 def _evaluate(key: str, model, info, test: CategoryData, study: StudyConfig) -> RowResult:
     spec = ROW_BY_KEY[key]
     row = evaluate_estimates(
-        spec, test.validation, method_estimates(spec, model, test.validation), study
+        spec,
+        test.validation,
+        method_estimates(spec, model, test.validation, evaluated_gaps(study)),
+        study,
     )
     row.train = info
     return row

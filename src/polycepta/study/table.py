@@ -106,11 +106,18 @@ class Estimates:
     estimates: (E, d) estimate of the future appearance made at each appearance.
     targets: (E, d) true appearances in the same space; None = the raw embeddings.
     states: (E, d_s) appearance states (Polycepta rows), else None.
+    by_gap: {k: (E, d)} what the method expects k frames ahead when that differs from
+        ``estimates`` (the memory cell's readout, ours), else None.
     """
 
     estimates: np.ndarray
     targets: np.ndarray | None = None
     states: np.ndarray | None = None
+    by_gap: dict[int, np.ndarray] | None = None
+
+    def at(self, gap: int) -> np.ndarray:
+        """The estimates for a target ``gap`` frames ahead, (E, d)."""
+        return self.estimates if self.by_gap is None else self.by_gap[gap]
 
 
 @dataclass(frozen=True)
@@ -160,9 +167,13 @@ class StudyResult:
 
 
 def method_estimates(
-    spec: RowSpec, model: torch.nn.Module | None, objects: list[ObjectSequence]
+    spec: RowSpec,
+    model: torch.nn.Module | None,
+    objects: list[ObjectSequence],
+    gaps: tuple[int, ...] = (),
 ) -> Estimates:
-    """Run a row's method over ``objects`` (a Polycepta cell frame by frame from H_0 = 0)."""
+    """Run a row's method over ``objects`` (a Polycepta cell frame by frame from H_0 = 0); a
+    memory cell is also read for every gap of ``gaps``."""
     if spec.kind == RAW:
         return Estimates(raw_estimates(objects))
     if spec.kind == EMA:
@@ -174,7 +185,17 @@ def method_estimates(
     model.eval()
     estimates, states = recurrent_estimates(model.step, objects, model.config.state_width)
     states = states[:, : model.config.d_state]  # H only: the study's state measures
-    return Estimates(estimates, states=states)
+    by_gap = None
+    if getattr(model, "use_memory", False):
+        from polycepta.train.memory_fit import memory_estimates
+
+        by_gap = {gap: memory_estimates(model, objects, gap) for gap in gaps}
+    return Estimates(estimates, states=states, by_gap=by_gap)
+
+
+def evaluated_gaps(config: StudyConfig) -> tuple[int, ...]:
+    """Every gap a row is evaluated at: the table's and the lifetime curve's."""
+    return tuple(sorted(set(config.gaps) | {config.curve_gap}))
 
 
 def evaluate_estimates(
@@ -186,16 +207,16 @@ def evaluate_estimates(
 ) -> RowResult:
     """Table I figures, the lifetime curve and co-present cosines of one method's outputs."""
     gaps = {}
-    for gap in sorted(set(config.gaps) | {config.curve_gap}):
+    for gap in evaluated_gaps(config):
         windowed, n_window = window_quality(
-            objects, outputs.estimates, gap, config.windows, outputs.targets
+            objects, outputs.at(gap), gap, config.windows, outputs.targets
         )
         if gap == config.curve_gap:
             curve = lifetime_curve(
                 windowed.similarity, windowed.lifetime, config.curve_bin, config.curve_min_pairs
             )
         if gap in config.gaps:
-            overall = gap_quality(objects, outputs.estimates, gap, outputs.targets)
+            overall = gap_quality(objects, outputs.at(gap), gap, outputs.targets)
             gaps[gap] = summarize_gap(overall, windowed, config.windows, n_window)
     pairs = copresent_pairs(objects) if pairs is None else pairs
     similarity = {"estimate": pair_similarity(outputs.estimates, pairs, config.similarity_at)}
@@ -293,7 +314,11 @@ def run_study(
             )
             say(f"    {info.seconds:.0f} s, evaluating epoch {info.evaluated_epoch}")
         row = evaluate_estimates(
-            spec, validation, method_estimates(spec, model, validation), config, pairs
+            spec,
+            validation,
+            method_estimates(spec, model, validation, evaluated_gaps(config)),
+            config,
+            pairs,
         )
         row.train = info
         rows.append(row)
