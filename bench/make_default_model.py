@@ -65,7 +65,8 @@ def model_card(path: Path, seconds: float) -> str:
         f"- Backbone: {_backbone_name(meta)}, crops "
         f"{meta['crop'][0]}x{meta['crop'][1]}, parameter fingerprint "
         f"`{meta['backbone_fingerprint'][:16]}`; tracking refuses other backbone weights.",
-        f"- Training time: {seconds:.0f} s on 2 CPU cores (embeddings from the cache).",
+        f"- Time of this run: {seconds:.0f} s on 2 CPU cores (embeddings from the cache; with "
+        "`--cell` the memory fit alone).",
         "",
         "Validation (held-out second halves): mean cosine similarity of the estimate with the "
         "true appearance k frames later, mean margin D1 - D2 (similarity to the true object "
