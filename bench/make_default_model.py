@@ -2,6 +2,9 @@
 
     python bench/make_default_model.py [--data ../shared/data] [--weights FILE] [--epochs 5]
 
+The recipe is the package's ``shipped`` preset (``polycepta.train.presets``, also
+``polycepta train --preset shipped``); every TrainConfig field is an option over it.
+
 Half-val protocol: every sequence's first half of frames trains, its second half validates;
 the best epoch on validation (fewest appearance-only switches at gaps 1 and 30) is kept. The
 appearance memory (ours) is then fitted over that cell on the training halves alone
@@ -22,11 +25,15 @@ import torch
 from paths import data_root
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.commands.options import add_config_args, config_from_args
 from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
 from polycepta.embedding.embedder import make_embedder
 from polycepta.train.dataset import DataConfig, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
-from polycepta.train.memory_fit import MemoryFitConfig, add_memory_to_checkpoint
+from polycepta.train.memory_fit import add_memory_to_checkpoint
+from polycepta.train.presets import PRESETS
+
+RECIPE = PRESETS["shipped"]
 
 GAPS = (1, 15, 30)
 
@@ -137,23 +144,16 @@ def main() -> None:
         "--weights", type=Path, help="backbone (default: the one shipped in the package)"
     )
     parser.add_argument("--cache-dir", type=Path)
-    parser.add_argument("--epochs", type=int, default=5)
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
-    parser.add_argument("--lr", type=float, default=1e-3)
-    parser.add_argument("--prediction-weight", type=float, default=3.0)
-    parser.add_argument("--max-gap", type=int, default=5)
     parser.add_argument("--cell", type=Path, help="a trained cell to start from (no training)")
+    add_config_args(
+        parser, TrainConfig, title="defaults: the shipped preset", defaults=RECIPE.train
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", args.weights, threads=2)
     data = load_training_data([args.data], embedder, DataConfig(cache_dir=args.cache_dir))
-    config = TrainConfig(
-        epochs=args.epochs,
-        lr=args.lr,
-        symmetric_loss=True,
-        prediction_weight=args.prediction_weight,
-        max_gap=args.max_gap,
-    )
+    config = config_from_args(args, TrainConfig, base=RECIPE.train)
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
         "crop": list(embedder.crop.size),
@@ -173,7 +173,7 @@ def main() -> None:
         )
     elif args.cell.resolve() != args.out.resolve():
         shutil.copyfile(args.cell, args.out)
-    add_memory_to_checkpoint(args.out, data.train, data.validation, MemoryFitConfig())
+    add_memory_to_checkpoint(args.out, data.train, data.validation, RECIPE.memory)
     _add_gap_baselines(args.out, data.validation)
     seconds = time.perf_counter() - started
     args.out.with_suffix(".last.pt").unlink(missing_ok=True)  # only the model ships

@@ -3,7 +3,11 @@
 Every field becomes ``--field-name`` with the field's ``metadata["help"]`` (and
 ``metadata["choices"]``) and its default shown in ``--help``; a tuple
 field takes as many values as its default has (``--input-size 256 128``), or any number when
-its default is an empty or variable-length tuple of floats.
+its default is an empty or variable-length tuple of floats. ``metadata["aliases"]`` (see
+:func:`polycepta.train.fields.option_field`) adds older spellings that set a fixed value.
+
+Options left out stay out of the parsed namespace, so :func:`config_from_args` can take them
+from a base config (a named preset) instead of the dataclass defaults.
 """
 
 from __future__ import annotations
@@ -21,48 +25,63 @@ def add_config_args(
     parser: argparse.ArgumentParser,
     config_type: type,
     skip: set[str] | frozenset[str] = frozenset(),
+    title: str = "defaults are the shipped recipe",
+    defaults: Any = None,
 ) -> None:
-    """One option per field of ``config_type`` (a dataclass) not in ``skip``."""
-    defaults = config_type()
-    group = parser.add_argument_group(f"{config_type.__name__} (defaults are the shipped recipe)")
+    """One option per field of ``config_type`` (a dataclass) not in ``skip``; ``--help`` shows
+    the values of ``defaults`` (default: the dataclass defaults), the ``base`` that
+    :func:`config_from_args` should then be given."""
+    defaults = config_type() if defaults is None else defaults
+    group = parser.add_argument_group(f"{config_type.__name__} ({title})")
     for field in dataclasses.fields(config_type):
         if field.name in skip:
             continue
         default = getattr(defaults, field.name)
         text = field.metadata.get("help", field.name.replace("_", " "))
         text = f"{text} (default: {_shown(default)})"
-        choices = field.metadata.get("choices")
+        common = {"dest": field.name, "default": argparse.SUPPRESS, "help": text}
         if isinstance(default, bool):
-            group.add_argument(
-                _option(field.name), type=_boolean, default=default, metavar="{yes,no}", help=text
-            )
+            group.add_argument(_option(field.name), type=_boolean, metavar="{yes,no}", **common)
         elif isinstance(default, tuple):
             kind = type(default[0]) if default else float
             nargs = len(default) if field.name.endswith("size") else "*"
-            group.add_argument(
-                _option(field.name), type=kind, nargs=nargs, default=list(default), help=text
-            )
+            group.add_argument(_option(field.name), type=kind, nargs=nargs, **common)
         else:
+            choices = field.metadata.get("choices")
+            group.add_argument(_option(field.name), type=type(default), choices=choices, **common)
+        for alias, value in field.metadata.get("aliases", {}).items():
             group.add_argument(
-                _option(field.name), type=type(default), default=default, choices=choices,
-                help=text,
+                alias, dest=field.name, action="store_const", const=value,
+                default=argparse.SUPPRESS, help=f"same as {_option(field.name)} {_shown(value)}",
             )  # fmt: skip
 
 
 def config_from_args(
-    args: argparse.Namespace, config_type: type, skip: set[str] | frozenset[str] = frozenset()
+    args: argparse.Namespace,
+    config_type: type,
+    skip: set[str] | frozenset[str] = frozenset(),
+    base: Any = None,
 ) -> Any:
-    """The dataclass built from the options :func:`add_config_args` added."""
+    """The dataclass built from the options :func:`add_config_args` added; fields whose option
+    was not given come from ``base`` (default: the dataclass defaults)."""
+    base = config_type() if base is None else base
     values = {}
     for field in dataclasses.fields(config_type):
         if field.name in skip:
             continue
-        value = getattr(args, field.name)
+        value = getattr(args, field.name, getattr(base, field.name))
         values[field.name] = tuple(value) if isinstance(value, list) else value
-    return config_type(**values)
+    return dataclasses.replace(base, **values)
+
+
+def shown_options(values: dict[str, Any]) -> str:
+    """Field values as the options that set them: ``--max-gap 5 --symmetric-loss yes``."""
+    return " ".join(f"{_option(name)} {_shown(value)}" for name, value in values.items())
 
 
 def _shown(value: Any) -> str:
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if isinstance(value, tuple):
         return " ".join(str(v) for v in value) or "none"
     return str(value)

@@ -6,6 +6,10 @@ import argparse
 from pathlib import Path
 
 from polycepta.commands.common import add_embedding_args
+from polycepta.commands.options import add_config_args, config_from_args, shown_options
+from polycepta.train.config import TrainConfig
+from polycepta.train.memory_fit import MemoryFitConfig
+from polycepta.train.presets import PRESETS, preset
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -35,58 +39,6 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default="polycepta",
         help="polycepta (default) or the frame-wise ReID baseline",
     )
-    p.add_argument("--epochs", type=int, default=5, help="training epochs (default 5)")
-    p.add_argument(
-        "--sampler",
-        choices=("copresent", "lockstep"),
-        default="copresent",
-        help="batches of co-present objects (default) or the paper's lock-step "
-        "batches of objects from anywhere",
-    )
-    p.add_argument(
-        "--batch-size", type=int, default=32, help="objects per lock-step batch (default 32)"
-    )
-    p.add_argument(
-        "--window", type=int, default=8, help="steps of back-propagation through time (8)"
-    )
-    p.add_argument(
-        "--max-gap",
-        type=int,
-        default=1,
-        help="targets up to this many appearances ahead (1 = next appearance)",
-    )
-    p.add_argument("--lr", type=float, default=1e-3, help="learning rate (default 1e-3)")
-    p.add_argument("--tau-f", type=float, default=0.07, help="temperature of L_f (default 0.07)")
-    p.add_argument(
-        "--symmetric",
-        action="store_true",
-        help="L_f over rows and columns (estimates vs appearances and back)",
-    )
-    p.add_argument(
-        "--freeze-skip",
-        action="store_true",
-        help="keep D = 1: only the state path corrects the raw embedding",
-    )
-    p.add_argument(
-        "--identity-weight",
-        type=float,
-        default=0.0,
-        help="pull D to 1 and W_proj to 0 with this weight (0: off)",
-    )
-    p.add_argument(
-        "--prediction-weight",
-        type=float,
-        default=0.0,
-        help="weight of the prediction loss 1 - cos(X_hat, X) beside L_f and L_orth (0: the "
-        "paper's objective; the shipped model used 3 with --max-gap 5)",
-    )
-    p.add_argument(
-        "--select-by",
-        choices=("switches", "margin"),
-        default="switches",
-        help="keep the epoch with the fewest validation switches, or best margin",
-    )
-    p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--split",
         choices=("half", "none"),
@@ -106,17 +58,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.25,
         help="ground-truth boxes less visible than this are not trained on (default 0.25)",
     )
-    p.add_argument("--no-erasure", action="store_true", help="ablation: keep states across epochs")
-    p.add_argument("--no-orth", action="store_true", help="ablation: no orthogonality loss")
     p.add_argument("--no-vrr", action="store_true", help="ablation: no Visual Relational Reasoning")
     p.add_argument("--no-gate", action="store_true", help="ablation: additive update, no U-gate")
     p.add_argument(
         "--memory",
         choices=("none", "gated"),
-        default="none",
         help="none: the paper's cell; gated (ours): then fit a full-width appearance memory "
         "beside the trained cell (its gate and gap readout; cell frozen) for association at "
-        "gaps 1-30 (default: none)",
+        "gaps 1-30 (default: gated with a preset that fits one, else none)",
     )
     p.add_argument(
         "--correlation",
@@ -147,7 +96,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="with --finetune-backbone: learning rate of the backbone's weights (default 1e-4)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        help="a named recipe: its training settings replace the defaults below (options given "
+        "still win) and its memory fit follows; "
+        + "; ".join(f"{name}: {_described(recipe)}" for name, recipe in PRESETS.items()),
+    )
+    add_config_args(p, TrainConfig, title="defaults, unless --preset sets them")
     p.set_defaults(run=run)
+
+
+def _described(recipe) -> str:
+    fit = ", then the memory fit" if recipe.memory else ""
+    return (shown_options(recipe.changes()) or "the defaults") + fit
+
+
+def train_settings(args: argparse.Namespace) -> tuple[TrainConfig, MemoryFitConfig | None]:
+    """The training config (the preset's or the defaults, under the options given) and the
+    memory fit to run after it (None: none)."""
+    recipe = preset(args.preset) if args.preset else None
+    config = config_from_args(args, TrainConfig, base=recipe.train if recipe else None)
+    memory = args.memory or ("gated" if recipe and recipe.memory else "none")
+    if memory == "none":
+        return config, None
+    return config, (recipe.memory if recipe and recipe.memory else MemoryFitConfig())
 
 
 def run(args: argparse.Namespace) -> int:
@@ -157,12 +130,8 @@ def run(args: argparse.Namespace) -> int:
 
     from polycepta.appearance.model import Polycepta, PolyceptaConfig
     from polycepta.appearance.reid import ReidHead
-    from polycepta.data.sequences import ObjectFilter
-    from polycepta.embedding.crops import CropConfig
-    from polycepta.embedding.embedder import make_embedder
     from polycepta.structures import PolyceptaError
-    from polycepta.train.dataset import DataConfig, load_training_data
-    from polycepta.train.loop import TrainConfig, train_polycepta
+    from polycepta.train.loop import train_polycepta
     from polycepta.train.reid import train_reid
 
     if args.finetune_backbone and args.model == "reid":
@@ -171,49 +140,15 @@ def run(args: argparse.Namespace) -> int:
         )
     if args.finetune_blocks is not None and not args.finetune_backbone:
         raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
-    if args.memory == "gated" and (args.finetune_backbone or args.model == "reid"):
+    config, memory = train_settings(args)
+    if memory is not None and (args.finetune_backbone or args.model == "reid"):
         raise PolyceptaError(
-            "--memory gated fits a memory over a Polycepta cell on a frozen backbone"
+            "a memory fit (--memory gated, or the preset's) goes over a Polycepta cell on a "
+            "frozen backbone; add --memory none"
         )
     progress = not args.quiet
-    embedder = make_embedder(
-        args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
-    )
-    data_config = DataConfig(
-        split=args.split,
-        object_filter=ObjectFilter(
-            classes=tuple(args.classes) or None, min_visibility=args.min_visibility
-        ),
-        cache_dir=args.cache_dir,
-    )
-    data = load_training_data(args.data, embedder, data_config, progress=progress)
-    config = TrainConfig(
-        epochs=args.epochs,
-        sampler=args.sampler,
-        batch_size=args.batch_size,
-        window=args.window,
-        max_gap=args.max_gap,
-        lr=args.lr,
-        seed=args.seed,
-        use_orthogonality=not args.no_orth,
-        state_erasure=not args.no_erasure,
-        tau_f=args.tau_f,
-        symmetric_loss=args.symmetric,
-        train_skip=not args.freeze_skip,
-        identity_weight=args.identity_weight,
-        prediction_weight=args.prediction_weight,
-        select_by=args.select_by,
-    )
-    metadata = {
-        "backbone_fingerprint": embedder.fingerprint,
-        "crop": list(embedder.crop.size),
-        "split": args.split,
-        "classes": list(args.classes),
-        "min_visibility": args.min_visibility,
-        "sequences": data.sequences,
-        "train_objects": len(data.train),
-        "validation_objects": len(data.validation),
-    }
+    embedder, data = _training_data(args, progress)
+    metadata = _metadata(args, embedder, data)
     print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
     backbone = None
     if args.finetune_backbone:
@@ -222,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
     started = time.perf_counter()
     # Initial parameters are drawn from torch's global generator: seed it here, so that --seed
     # alone decides the run (two runs in one process used to start from different weights).
-    torch.manual_seed(args.seed)
+    torch.manual_seed(config.seed)
     if args.model == "reid":
         history = train_reid(
             ReidHead(), data.train, data.validation, config, args.out, metadata, progress=progress
@@ -246,8 +181,8 @@ def run(args: argparse.Namespace) -> int:
             progress=progress,
             backbone=backbone,
         )
-        if args.memory == "gated":
-            _fit_memory(args, data, progress)
+        if memory is not None:
+            _fit_memory(args.out, data, memory, progress)
     best = max(history, key=lambda e: e.score)
     print(
         f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
@@ -259,13 +194,44 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fit_memory(args: argparse.Namespace, data, progress: bool) -> None:
-    """The memory (ours) fitted on the training objects over the best cell, in args.out."""
-    from polycepta.train.memory_fit import MemoryFitConfig, add_memory_to_checkpoint
+def _training_data(args: argparse.Namespace, progress: bool):
+    """The embedder and the training and validation objects of ``args.data``."""
+    from polycepta.data.sequences import ObjectFilter
+    from polycepta.embedding.crops import CropConfig
+    from polycepta.embedding.embedder import make_embedder
+    from polycepta.train.dataset import DataConfig, load_training_data
 
-    report = add_memory_to_checkpoint(
-        args.out, data.train, data.validation, MemoryFitConfig(), progress
+    embedder = make_embedder(
+        args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
     )
+    data_config = DataConfig(
+        split=args.split,
+        object_filter=ObjectFilter(
+            classes=tuple(args.classes) or None, min_visibility=args.min_visibility
+        ),
+        cache_dir=args.cache_dir,
+    )
+    return embedder, load_training_data(args.data, embedder, data_config, progress=progress)
+
+
+def _metadata(args: argparse.Namespace, embedder, data) -> dict:
+    return {
+        "backbone_fingerprint": embedder.fingerprint,
+        "crop": list(embedder.crop.size),
+        "split": args.split,
+        "classes": list(args.classes),
+        "min_visibility": args.min_visibility,
+        "sequences": data.sequences,
+        "train_objects": len(data.train),
+        "validation_objects": len(data.validation),
+    }
+
+
+def _fit_memory(out: Path, data, memory: MemoryFitConfig, progress: bool) -> None:
+    """The memory (ours) fitted on the training objects over the best cell, in ``out``."""
+    from polycepta.train.memory_fit import add_memory_to_checkpoint
+
+    report = add_memory_to_checkpoint(out, data.train, data.validation, memory, progress)
     if report:
         _print_report("memory readout for each gap", report)
 

@@ -32,6 +32,7 @@ from polycepta.data.quality import (
 from polycepta.data.sequences import ObjectSequence
 from polycepta.structures import PolyceptaError
 from polycepta.train import distributed
+from polycepta.train.config import TrainConfig
 from polycepta.train.finetune import BackboneTraining, with_embeddings
 from polycepta.train.losses import (
     LossBalancer,
@@ -41,48 +42,7 @@ from polycepta.train.losses import (
 )
 from polycepta.train.sampler import CopresentSampler, LockstepSampler
 
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """How to train; defaults chosen on the training halves (see README, Training)."""
-
-    epochs: int = 5
-    sampler: str = "copresent"  # "copresent" (hard negatives) or "lockstep" (the paper's)
-    batch_size: int = 32  # objects per lock-step batch (co-present batches are whole frames)
-    window: int = 8  # truncated back-propagation through time, in steps
-    max_gap: int = 1  # targets up to this many appearances ahead (1 = next appearance)
-    lr: float = 1e-3
-    weight_decay: float = 1e-4
-    grad_clip: float = 1.0
-    tau_f: float = 0.07  # temperature of the contrastive loss L_f
-    tau_h: float = 24.0  # temperature of L_orth; = d_s makes H H^T/tau_h cosine-like (H is LN)
-    use_orthogonality: bool = True
-    state_erasure: bool = True
-    validation_gaps: tuple[int, ...] = (1, 30)
-    # Model selection on validation: "switches" (fewest appearance-only identity switches summed
-    # over the gaps, ties broken by margin) or "margin" (mean D1 - D2 over the gaps). The mean
-    # margin can rise while switches rise too (easy pairs get easier, hard ones harder), and
-    # switches are what a tracker pays for.
-    select_by: str = "switches"
-    # Pull D towards 1 and W_proj towards 0 (the raw-embedding start): lambda * (||D - 1||^2 +
-    # ||W_proj||^2) / d_f. With ~100 identities the correction overfits without it.
-    identity_weight: float = 0.0
-    symmetric_loss: bool = False  # L_f over rows and columns (see losses.contrastive_loss)
-    # Weight of the (balanced) prediction loss L_p = 1 - cos(X_hat, X_{t+k}); 0 is the paper's
-    # objective (L_f and L_orth only). See losses.prediction_loss.
-    prediction_weight: float = 0.0
-    train_skip: bool = True  # learn D; False keeps D = 1 so only the state path corrects X_t
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.select_by not in ("switches", "margin"):
-            raise PolyceptaError(f"unknown selection {self.select_by!r}: switches or margin")
-        if self.sampler not in ("copresent", "lockstep"):
-            raise PolyceptaError(f"unknown sampler {self.sampler!r}: copresent or lockstep")
-        if self.prediction_weight < 0:
-            raise PolyceptaError(f"prediction_weight must be >= 0, got {self.prediction_weight}")
-        if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
-            raise PolyceptaError("epochs >= 0, window >= 1 and max_gap >= 1 are required")
+__all__ = ["EpochLog", "TrainConfig", "train_polycepta", "validate"]
 
 
 @dataclass
@@ -209,7 +169,6 @@ def _train(
     last_path = out.with_suffix(".last.pt")
     log_path = out.with_suffix(".log.jsonl")
     sampler = _sampler(config, train_objects)
-    model.d_skip.requires_grad_(config.train_skip)
     for p in model.memory_parameters():  # the memory is fitted afterwards (memory_fit)
         p.requires_grad_(False)
     groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
@@ -279,8 +238,6 @@ def _train(
                 prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
             )
             window_loss = window_loss + balancer(loss_f, loss_o, loss_p, config.prediction_weight)
-            if config.identity_weight > 0:
-                window_loss = window_loss + config.identity_weight * _identity_penalty(model)
             sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
             steps += 1
             in_window += 1
@@ -380,12 +337,6 @@ def _read_resume_state(
         first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
         raise CheckpointError(f"{path}: does not match this model ({first})") from None
     return saved
-
-
-def _identity_penalty(model: Polycepta) -> torch.Tensor:
-    """(||D - 1||^2 + ||W_proj||^2) / d_f: distance from the raw-embedding estimate."""
-    d_f = model.config.d_feature
-    return ((model.d_skip - 1).square().sum() + model.proj_x.weight.square().sum()) / d_f
 
 
 def _optimise(parameters, optimizer, loss, grad_clip: float) -> None:

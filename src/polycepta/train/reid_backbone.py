@@ -36,17 +36,13 @@ from polycepta.io.files import atomic_torch_save, write_text_atomic
 from polycepta.io.reid_folders import ReidSplit
 from polycepta.structures import PolyceptaError
 from polycepta.train.distributed import World
+from polycepta.train.fields import option_field as _field
 from polycepta.train.losses import contrastive_loss
 from polycepta.train.reid_data import AugmentConfig, IdentitySampler, augment
 
 OBJECTIVES = ("bnneck", "paper")
 _CLASSIFIER_INIT_STD = 0.001  # Luo et al.: a near-zero classifier keeps early gradients small
 _WARMUP_START = 0.1  # learning rate at step 0, as a fraction of lr
-
-
-def _field(default, help_text: str, choices: tuple[str, ...] | None = None):
-    """A config field with the help (and choices) its command-line option shows."""
-    return field(default=default, metadata={"help": help_text, "choices": choices})
 
 
 @dataclass(frozen=True)
