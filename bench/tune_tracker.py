@@ -37,10 +37,15 @@ from polycepta.tracking.build import (
     build_embedder,
     build_tracker,
 )
-from polycepta.tracking.config import FusionConfig, TrackerConfig
+from polycepta.tracking.config import (
+    RETIRED_FUSION_FIELDS,
+    FusionConfig,
+    TrackerConfig,
+    fusion_from_dict,
+)
 from polycepta.tracking.sequence import track_sequence
 
-FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)}
+FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)} | set(RETIRED_FUSION_FIELDS)
 
 
 def halves(data: Path, out: Path, part: str) -> list[Path]:
@@ -62,7 +67,7 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     model = point.pop("model", None)
     reid_model = point.pop("reid_model", None)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
-    config = TrackerConfig(**point, fusion=FusionConfig(**fusion))
+    config = TrackerConfig(**point, fusion=fusion_from_dict(fusion))
     return config, AppearanceOptions(
         cue=cue,  # every spelling AppearanceOptions takes: none, reid-last, reid-ema, ...
         model=Path(model) if model else None,

@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.assignment import _solve_extended, linear_assignment
-from polycepta.tracking.config import FusionConfig
+from polycepta.tracking.config import FusionConfig, fusion_from_dict
 from polycepta.tracking.cost import (
     appearance_similarity,
     clear_by_motion,
@@ -61,27 +61,6 @@ def test_appearance_similarity_is_cosine():
     sim = appearance_similarity(np.array([[1.0, 1.0]]), np.array([[1.0, 0.0]]))
     assert sim[0, 0] == pytest.approx(np.sqrt(0.5))
     assert appearance_similarity(np.zeros((0, 5)), np.ones((2, 5))).shape == (0, 2)
-
-
-def test_centered_similarity_hand_values():
-    # Unit rows a = (1, 0), b = (0.6, 0.8); center c = (0.8, 0.4):
-    # a - c = (0.2, -0.4), b - c = (-0.2, 0.4): opposite directions, cosine -1.
-    tracks = np.array([[2.0, 0.0]])
-    dets = np.array([[3.0, 4.0], [0.0, 0.0]])
-    sim = appearance_similarity(tracks, dets, center=np.array([0.8, 0.4]))
-    np.testing.assert_allclose(sim, [[-1.0, 0.0]], atol=1e-12)
-    # Raw cosine of the same rows is 0.6: centering spreads the band, zero rows stay 0.
-    np.testing.assert_allclose(appearance_similarity(tracks, dets), [[0.6, 0.0]], atol=1e-12)
-
-
-@settings(max_examples=50, deadline=None)
-@given(st.integers(0, 10_000))
-def test_zero_center_is_plain_cosine(seed):
-    rng = np.random.default_rng(seed)
-    a, b = rng.normal(size=(3, 6)), rng.normal(size=(4, 6))
-    np.testing.assert_allclose(
-        appearance_similarity(a, b, center=np.zeros(6)), appearance_similarity(a, b), atol=1e-12
-    )
 
 
 # ---- the paper's fusion on a 2 x 3 example ---------------------------------------------------
@@ -151,8 +130,16 @@ def test_fusion_config_rejects_bad_values():
         FusionConfig(beta_k=0.0)
     with pytest.raises(PolyceptaError):
         FusionConfig(alpha=1.5)
-    with pytest.raises(PolyceptaError, match="center"):
-        FusionConfig(center=1.5)
+
+
+def test_a_retired_fusion_field_loads_at_its_old_default_and_is_refused_otherwise():
+    # FusionConfig.center was measured and removed (docs/experiments.md); saved configs and
+    # grids that name it at 0.0 (its default: the plain cosine) still load.
+    assert fusion_from_dict({"center": 0.0, "alpha": 0.4}) == FusionConfig(alpha=0.4)
+    with pytest.raises(PolyceptaError, match=r"center = 0\.5 is no longer supported"):
+        fusion_from_dict({"center": 0.5})
+    with pytest.raises(TypeError):
+        FusionConfig(center=0.0)
 
 
 # ---- assignment --------------------------------------------------------------------------------

@@ -386,6 +386,7 @@ def test_unwritable_outputs_and_bad_tracker_config(synthetic_sequence, tmp_path,
         ('{"min_hits": "two"}', "bad TrackerConfig value"),
         ('{"fusion": {"gamma": 1}}', "gamma"),
         ('{"fusion": {"alpha": 2}}', "alpha must be in [0, 1]"),
+        ('{"fusion": {"center": 0.5}}', "measured and removed"),
         ('{"high_thresh": 0.1, "low_thresh": 0.5}', "must not exceed"),
         ("{", "not a JSON object"),
     ):

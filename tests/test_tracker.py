@@ -342,32 +342,6 @@ def test_appearance_resolves_a_swap_that_motion_alone_gets_wrong(cue_name):
         assert red_ids == [1] * 8
 
 
-class CommonModeEmbedder:
-    """Red and green rows that share a large common direction: raw cosine 0.99."""
-
-    def __call__(self, image, boxes):
-        rows = np.array([[1.0, 0.1, 0.0], [1.0, 0.0, 0.1]])
-        return rows[: len(boxes)], np.ones(len(boxes), bool)
-
-
-@pytest.mark.parametrize("center, red_after_swap", [(0.0, 2), (1.0, 1)])
-def test_centering_separates_embeddings_that_share_a_common_direction(center, red_after_swap):
-    fusion = FusionConfig(alpha=0.5, alpha_high=None, beta_p=0.5, center=center)
-    cfg = TrackerConfig(min_crop_width=1, min_crop_height=1, fusion=fusion)
-    cue = ReidCue(CommonModeEmbedder(), ReidConfig(mode="last"), dim=3)
-    tracker = Tracker(cfg, appearance=cue)
-    image = np.zeros((10, 10, 3), np.uint8)
-    red_ids = []
-    for f in _swap_frames():
-        out = tracker.update(f, image)
-        red_ids.append(int(out[out[:, -1] == 0, COL_TRACK_ID][0]))
-    # Raw cosine: appearance costs differ by 0.02, motion decides. Centred on the sequence
-    # mean, red and green point in opposite directions and the ids follow the colours.
-    assert red_ids[:5] == [1] * 5 and red_ids[5:] == [red_after_swap] * 3
-    tracker.reset()
-    assert tracker._embedding_center() is None  # the mean starts again with the sequence
-
-
 def test_appearance_only_reidentification_of_an_old_lost_track():
     red, green = unit(0), unit(1)
     here, far = box(100), box(400)

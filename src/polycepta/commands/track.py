@@ -152,7 +152,7 @@ def tracker_config_from(args: argparse.Namespace):
     import json
 
     from polycepta.structures import InputError, PolyceptaError
-    from polycepta.tracking.config import FusionConfig, TrackerConfig
+    from polycepta.tracking.config import TrackerConfig, fusion_from_dict
 
     if args.tracker_config is None:
         return TrackerConfig()
@@ -172,7 +172,7 @@ def tracker_config_from(args: argparse.Namespace):
         raise InputError(args.tracker_config, f"unknown TrackerConfig fields {sorted(unknown)}")
     try:
         if "fusion" in values:
-            values["fusion"] = FusionConfig(**values["fusion"])
+            values["fusion"] = fusion_from_dict(values["fusion"])
         return TrackerConfig(**values)
     except (TypeError, ValueError, PolyceptaError) as exc:  # unknown fusion field, wrong type
         raise InputError(args.tracker_config, f"bad TrackerConfig value: {exc}") from None

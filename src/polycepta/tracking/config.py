@@ -44,10 +44,6 @@ class FusionConfig:
             overlap at all (alpha + (1 - alpha) * C~_p <= threshold); the gate keeps the formula
             intact for every other pair and stops those jumps. Pairs that have only appearance
             (no valid motion estimate) are never gated.
-        center: lambda in [0, 1]: M_p is the cosine similarity after subtracting lambda times
-            the mean of every valid (L2-normalised) detection embedding seen since the
-            tracker's last reset (see ``cost.appearance_similarity``); 0 is the paper's plain
-            cosine, 1 removes the whole common direction.
         alpha_high: weight of the trajectory cost at high frame rates, or None to use
             ``alpha`` at every frame rate. Boxes move less between frames the higher the frame
             rate, so IoU is the more reliable cue there: the weight is ``alpha`` at or below
@@ -64,7 +60,6 @@ class FusionConfig:
     beta_p: float = 0.0
     beta_k: float = 1.0
     motion_gate: bool = True
-    center: float = 0.0
     alpha_high: float | None = 0.7
     frame_rates: tuple[float, float] = (10.0, 25.0)
 
@@ -77,8 +72,6 @@ class FusionConfig:
             )
         if self.alpha_high is not None and not 0.0 <= self.alpha_high <= 1.0:
             raise PolyceptaError(f"fusion alpha_high must be in [0, 1], got {self.alpha_high}")
-        if not 0.0 <= self.center <= 1.0:
-            raise PolyceptaError(f"fusion center must be in [0, 1], got {self.center}")
         if not 0.0 <= self.alpha <= 1.0:
             raise PolyceptaError(f"fusion alpha must be in [0, 1], got {self.alpha}")
         if not -1.0 <= self.beta_p < 1.0:
@@ -96,6 +89,25 @@ class FusionConfig:
         t = min(max(t, 0.0), 1.0)
         alpha = self.alpha + t * (self.alpha_high - self.alpha)
         return dataclasses.replace(self, alpha=alpha, alpha_high=None)
+
+
+# Fusion fields measured and removed (docs/experiments.md), with the value each had by default,
+# which is what the tracker now always does: a saved config naming one at that value still
+# loads; any other value is refused.
+RETIRED_FUSION_FIELDS = {"center": 0.0}
+
+
+def fusion_from_dict(values: dict) -> FusionConfig:
+    """A FusionConfig from JSON fields (``--tracker-config``, tuning grids); a retired field is
+    accepted at its old default and ignored, refused at any other value."""
+    values = dict(values)
+    for name, neutral in RETIRED_FUSION_FIELDS.items():
+        if name in values and (value := values.pop(name)) != neutral:
+            raise PolyceptaError(
+                f"fusion {name} = {value!r} is no longer supported: the option was measured and "
+                f"removed (docs/experiments.md); leave it out or set it to {neutral}"
+            )
+    return FusionConfig(**values)
 
 
 @dataclass(frozen=True)

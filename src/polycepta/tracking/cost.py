@@ -52,25 +52,15 @@ def motion_cost(
     return 1.0 - iou
 
 
-def appearance_similarity(
-    track_emb: np.ndarray, det_emb: np.ndarray, center: np.ndarray | None = None
-) -> np.ndarray:
+def appearance_similarity(track_emb: np.ndarray, det_emb: np.ndarray) -> np.ndarray:
     """Cosine similarity M_p: track_emb (m, d), det_emb (n, d) -> (m, n) in [-1, 1].
 
     Rows are L2-normalised first; an all-zero row has similarity 0 with everything.
-    ``center`` (d,): a mean of L2-normalised embeddings, subtracted from both sides after
-    normalising and before the cosine. Backbone features after a ReLU-like activation share a
-    large common direction (any two pedestrians are ~0.8 similar), which squeezes M_p into a
-    narrow band; removing the scene's mean spreads it over [-1, 1] so that beta_p can bite.
     """
     track_emb, det_emb = np.asarray(track_emb), np.asarray(det_emb)
     if track_emb.shape[1] != det_emb.shape[1]:
         raise ValueError(f"embedding sizes differ: {track_emb.shape} vs {det_emb.shape}")
     a, b = normalise_rows(track_emb), normalise_rows(det_emb)
-    if center is not None:
-        center = np.asarray(center, dtype=np.float64).reshape(1, -1)
-        a = normalise_rows(np.where(np.any(a != 0, axis=1, keepdims=True), a - center, 0.0))
-        b = normalise_rows(np.where(np.any(b != 0, axis=1, keepdims=True), b - center, 0.0))
     return a @ b.T
 
 

@@ -29,7 +29,6 @@ from polycepta.tracking.cost import (
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
-from polycepta.vectors import l2_normalise
 
 TENTATIVE, TRACKED, LOST = 0, 1, 2
 
@@ -127,9 +126,6 @@ class Tracker:
         self._cls = np.zeros(0, np.int64)
         self._det = np.zeros(0, np.int64)  # detection matched this frame, -1 if none
         self.last_association = Association.empty()
-        # Running sum and count of the L2-normalised valid detection embeddings (fusion center).
-        self._emb_sum: np.ndarray | None = None
-        self._emb_count = 0
         self.appearance.reset()
 
     def __len__(self) -> int:
@@ -173,20 +169,6 @@ class Tracker:
     def _score_weights(self, scores: np.ndarray) -> np.ndarray | None:
         return scores if self.config.fuse_score else None
 
-    def _observe_center(self, det_emb: np.ndarray, det_valid: np.ndarray) -> None:
-        """Add this frame's valid detection embeddings (n, d) to the fusion center's mean."""
-        if self.config.fusion.center == 0.0 or not det_valid.any():
-            return
-        total = l2_normalise(np.asarray(det_emb)[det_valid]).sum(axis=0)
-        self._emb_sum = total if self._emb_sum is None else self._emb_sum + total
-        self._emb_count += int(det_valid.sum())
-
-    def _embedding_center(self) -> np.ndarray | None:
-        """(d,) lambda times the mean of the valid detection embeddings seen so far, or None."""
-        if self._emb_sum is None:
-            return None
-        return self.config.fusion.center * self._emb_sum / self._emb_count
-
     def _match_fused(self, track_boxes, boxes, scores, cls, high, det_emb, det_valid, now):
         """Stage 1: confirmed (tracked + lost) tracks vs high-score detections, fused cost.
 
@@ -209,7 +191,7 @@ class Tracker:
             if cfg.appearance_lost_only:
                 track_exists = track_exists & (self._state[pool] == LOST)
             if track_exists.any():
-                sim = appearance_similarity(track_emb, det_emb, self._embedding_center())
+                sim = appearance_similarity(track_emb, det_emb)
         fused = fuse_costs(
             cost_k,
             np.zeros_like(cost_k) if sim is None else sim,
@@ -289,7 +271,6 @@ class Tracker:
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
-        self._observe_center(det_emb, det_valid)
 
         t1, pos1, rest, high_left, rec1 = self._match_fused(
             track_boxes, boxes, scores, cls, high, det_emb, det_valid, now
