@@ -16,6 +16,8 @@ _PUBLIC = {
     "load_backbone": "polycepta.embedding.backbone",
     "Tracker": "polycepta.tracking.tracker",
     "TrackerConfig": "polycepta.tracking.config",
+    "FrameDetections": "polycepta.tracking.frame",
+    "FrameTracks": "polycepta.tracking.frame",
     "TrackHistory": "polycepta.tracking.sequence",
     "AppearanceOptions": "polycepta.tracking.build",
     "build_tracker": "polycepta.tracking.build",

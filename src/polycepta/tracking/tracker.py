@@ -16,7 +16,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from polycepta.structures import PolyceptaError
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import (
@@ -28,6 +27,7 @@ from polycepta.tracking.cost import (
     motion_cost,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
+from polycepta.tracking.frame import FrameDetections, FrameTracks
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
 
 TENTATIVE, TRACKED, LOST = 0, 1, 2
@@ -142,25 +142,6 @@ class Tracker:
         """(m,) TENTATIVE / TRACKED / LOST of all kept tracks."""
         return self._state.copy()
 
-    def _parse(self, detections) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-        dets = np.asarray(detections, dtype=np.float64)
-        if dets.size == 0:
-            dets = dets.reshape(0, dets.shape[1] if dets.ndim == 2 else 5)
-        if dets.ndim != 2 or dets.shape[1] not in (5, 6):
-            raise ValueError(f"detections must be (n, 5) or (n, 6), got shape {dets.shape}")
-        has_cls = dets.shape[1] == 6
-        scores = dets[:, 4]
-        finite = np.isfinite(scores)
-        if ((scores[finite] < 0.0) | (scores[finite] > 1.0)).any():
-            raise PolyceptaError(
-                "detection scores must lie in [0, 1] (got "
-                f"{scores[finite].min():g}..{scores[finite].max():g}): map raw detector scores "
-                "first, e.g. with polycepta.io.apply_score_rule(table, auto_score_rule(...)) "
-                "as the CLI does, or load the sequence with polycepta.io.load_sequence"
-            )
-        cls = dets[:, 5].astype(np.int64) if has_cls else np.full(len(dets), -1, np.int64)
-        return dets[:, :4], scores, cls, has_cls
-
     def _class_mask(self, cost: np.ndarray, track_idx: np.ndarray, det_idx: np.ndarray, cls):
         if self.config.per_class and cost.size:
             cost[self._cls[track_idx, None] != cls[None, det_idx]] = FORBIDDEN
@@ -231,25 +212,38 @@ class Tracker:
     def update(
         self, detections: np.ndarray, frame: np.ndarray | None = None, frame_scale: float = 1.0
     ) -> np.ndarray:
+        """Advance one frame, on rows: :meth:`step` for callers that hold arrays.
+
+        Args:
+            detections: (n, 5) x1, y1, x2, y2, score or (n, 6) with a class column (see
+                :class:`~polycepta.tracking.frame.FrameDetections`).
+            frame, frame_scale: as for :meth:`step`.
+
+        Returns:
+            (k, 7) ``x1, y1, x2, y2, track_id, score, det_index`` or, when the input has a class
+            column, (k, 8) ``x1, y1, x2, y2, track_id, score, class, det_index``
+            (:meth:`FrameTracks.rows`).
+        """
+        return self.step(FrameDetections.from_rows(detections), frame, frame_scale).rows()
+
+    def step(
+        self, detections: FrameDetections, frame: np.ndarray | None = None, frame_scale: float = 1.0
+    ) -> FrameTracks:
         """Advance one frame.
 
         Args:
-            detections: (n, 5) x1, y1, x2, y2, score or (n, 6) with a class column; boxes with
-                non-positive width or height, and rows with a NaN or infinite box or score, are
-                ignored.
+            detections: the frame's boxes, scores in [0, 1] and optional classes.
             frame: (H, W, 3) uint8 RGB image, needed only when the appearance cue embeds crops.
             frame_scale: the frame's size over the size the boxes are given in (0.5 for a frame
                 decoded at half size); crops are cut at the boxes times this.
 
         Returns:
-            (k, 7) ``x1, y1, x2, y2, track_id, score, det_index`` or, when the input has a class
-            column, (k, 8) ``x1, y1, x2, y2, track_id, score, class, det_index``: one row per
-            confirmed track matched in this frame, sorted by track id. The box is the
-            Kalman-updated box or the detection (``config.output_box``), the score is the
-            matched detection's, det_index its row in ``detections``.
+            The confirmed tracks matched in this frame, sorted by track id, with integer ids
+            and detection indices (:class:`~polycepta.tracking.frame.FrameTracks`).
         """
         cfg = self.config
-        boxes, scores, cls, has_cls = self._parse(detections)
+        boxes, scores = detections.boxes, detections.scores
+        cls = detections.class_or_unknown()
         self.frame_count += 1
         now = self.frame_count
         usable = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
@@ -339,7 +333,7 @@ class Tracker:
         self.last_association = Association(
             *(np.concatenate(cols) for cols in zip(rec1, rec2, rec3, strict=True))
         )
-        return self._output(boxes, has_cls, now)
+        return self._output(boxes, detections.classes is not None, now)
 
     def _start_tracks(self, boxes, scores, cls, det_idx: np.ndarray, now: int) -> None:
         k = len(det_idx)
@@ -398,7 +392,7 @@ class Tracker:
         det_emb[embed], det_valid[embed] = emb, valid
         return det_emb, det_valid
 
-    def _output(self, boxes: np.ndarray, has_cls: bool, now: int) -> np.ndarray:
+    def _output(self, boxes: np.ndarray, has_cls: bool, now: int) -> FrameTracks:
         shown = np.flatnonzero((self._state == TRACKED) & (self._last == now))
         shown = shown[np.argsort(self._id[shown], kind="stable")]
         det = self._det[shown]
@@ -406,8 +400,5 @@ class Tracker:
             out_boxes = boxes[det]
         else:
             out_boxes = xyah_to_xyxy(self._mean[shown])
-        cols = [out_boxes, self._id[shown, None], self._score[shown, None]]
-        if has_cls:
-            cols.append(self._cls[shown, None])
-        cols.append(det[:, None])
-        return np.concatenate(cols, axis=1).astype(np.float64)
+        classes = self._cls[shown] if has_cls else None
+        return FrameTracks(out_boxes, self._id[shown], self._score[shown], classes, det)
