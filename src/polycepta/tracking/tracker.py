@@ -87,6 +87,22 @@ def _stage_records(stage, track_ids, det_idx, matches, motion, sim, fused, updat
     )
 
 
+@dataclass(frozen=True)
+class _FrameContext:
+    """What every association stage of one frame reads: the frame number, the tracks'
+    predicted boxes (m, 4), the detections' boxes (n, 4), scores (n,) and classes (n,), the
+    high-score detections (h,) and their embeddings (h, d) and validity (h,)."""
+
+    now: int
+    track_boxes: np.ndarray
+    boxes: np.ndarray
+    scores: np.ndarray
+    cls: np.ndarray
+    high: np.ndarray
+    det_emb: np.ndarray
+    det_valid: np.ndarray
+
+
 class Tracker:
     """Online multi-object tracker (ByteTrack's two-stage association, Kalman motion).
 
@@ -150,13 +166,21 @@ class Tracker:
     def _score_weights(self, scores: np.ndarray) -> np.ndarray | None:
         return scores if self.config.fuse_score else None
 
-    def _match_fused(self, track_boxes, boxes, scores, cls, high, det_emb, det_valid, now):
+    def _match_fused(self, ctx: _FrameContext):
         """Stage 1: confirmed (tracked + lost) tracks vs high-score detections, fused cost.
 
         Returns track rows (k,), positions in ``high`` (k,), unmatched track rows,
         unmatched positions in ``high``, and the stage's Association columns.
         """
         cfg = self.config
+        track_boxes, boxes, scores, cls, high = (
+            ctx.track_boxes,
+            ctx.boxes,
+            ctx.scores,
+            ctx.cls,
+            ctx.high,
+        )
+        det_emb, det_valid, now = ctx.det_emb, ctx.det_valid, ctx.now
         pool = np.flatnonzero(self._state != TENTATIVE)
         cost_k = motion_cost(track_boxes[pool], boxes[high], self._score_weights(scores[high]))
         if cfg.motion_valid_frames is None:
@@ -191,21 +215,21 @@ class Tracker:
         )
         return tracks, pos, pool[u_pool], u_high, record
 
-    def _match_iou(
-        self, stage, tracks, det_idx, track_boxes, boxes, scores, cls, threshold, appearance_updated
-    ):
-        """Stages 2 and 3: ``tracks`` (rows) vs detections ``det_idx`` with 1 - IoU.
+    def _match_iou(self, stage, ctx: _FrameContext, tracks, det_idx, fuse_score, threshold, seen):
+        """Stages 2 and 3: ``tracks`` (rows) vs detections ``det_idx`` with 1 - IoU (times the
+        detection score with ``fuse_score`` and the config's ``fuse_score``).
 
-        scores: (len(det_idx),) for ByteTrack's score fusion, or None. appearance_updated:
-        (len(det_idx),) bool. Returns matched track rows (k,), matched positions in ``det_idx``
-        (k,), unmatched track rows, unmatched positions, and the stage's Association columns.
+        seen: (len(det_idx),) bool, the detection's crop updates the track's appearance.
+        Returns matched track rows (k,), matched positions in ``det_idx`` (k,), unmatched track
+        rows, unmatched positions, and the stage's Association columns.
         """
-        cost = motion_cost(track_boxes[tracks], boxes[det_idx], scores)
-        cost = self._class_mask(cost, tracks, det_idx, cls)
+        weights = self._score_weights(ctx.scores[det_idx]) if fuse_score else None
+        cost = motion_cost(ctx.track_boxes[tracks], ctx.boxes[det_idx], weights)
+        cost = self._class_mask(cost, tracks, det_idx, ctx.cls)
         matches, u_tracks, u_dets = linear_assignment(cost, threshold)
         rows, pos = tracks[matches[:, 0]], matches[:, 1]
         record = _stage_records(
-            stage, self._id[rows], det_idx[pos], matches, cost, None, cost, appearance_updated[pos]
+            stage, self._id[rows], det_idx[pos], matches, cost, None, cost, seen[pos]
         )
         return rows, pos, tracks[u_tracks], u_dets, record
 
@@ -266,29 +290,21 @@ class Tracker:
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
 
-        t1, pos1, rest, high_left, rec1 = self._match_fused(
-            track_boxes, boxes, scores, cls, high, det_emb, det_valid, now
-        )
+        ctx = _FrameContext(now, track_boxes, boxes, scores, cls, high, det_emb, det_valid)
+        t1, pos1, rest, high_left, rec1 = self._match_fused(ctx)
+        tracked_rest = rest[self._state[rest] == TRACKED]
+        never_seen = np.zeros(len(low), dtype=bool)
         t2, pos2, now_lost, _, rec2 = self._match_iou(
-            STAGE_LOW,
-            rest[self._state[rest] == TRACKED],
-            low,
-            track_boxes,
-            boxes,
-            None,
-            cls,
-            cfg.match_thresh_low,
-            np.zeros(len(low), dtype=bool),
+            STAGE_LOW, ctx, tracked_rest, low, False, cfg.match_thresh_low, never_seen
         )
         left = high[high_left]
+        tentative = np.flatnonzero(self._state == TENTATIVE)
         t3, pos3, unconfirmed_missed, u_left, rec3 = self._match_iou(
             STAGE_UNCONFIRMED,
-            np.flatnonzero(self._state == TENTATIVE),
+            ctx,
+            tentative,
             left,
-            track_boxes,
-            boxes,
-            self._score_weights(scores[left]),
-            cls,
+            True,
             cfg.match_thresh_unconfirmed,
             det_valid[high_left],
         )
