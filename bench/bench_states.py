@@ -44,10 +44,11 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     for memory in ("none", "gated"):
         model = Polycepta(PolyceptaConfig(memory=memory)).eval()
+        session = _onnx_step(model)  # takes NumPy arrays, as the state bank holds them
         variants = {
             "eager": model.step_with_gate,
             "torchscript": _scripted_step(model),
-            "onnxruntime": _onnx_step(model),
+            "onnxruntime": lambda x, h, run=session: run(x.numpy(), h.numpy()),
         }
         for n in SIZES:
             x, h = torch.randn(n, 576), torch.randn(n, model.config.state_width)

@@ -291,8 +291,8 @@ class Polycepta(nn.Module):
         # Norms and one dot product instead of two normalised copies: the step is
         # dispatch- and memory-bound at tracking sizes (bench/bench_states.py). 1e-12 is
         # F.normalize's floor (a literal: TorchScript cannot close over module constants).
-        x_norm = torch.linalg.vector_norm(x, dim=-1, keepdim=True).clamp_min(1e-12)  # (n, 1)
-        m_norm = torch.linalg.vector_norm(m_prev, dim=-1, keepdim=True)  # (n, 1); 0: empty
+        x_norm = (x * x).sum(-1, keepdim=True).sqrt().clamp_min(1e-12)  # (n, 1)
+        m_norm = (m_prev * m_prev).sum(-1, keepdim=True).sqrt()  # (n, 1); 0: empty
         agreement = (x * m_prev).sum(-1, keepdim=True) / (x_norm * m_norm.clamp_min(1e-12))
         g = torch.sigmoid(self.memory_gate(torch.cat([h, agreement], dim=-1)))  # (n, 1)
         g = torch.where(m_norm == 0, torch.ones_like(g), g)
