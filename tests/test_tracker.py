@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -503,15 +504,19 @@ def test_diagnostics_record_similarity_and_gate_with_a_cue():
     np.testing.assert_allclose(table[:, 6], 0.7 * table[:, 4])
 
 
-def test_track_sequence_reads_images_for_cues(tmp_path):
+def _sequence_with_images(folder: Path) -> Sequence:
+    """_tiny_sequence(3) with three 64x48 PNG frames in ``folder``."""
     cv2 = pytest.importorskip("cv2")
     sequence = _tiny_sequence(3)
     for f in range(1, 4):
-        cv2.imwrite(str(tmp_path / f"{f:06d}.png"), np.full((48, 64, 3), 40 * f, np.uint8))
+        cv2.imwrite(str(folder / f"{f:06d}.png"), np.full((48, 64, 3), 40 * f, np.uint8))
     # The images must have the size seqinfo.ini states (track_sequence checks it).
-    sequence.info = replace(
-        sequence.info, image_dir=tmp_path, image_ext=".png", width=64, height=48
-    )
+    sequence.info = replace(sequence.info, image_dir=folder, image_ext=".png", width=64, height=48)
+    return sequence
+
+
+def test_track_sequence_reads_images_for_cues(tmp_path):
+    sequence = _sequence_with_images(tmp_path)
     seen = []
 
     class RecordingEmbedder(SwapEmbedder):
@@ -528,13 +533,7 @@ def test_track_sequence_reads_images_for_cues(tmp_path):
 
 
 def test_track_sequence_decodes_smaller_frames_and_halves_the_crop_boxes(tmp_path):
-    cv2 = pytest.importorskip("cv2")
-    sequence = _tiny_sequence(3)
-    for f in range(1, 4):
-        cv2.imwrite(str(tmp_path / f"{f:06d}.png"), np.full((48, 64, 3), 40 * f, np.uint8))
-    sequence.info = replace(
-        sequence.info, image_dir=tmp_path, image_ext=".png", width=64, height=48
-    )
+    sequence = _sequence_with_images(tmp_path)
     seen = {}
 
     class RecordingEmbedder(SwapEmbedder):
