@@ -1,6 +1,7 @@
 """Frames per second of the whole tracking loop, lever by lever, side by side.
 
-    python bench/bench_read_ahead.py [SEQ ...] [--cue reid] [--repeats 3] [--threads 2]
+    python bench/bench_read_ahead.py [SEQ ...] [--synthetic] [--cue reid] [--repeats 3]
+        [--threads 2]
 
 Each sequence (default: MOT16-09 and the first 30 frames of MOT16-04 under the shared data) is
 tracked, JPEG decoding included, four ways that add one lever each: "before" (each full-size
@@ -9,18 +10,21 @@ frame read when the tracker needs it, every high detection embedded), "+ skip cl
 read_ahead` decodes the next frames in a background thread) and "+ auto reduce" (1080p
 decoded at half size): the last is the defaults. They are alternated ``--repeats`` times in
 one run and the best of each is printed with its ratio to the first (machines are noisy).
-Read-ahead must not change the tracks.
+Read-ahead must not change the tracks. ``--synthetic`` adds a generated 1080p stream of about
+40 people a frame (100 frames, JPEG).
 """
 
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from paths import data_root
+from polycepta.data.synthetic import SyntheticConfig, write_sequence
 from polycepta.io.frames import ImageFolderSource
 from polycepta.io.mot import load_sequence
 from polycepta.tracking.build import AppearanceOptions, build_embedder, build_tracker
@@ -31,6 +35,21 @@ DEFAULT_SEQUENCES = [
     data_root() / "MOT16/train/MOT16-09",
     data_root() / "MOT16/train-first30/MOT16-04",
 ]
+
+
+# A crowded 1080p stream: about 40 detections a frame (52 people in view at the start).
+SYNTHETIC_CROWD = SyntheticConfig(
+    name="SYN-1080P-40",
+    n_frames=100,
+    width=1920,
+    height=1080,
+    n_objects=52,
+    enter_rate=0.3,
+    min_height=0.12,
+    max_height=0.3,
+    figure="person",
+    seed=3,
+)
 
 
 MODES = ("before", "+ skip clear crops", "+ read-ahead", "+ auto reduce")
@@ -56,7 +75,11 @@ def main() -> None:
     parser.add_argument("--cue", default="reid")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2, help="embedder threads (default 2)")
+    parser.add_argument("--synthetic", action="store_true", help="add a 1080p 40-person stream")
     args = parser.parse_args()
+    if args.synthetic:
+        folder = Path(tempfile.mkdtemp(prefix="polycepta-crowd-"))
+        args.sequences = [*args.sequences, write_sequence(folder, SYNTHETIC_CROWD)]
     options = AppearanceOptions(cue=args.cue, threads=args.threads)
     embedder = build_embedder(options)
     print("| sequence | frames | dets/frame | " + " | ".join(f"{m} fps" for m in MODES) + " |")
