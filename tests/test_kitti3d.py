@@ -23,7 +23,15 @@ from polycepta.tracking3d.boxes import (
     project_to_image,
     transform_boxes,
 )
-from polycepta.tracking3d.cost3d import centre_distance, iou_3d, iou_bev, trajectory_cost
+from polycepta.tracking3d.cost3d import (
+    centre_distance,
+    convex_hull_area,
+    giou_3d,
+    giou_bev,
+    iou_3d,
+    iou_bev,
+    trajectory_cost,
+)
 from polycepta.tracking3d.kalman3d import KalmanFilter3D, aligned_yaw, states_to_boxes
 
 DET3D = """0 Car -1 -1 -8.0644 718.39 179.82 857.01 280 1.52 1.60 3.86 3.00 1.67 13.17 -7.8461 7.34
@@ -207,6 +215,64 @@ def test_rotated_iou_hand_computed():
     square = np.array([[0.0, 0, 0, 2, 2, 1, 0], [0.0, 0, 0, 2, 2, 1, np.pi / 4]])
     octagon = 8 * (np.sqrt(2) - 1)
     np.testing.assert_allclose(iou_bev(square[:1], square[1:]), [[octagon / (8 - octagon)]])
+
+
+def test_giou_hand_computed():
+    # CAR's footprint is [-2, 2] x [-1, 1] (x, z), 1.5 m high.
+    others = np.array(
+        [
+            CAR,
+            CAR + np.array([10, 0, 0, 0, 0, 0, 0]),  # disjoint: hull 14 x 2 = 28, union 16
+            CAR + np.array([1, 0, 0, 0, 0, 0, 0]),  # IoU 0.6, hull = union = 5 x 2
+            # crossed: IoU 1/3, union 12, hull = 4 x 4 square less four unit triangles = 14
+            CAR + np.array([0, 0, 0, 0, 0, 0, np.pi / 2]),
+            # touching at the corner (2, 1): union 16, hull the hexagon (-2,-1) (2,-1) (6,1)
+            # (6,3) (2,3) (-2,1) of area 24
+            CAR + np.array([4, 0, 2, 0, 0, 0, 0]),
+            CAR + np.array([0, 0.75, 0, 0, 0, 0, 0]),  # 0.75 m lower
+        ]
+    )
+    bev = [1, -12 / 28, 0.6, 1 / 3 - 2 / 14, -8 / 24, 1]
+    np.testing.assert_allclose(giou_bev(CAR[None], others)[0], bev, atol=1e-12)
+    # 3D: the lower box overlaps half the height: IoU 6 / 18 = 1/3, and the hull (8 x 2.25 =
+    # 18) equals the union; the others have the same heights, so their 3D GIoU is the BEV one
+    np.testing.assert_allclose(giou_3d(CAR[None], others)[0], [*bev[:5], 1 / 3], atol=1e-12)
+    # beyond the reach a pair is not scored: -1, cost 2
+    np.testing.assert_allclose(giou_bev(CAR[None], others[:2], reach=5.0), [[1, -1]])
+    np.testing.assert_allclose(
+        trajectory_cost("giou_3d", CAR[None], others[:3], reach=5.0), [[0, 2, 0.4]], atol=1e-12
+    )
+    assert giou_3d(np.zeros((0, 7)), others).shape == (0, 6)
+
+
+def test_convex_hull_area_with_collinear_and_repeated_points():
+    points = np.array([[[0, 0], [1, 0], [2, 0], [2, 1], [0, 1], [0, 0], [1, 1], [1, 0.5]]], float)
+    np.testing.assert_allclose(convex_hull_area(points), [2.0])
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(1, 8, 2))
+    # random points against a monotone-chain hull
+    p = sorted(map(tuple, pts[0]))
+
+    def half(seq):
+        out = []
+        for q in seq:
+            while (
+                len(out) >= 2
+                and (
+                    (out[-1][0] - out[-2][0]) * (q[1] - out[-2][1])
+                    - (out[-1][1] - out[-2][1]) * (q[0] - out[-2][0])
+                )
+                <= 0
+            ):
+                out.pop()
+            out.append(q)
+        return out[:-1]
+
+    hull = np.array(half(p) + half(p[::-1]))
+    area = 0.5 * abs(
+        np.dot(hull[:, 0], np.roll(hull[:, 1], -1)) - np.dot(hull[:, 1], np.roll(hull[:, 0], -1))
+    )
+    np.testing.assert_allclose(convex_hull_area(pts), [area])
 
 
 def test_centre_distance_and_costs():

@@ -12,6 +12,7 @@ import pytest
 
 from polycepta.cli import main
 from polycepta.io.kitti3d import Calibration, Detections3D
+from polycepta.structures import PolyceptaError
 from polycepta.tracking3d.boxes import FrameView
 from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
 from polycepta.tracking3d.sequence3d import (
@@ -43,6 +44,24 @@ def test_two_cars_crossing_keep_their_ids():
         ids.append((by_det[0], by_det[1]))
     assert set(ids) == {(1, 2)}
     assert len(tracker) == 2
+
+
+def test_giou_matches_a_car_that_moved_off_its_footprint():
+    # A car 4 m long jumps 4.5 m: its predicted box (velocity 0 after one frame) and the new
+    # detection do not overlap (IoU 0) but are close: GIoU = -(8.5 - 8) 1.7 / (8.5 x 1.7).
+    ids = {}
+    for cost in ("iou_bev", "giou_bev", "giou_3d"):
+        tracker = Tracker3D(Tracker3DConfig(cost=cost, iou_min=0.0, giou_min=-0.5, min_hits=1))
+        first = tracker.update(Frame3D(np.array([car(0, 20)]), np.array([5.0])))
+        second = tracker.update(Frame3D(np.array([car(4.5, 20)]), np.array([5.0])))
+        ids[cost] = (first.track_id.tolist(), second.track_id.tolist())
+    assert ids == {"iou_bev": ([1], [2]), "giou_bev": ([1], [1]), "giou_3d": ([1], [1])}
+    far = Tracker3D(Tracker3DConfig(cost="giou_bev", giou_reach=4.0, min_hits=1))
+    far.update(Frame3D(np.array([car(0, 20)]), np.array([5.0])))
+    assert far.update(Frame3D(np.array([car(4.5, 20)]), np.array([5.0]))).track_id.tolist() == [2]
+    assert Tracker3DConfig(cost="giou_3d", giou_min=-0.5).beta_k == 1.5
+    with pytest.raises(PolyceptaError):
+        Tracker3DConfig(giou_min=1.0)
 
 
 def test_birth_needs_min_hits_and_death_after_max_age():

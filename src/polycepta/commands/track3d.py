@@ -11,8 +11,9 @@ from polycepta.commands.common import add_backbone_args, cue_argument
 from polycepta.tracking.config import CUE_SPELLINGS
 
 SPLITS = ("val", "training")
-# Tracker3DConfig fields that have a fixed set of values.
-_CHOICES = {"cost": ("dist", "iou_bev", "iou_3d"), "output_box": ("kalman", "detection")}
+# Tracker3DConfig fields that have a fixed set of values (cost3d.COST_NAMES, kept import-free).
+_COSTS = ("dist", "iou_bev", "iou_3d", "giou_bev", "giou_3d")
+_CHOICES = {"cost": _COSTS, "output_box": ("kalman", "detection")}
 
 
 def _config_options(p: argparse.ArgumentParser, cls, prefix: str = "") -> None:

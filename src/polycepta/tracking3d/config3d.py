@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.config import FusionConfig
-from polycepta.tracking3d.cost3d import COST_NAMES
+from polycepta.tracking3d.cost3d import COST_NAMES, GIOU_COSTS
 
 OUTPUT_BOXES_3D = ("kalman", "detection")
 
@@ -61,9 +61,13 @@ class Tracker3DConfig:
 
     Attributes:
         cost: trajectory cost C_k: "dist" (centre distance, metres), "iou_bev" or "iou_3d"
-            (1 - IoU of the rotated boxes).
+            (1 - IoU of the rotated boxes), "giou_bev" or "giou_3d" (1 - GIoU, in [0, 2)).
         dist_gate: "dist": pairs at or beyond this many metres are never matched (beta_k).
         iou_min: "iou_*": pairs with IoU at or below this are never matched (beta_k = 1 - it).
+        giou_min: "giou_*": pairs with GIoU at or below this are never matched (beta_k =
+            1 - it); GIoU is negative for boxes that do not overlap.
+        giou_reach: "giou_*": pairs whose bottom centres are this many metres or more apart
+            are not scored (GIoU -1, never matched): a cheap pre-gate.
         high_score: detections above this (raw score) are "high".
         low_score: detections at or below this are dropped.
         new_track_score: minimum raw score to start a track.
@@ -90,6 +94,8 @@ class Tracker3DConfig:
     cost: str = "dist"
     dist_gate: float = 2.0
     iou_min: float = 0.01
+    giou_min: float = -0.5
+    giou_reach: float = 5.0
     high_score: float = 2.0
     low_score: float = -2.5
     new_track_score: float = 2.0
@@ -128,13 +134,17 @@ class Tracker3DConfig:
             )
         if self.dist_gate <= 0 or not 0 <= self.iou_min < 1:
             raise PolyceptaError("dist_gate must be > 0 and iou_min in [0, 1)")
+        if not -1 <= self.giou_min < 1 or self.giou_reach <= 0:
+            raise PolyceptaError("giou_min must be in [-1, 1) and giou_reach > 0")
         if self.min_hits < 1 or self.max_age < 0 or self.tentative_max_age < 0:
             raise PolyceptaError("min_hits must be >= 1, max_age and tentative_max_age >= 0")
 
     @property
     def beta_k(self) -> float:
         """The trajectory-cost ceiling of the fusion: the gate in the cost's own units."""
-        return self.dist_gate if self.cost == "dist" else 1.0 - self.iou_min
+        if self.cost == "dist":
+            return self.dist_gate
+        return 1.0 - (self.giou_min if self.cost in GIOU_COSTS else self.iou_min)
 
     def fusion(self) -> FusionConfig:
         """The 2D tracker's :class:`FusionConfig` for this cost: C~_k = min(C_k, beta_k) /

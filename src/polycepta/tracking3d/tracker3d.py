@@ -146,9 +146,13 @@ class Tracker3D:
             valid &= frame.box2d_valid[high]
         return emb, valid
 
+    def _cost(self, track_boxes: np.ndarray, det_boxes: np.ndarray) -> np.ndarray:
+        c = self.config
+        return trajectory_cost(c.cost, track_boxes, det_boxes, reach=c.giou_reach)
+
     def _match_fused(self, track_boxes, boxes, high, det_emb, det_valid):
         """Stage 1: every track vs the high detections with the fused cost C_fuse."""
-        cost_k = trajectory_cost(self.config.cost, track_boxes, boxes[high])
+        cost_k = self._cost(track_boxes, boxes[high])
         sim = np.zeros_like(cost_k)
         exists = np.zeros(len(self._id), bool)
         if len(self._id) and det_valid.any():
@@ -162,9 +166,7 @@ class Tracker3D:
     def _match_low(self, track_boxes, rows, boxes, low, now):
         """Stage 2: tracks matched last frame but not in stage 1 vs the low detections."""
         rows = rows[self._last[rows] == now - 1]
-        cost = _gated(
-            trajectory_cost(self.config.cost, track_boxes[rows], boxes[low]), self.config.beta_k
-        )
+        cost = _gated(self._cost(track_boxes[rows], boxes[low]), self.config.beta_k)
         matches, _, _ = linear_assignment(cost, self.config.match_thresh)
         return rows[matches[:, 0]], low[matches[:, 1]]
 
