@@ -2,22 +2,36 @@
 
     python bench/kitti3d.py [--root ../shared/data/KITTI-tracking] [--out runs/kitti3d]
 
-For each detector (PointRCNN, PV-RCNN, VirConv) a small coordinate-wise grid over the few
-thresholds that matter (trajectory cost and its gate, score cuts, track life) is searched on
-the ten training sequences that are not in the val seqmap (0, 2, 3, 4, 5, 7, 9, 11, 17, 20),
-by TrackEval HOTA (car, Kitti2DBox). The chosen setting is then scored once on val, with
-ablations (ego-motion compensation off; 2D RRC detections fused, the second setting), and the
-tracker's own frame rate on val (the time in ``Tracker3D.update`` only). Prints markdown
-tables and writes ``OUT/summary.json``.
+For each detector (PointRCNN, PV-RCNN, VirConv) a setting is chosen on the ten training
+sequences that are not in the val seqmap (0, 2, 3, 4, 5, 7, 9, 11, 17, 20) by TrackEval HOTA
+(car, Kitti2DBox), then scored once on val, with ablations (ego-motion compensation off; 2D
+RRC detections fused, the second setting), and the tracker's own frame rate on val (the time
+in ``Tracker3D.update`` only). Prints markdown tables and writes ``OUT/summary.json``.
+
+Protocols (``--protocol``):
+    robust (default): one joint grid over four coarse knobs (:data:`GRID`: Kalman smoothing,
+        trajectory cost and gate, score cut, low-score floor), every point scored per training
+        sequence; the chosen point is the one with the best *mean rank* over the sequences
+        (each sequence ranks the points by its own HOTA, ties share a rank), not the best
+        combined HOTA: one volatile sequence (0004 moves by +-7 HOTA with the gate) cannot
+        carry the choice. Leave-one-sequence-out within the ten training sequences measures
+        how each selection rule generalises: for each held-out sequence the rule chooses on
+        the other nine and the held-out sequence's HOTA is recorded (printed per rule).
+    coordinate: the first protocol, a coordinate-wise search over cost/gate, score cuts and
+        track life, keeping any change that raises combined training HOTA (it over-fitted:
+        its settings lost to the defaults on val for PointRCNN and PV-RCNN).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import time
 from pathlib import Path
+
+import numpy as np
 
 from paths import data_root
 from polycepta.eval.metrics import evaluate
@@ -42,6 +56,21 @@ SCORES = [
     {"high_score": h, "new_track_score": h + d} for h in (0.0, 1.0, 2.0, 3.0) for d in (0.0, 2.0)
 ]
 LIFE = [{"max_age": a, "min_hits": m} for a in (3, 5, 10, 20) for m in (1, 2, 3)]
+# The robust protocol's joint grid: knob -> labelled levels (each a set of config changes).
+GRID = {
+    "motion": {
+        "default": {},
+        "smooth": {"measurement_position_std": 0.6, "process_velocity_std": 0.1},
+        "smoother": {"measurement_position_std": 1.0, "process_velocity_std": 0.05},
+    },
+    "cost": {
+        "dist 1.5": {"cost": "dist", "dist_gate": 1.5},
+        "dist 2": {"cost": "dist", "dist_gate": 2.0},
+        "giou_3d 0": {"cost": "giou_3d", "giou_min": 0.0},
+    },
+    "score": {f"high {h:g}": {"high_score": h, "new_track_score": h} for h in (1.0, 2.0, 3.0)},
+    "low": {f"low {v:g}": {"low_score": v} for v in (-2.5, -1.0)},
+}
 FUSION2D = {
     "confirm only": {"keep_alive": False},
     "confirm + keep alive": {"output_kept": False},
@@ -71,8 +100,15 @@ class Runner:
                 seq.det2d = saved
         return self._frames[key]
 
-    def score(self, config: Tracker3DConfig, with_2d: bool = False, full: bool = False):
-        """-> (scores dict, tracker frames per second)."""
+    def score(
+        self,
+        config: Tracker3DConfig,
+        with_2d: bool = False,
+        full: bool = False,
+        per_sequence: bool = False,
+    ):
+        """-> (scores dict, tracker frames per second); with ``per_sequence`` the scores
+        dict holds every sequence's columns and COMBINED's."""
         seconds = frames = 0
         folder = self.out / "data"
         for name, (inputs, views) in self.frames(config, with_2d).items():
@@ -82,11 +118,91 @@ class Runner:
         labels = [self.root / "gt" / "label_02" / f"{n}.txt" for n in self.names]
         metrics = ("HOTA", "CLEAR", "Identity") if full else ("HOTA",)
         result = evaluate(labels, {"r": folder}, kitti=True, metrics=metrics)
+        if per_sequence:
+            return result.values["r"], frames / seconds
         return result.combined("r"), frames / seconds
 
 
-def tune(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
-    """Coordinate-wise search over COSTS, SCORES, LIFE by training HOTA."""
+def grid_points() -> dict[str, dict]:
+    """Label ("smooth | dist 2 | high 2 | low -2.5") -> config changes, over all of GRID."""
+    points = {}
+    for levels in itertools.product(*(g.items() for g in GRID.values())):
+        points[" | ".join(label for label, _ in levels)] = {
+            k: v for _, change in levels for k, v in change.items()
+        }
+    return points
+
+
+def mean_rank(table: dict[str, dict[str, float]], seqs: list[str]) -> dict[str, float]:
+    """Point -> its mean rank over ``seqs`` (1 = best HOTA; tied points share the mean of
+    their ranks, so a sequence where every point ties ranks nothing)."""
+    names = list(table)
+    hota = np.array([[table[n][s] for s in seqs] for n in names])  # (points, seqs)
+    ranks = np.zeros_like(hota)
+    for j in range(hota.shape[1]):
+        column = np.round(-hota[:, j], 6)
+        order = np.argsort(column, kind="stable")
+        r = np.empty(len(names))
+        r[order] = np.arange(1, len(names) + 1)
+        for value in np.unique(column):  # ties: mean rank
+            tied = column == value
+            r[tied] = r[tied].mean()
+        ranks[:, j] = r
+    return dict(zip(names, ranks.mean(axis=1), strict=True))
+
+
+RULES = {
+    # selection rule: (table, training sequences) -> chosen point
+    "best mean rank": lambda t, seqs: min(mean_rank(t, seqs).items(), key=lambda kv: kv[1])[0],
+    "best mean HOTA": lambda t, seqs: max(t, key=lambda n: np.mean([t[n][s] for s in seqs])),
+}
+
+
+def leave_one_out(table: dict[str, dict[str, float]], seqs: list[str], default: str) -> dict:
+    """Rule -> mean held-out HOTA gain over the default point, and the choices per fold."""
+    out = {}
+    for rule, choose in RULES.items():
+        gains, picks = [], []
+        for held in seqs:
+            pick = choose(table, [s for s in seqs if s != held])
+            gains.append(table[pick][held] - table[default][held])
+            picks.append(pick)
+        out[rule] = {"mean_gain": float(np.mean(gains)), "gains": gains, "picks": picks}
+    return out
+
+
+def tune_robust(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
+    """The robust protocol (module doc): the joint grid, chosen by mean rank."""
+    table = {}
+    for label, change in grid_points().items():
+        per_seq = runner.score(dataclasses.replace(Tracker3DConfig(), **change), per_sequence=True)[
+            0
+        ]
+        table[label] = {s: v["HOTA"] for s, v in per_seq.items()}
+        log(f"    {label}: HOTA {table[label]['COMBINED']:.2f}")
+    seqs = runner.names
+    ranks = mean_rank(table, seqs)
+    chosen = RULES["best mean rank"](table, seqs)
+    default = "default | dist 2 | high 2 | low -2.5"
+    loo = leave_one_out(table, seqs, default)
+    for rule, r in loo.items():
+        log(f"    leave-one-sequence-out, {rule}: held-out HOTA {r['mean_gain']:+.2f} vs default")
+    giou = [n for n in table if "giou" in n]
+    giou_best = min(giou, key=ranks.get)
+    train_hota = table[chosen]["COMBINED"]
+    log(f"    chosen: {chosen} (mean rank {ranks[chosen]:.1f}, training HOTA {train_hota:.2f})")
+    trials = {
+        "grid": table,
+        "mean_rank": ranks,
+        "chosen": chosen,
+        "leave_one_out": loo,
+        "best_giou": giou_best,
+    }
+    return dataclasses.replace(Tracker3DConfig(), **grid_points()[chosen]), trials
+
+
+def tune_coordinate(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
+    """The first protocol: coordinate-wise search over COSTS, SCORES, LIFE by training HOTA."""
     best = Tracker3DConfig()
     best_hota = runner.score(best)[0]["HOTA"]
     trials = {"default": best_hota}
@@ -123,12 +239,19 @@ def main() -> None:
     parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
     parser.add_argument("--out", type=Path, default=Path("runs/kitti3d"))
     parser.add_argument("--detectors", nargs="+", default=list(DETECTORS), choices=DETECTORS)
+    parser.add_argument("--protocol", default="robust", choices=("robust", "coordinate"))
     args = parser.parse_args()
+    tune = tune_robust if args.protocol == "robust" else tune_coordinate
     gt = args.root / "gt"
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
     train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
     print(f"tuning sequences: {' '.join(train)}\nval sequences: {' '.join(val)}", flush=True)
-    summary: dict = {"date": time.strftime("%Y-%m-%d"), "train": train, "val": val}
+    summary: dict = {
+        "date": time.strftime("%Y-%m-%d"),
+        "protocol": args.protocol,
+        "train": train,
+        "val": val,
+    }
     table = ["| detector / setting | " + " | ".join(REPORTED) + " | tracker frames/s |"]
     table.append("|" + "---|" * (len(REPORTED) + 2))
     for detector in args.detectors:
@@ -147,6 +270,13 @@ def main() -> None:
         rows = {
             "tuned (3D only)": reporter.score(best, full=True),
             "default config": reporter.score(Tracker3DConfig(), full=True),
+        }
+        if args.protocol == "robust":
+            giou = trials["best_giou"]
+            giou_config = dataclasses.replace(Tracker3DConfig(), **grid_points()[giou])
+            if giou_config != best:
+                rows[f"best GIoU point ({giou})"] = reporter.score(giou_config, full=True)
+        rows |= {
             "ego-motion off": reporter.score(
                 dataclasses.replace(best, ego_motion=False), full=True
             ),
