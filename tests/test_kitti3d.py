@@ -242,6 +242,8 @@ def test_giou_hand_computed():
     np.testing.assert_allclose(
         trajectory_cost("giou_3d", CAR[None], others[:3], reach=5.0), [[0, 2, 0.4]], atol=1e-12
     )
+    # pairs whose IoU is at or below the floor are skipped (GIoU <= IoU)
+    np.testing.assert_allclose(giou_bev(CAR[None], others[:3], floor=0.0), [[1, -1, 0.6]])
     assert giou_3d(np.zeros((0, 7)), others).shape == (0, 6)
 
 

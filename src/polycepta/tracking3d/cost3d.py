@@ -149,37 +149,43 @@ def _iou(track_boxes: np.ndarray, det_boxes: np.ndarray, in_3d: bool) -> np.ndar
     return out
 
 
-def _giou(track_boxes: np.ndarray, det_boxes: np.ndarray, in_3d: bool, reach: float):
-    a = np.asarray(track_boxes, dtype=np.float64).reshape(-1, BOX_DIM)
-    b = np.asarray(det_boxes, dtype=np.float64).reshape(-1, BOX_DIM)
+def _giou(a: np.ndarray, b: np.ndarray, in_3d: bool, reach: float, floor: float):
+    a = np.asarray(a, dtype=np.float64).reshape(-1, BOX_DIM)
+    b = np.asarray(b, dtype=np.float64).reshape(-1, BOX_DIM)
     out = np.full((len(a), len(b)), -1.0)
     if len(a) == 0 or len(b) == 0:
         return out
     i, j = np.nonzero(centre_distance(a, b) < reach)
-    if len(i) == 0:
-        return out
     ca, cb = bev_corners(a), bev_corners(b)
     inter, union = _pair_overlap(a, b, ca, cb, i, j, in_3d)
-    union = np.maximum(union, _EPS)
+    iou = inter / np.maximum(union, _EPS)
+    keep = iou > floor  # GIoU <= IoU: the others cannot pass a gate at ``floor``
+    i, j, iou, union = i[keep], j[keep], iou[keep], np.maximum(union[keep], _EPS)
     hull = convex_hull_area(np.concatenate([ca[i], cb[j]], axis=1))
     if in_3d:
         span = np.maximum(a[i, Y], b[j, Y]) - np.minimum(a[i, Y] - a[i, H], b[j, Y] - b[j, H])
         hull = hull * span
     enclosing = np.maximum(hull, union)
-    out[i, j] = inter / union - (enclosing - union) / enclosing
+    out[i, j] = iou - (enclosing - union) / enclosing
     return out
 
 
-def giou_bev(track_boxes: np.ndarray, det_boxes: np.ndarray, reach: float = np.inf):
-    """(m, 7), (n, 7) -> (m, n) GIoU of the rotated ground-plane footprints, in (-1, 1];
-    pairs whose bottom centres are ``reach`` metres or more apart get -1 unscored."""
-    return _giou(track_boxes, det_boxes, False, reach)
+def giou_bev(
+    track_boxes: np.ndarray, det_boxes: np.ndarray, reach: float = np.inf, floor: float = -1.0
+) -> np.ndarray:
+    """(m, 7), (n, 7) -> (m, n) GIoU of the rotated ground-plane footprints, in (-1, 1].
+
+    Pairs whose bottom centres are ``reach`` metres or more apart, and pairs whose IoU is at
+    or below ``floor`` (their GIoU is too: GIoU <= IoU), are not computed: -1."""
+    return _giou(track_boxes, det_boxes, False, reach, floor)
 
 
-def giou_3d(track_boxes: np.ndarray, det_boxes: np.ndarray, reach: float = np.inf):
-    """(m, 7), (n, 7) -> (m, n) GIoU of the upright 3D boxes (BEV hull x height span);
-    pairs whose bottom centres are ``reach`` metres or more apart get -1 unscored."""
-    return _giou(track_boxes, det_boxes, True, reach)
+def giou_3d(
+    track_boxes: np.ndarray, det_boxes: np.ndarray, reach: float = np.inf, floor: float = -1.0
+) -> np.ndarray:
+    """(m, 7), (n, 7) -> (m, n) GIoU of the upright 3D boxes (BEV hull x height span); the
+    pairs :func:`giou_bev` skips are -1 here too."""
+    return _giou(track_boxes, det_boxes, True, reach, floor)
 
 
 def iou_bev(track_boxes: np.ndarray, det_boxes: np.ndarray) -> np.ndarray:
@@ -193,11 +199,16 @@ def iou_3d(track_boxes: np.ndarray, det_boxes: np.ndarray) -> np.ndarray:
 
 
 def trajectory_cost(
-    name: str, track_boxes: np.ndarray, det_boxes: np.ndarray, reach: float = np.inf
+    name: str,
+    track_boxes: np.ndarray,
+    det_boxes: np.ndarray,
+    reach: float = np.inf,
+    floor: float = -1.0,
 ) -> np.ndarray:
     """The paper's trajectory cost C_k (lower is better), (m, n): metres for ``dist``,
     ``1 - IoU`` for ``iou_bev`` and ``iou_3d`` (in [0, 1]), ``1 - GIoU`` for ``giou_bev`` and
-    ``giou_3d`` (in [0, 2); pairs ``reach`` metres or more apart cost 2, not computed)."""
+    ``giou_3d`` (in [0, 2); the pairs :func:`giou_bev` skips by ``reach`` and ``floor`` cost
+    2)."""
     if name == "dist":
         return centre_distance(track_boxes, det_boxes)
     if name == "iou_bev":
@@ -205,7 +216,7 @@ def trajectory_cost(
     if name == "iou_3d":
         return 1.0 - iou_3d(track_boxes, det_boxes)
     if name == "giou_bev":
-        return 1.0 - giou_bev(track_boxes, det_boxes, reach)
+        return 1.0 - giou_bev(track_boxes, det_boxes, reach, floor)
     if name == "giou_3d":
-        return 1.0 - giou_3d(track_boxes, det_boxes, reach)
+        return 1.0 - giou_3d(track_boxes, det_boxes, reach, floor)
     raise ValueError(f"unknown 3D cost {name!r}: one of {', '.join(COST_NAMES)}")

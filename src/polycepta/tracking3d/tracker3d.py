@@ -148,7 +148,7 @@ class Tracker3D:
 
     def _cost(self, track_boxes: np.ndarray, det_boxes: np.ndarray) -> np.ndarray:
         c = self.config
-        return trajectory_cost(c.cost, track_boxes, det_boxes, reach=c.giou_reach)
+        return trajectory_cost(c.cost, track_boxes, det_boxes, c.giou_reach, c.giou_min)
 
     def _match_fused(self, track_boxes, boxes, high, det_emb, det_valid):
         """Stage 1: every track vs the high detections with the fused cost C_fuse."""
