@@ -71,6 +71,15 @@ GRID = {
     "score": {f"high {h:g}": {"high_score": h, "new_track_score": h} for h in (1.0, 2.0, 3.0)},
     "low": {f"low {v:g}": {"low_score": v} for v in (-2.5, -1.0)},
 }
+# The robust protocol's second stage: single changes tried from the chosen grid point, kept by
+# the same rule (mean rank among the current point and the candidates), at most two rounds.
+REFINE = {
+    "max_age 20": {"max_age": 20},
+    "yaw std 0.1": {"measurement_yaw_std": 0.1},
+    "size std 0.05": {"measurement_size_std": 0.05},
+    "min_hits 1": {"min_hits": 1},
+    "min_hits 3": {"min_hits": 3},
+}
 FUSION2D = {
     "confirm only": {"keep_alive": False},
     "confirm + keep alive": {"output_kept": False},
@@ -171,15 +180,44 @@ def leave_one_out(table: dict[str, dict[str, float]], seqs: list[str], default: 
     return out
 
 
-def tune_robust(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
-    """The robust protocol (module doc): the joint grid, chosen by mean rank."""
-    table = {}
-    for label, change in grid_points().items():
-        per_seq = runner.score(dataclasses.replace(Tracker3DConfig(), **change), per_sequence=True)[
-            0
-        ]
-        table[label] = {s: v["HOTA"] for s, v in per_seq.items()}
-        log(f"    {label}: HOTA {table[label]['COMBINED']:.2f}")
+def _per_sequence_hota(runner: Runner, config: Tracker3DConfig) -> dict[str, float]:
+    return {s: v["HOTA"] for s, v in runner.score(config, per_sequence=True)[0].items()}
+
+
+def refine(runner: Runner, start: dict, table0: dict[str, float], log) -> tuple[dict, list]:
+    """The second stage: REFINE's single changes from ``start`` (config changes) whose
+    per-sequence HOTA is ``table0``; -> (final changes, [(round, adopted label)])."""
+    current, scores, adopted = dict(start), {"current": table0}, []
+    left = dict(REFINE)
+    for round_ in (1, 2):
+        candidates = {"current": scores["current"]}
+        for label, change in left.items():
+            config = dataclasses.replace(Tracker3DConfig(), **{**current, **change})
+            candidates[label] = _per_sequence_hota(runner, config)
+            log(f"    refine {round_}: + {label}: HOTA {candidates[label]['COMBINED']:.2f}")
+        pick = RULES["best mean rank"](candidates, runner.names)
+        if pick == "current":
+            break
+        current |= left.pop(pick)
+        scores = {"current": candidates[pick]}
+        adopted.append((round_, pick))
+    return current, adopted
+
+
+def tune_robust(runner: Runner, log, reuse: dict | None = None) -> tuple[Tracker3DConfig, dict]:
+    """The robust protocol (module doc): the joint grid chosen by mean rank, then REFINE.
+    ``reuse``: the grid's per-sequence HOTA from an earlier run (same points), not rescored."""
+    points = grid_points()
+    if reuse is not None and set(reuse) == set(points):
+        table = reuse
+        log("    grid: reused from an earlier summary")
+    else:
+        table = {}
+        for label, change in points.items():
+            table[label] = _per_sequence_hota(
+                runner, dataclasses.replace(Tracker3DConfig(), **change)
+            )
+            log(f"    {label}: HOTA {table[label]['COMBINED']:.2f}")
     seqs = runner.names
     ranks = mean_rank(table, seqs)
     chosen = RULES["best mean rank"](table, seqs)
@@ -191,14 +229,17 @@ def tune_robust(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
     giou_best = min(giou, key=ranks.get)
     train_hota = table[chosen]["COMBINED"]
     log(f"    chosen: {chosen} (mean rank {ranks[chosen]:.1f}, training HOTA {train_hota:.2f})")
+    final, adopted = refine(runner, points[chosen], table[chosen], log)
+    log(f"    refined: {adopted or 'no change'}")
     trials = {
         "grid": table,
         "mean_rank": ranks,
         "chosen": chosen,
         "leave_one_out": loo,
         "best_giou": giou_best,
+        "refine_adopted": adopted,
     }
-    return dataclasses.replace(Tracker3DConfig(), **grid_points()[chosen]), trials
+    return dataclasses.replace(Tracker3DConfig(), **final), trials
 
 
 def tune_coordinate(runner: Runner, log) -> tuple[Tracker3DConfig, dict]:
@@ -240,8 +281,19 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/kitti3d"))
     parser.add_argument("--detectors", nargs="+", default=list(DETECTORS), choices=DETECTORS)
     parser.add_argument("--protocol", default="robust", choices=("robust", "coordinate"))
+    parser.add_argument(
+        "--reuse-grid",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="summary.json files of earlier robust runs whose grid scores are reused",
+    )
     args = parser.parse_args()
-    tune = tune_robust if args.protocol == "robust" else tune_coordinate
+    reused: dict = {}
+    for path in args.reuse_grid:
+        for name, entry in json.loads(path.read_text()).items():
+            if name in DETECTORS and "grid" in entry.get("train_trials", {}):
+                reused[name] = entry["train_trials"]["grid"]
     gt = args.root / "gt"
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
     train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
@@ -257,7 +309,11 @@ def main() -> None:
     for detector in args.detectors:
         print(f"{detector}: tuning on training", flush=True)
         tuner = Runner(args.root, detector, train, args.out / detector / "train")
-        best, trials = tune(tuner, lambda line: print(line, flush=True))
+        log = lambda line: print(line, flush=True)  # noqa: E731
+        if args.protocol == "robust":
+            best, trials = tune_robust(tuner, log, reused.get(detector))
+        else:
+            best, trials = tune_coordinate(tuner, log)
         fusion_train = {}
         for name, change in FUSION2D.items():
             config = dataclasses.replace(best, fusion2d=Fusion2DConfig(**change))
@@ -272,10 +328,13 @@ def main() -> None:
             "default config": reporter.score(Tracker3DConfig(), full=True),
         }
         if args.protocol == "robust":
-            giou = trials["best_giou"]
-            giou_config = dataclasses.replace(Tracker3DConfig(), **grid_points()[giou])
-            if giou_config != best:
-                rows[f"best GIoU point ({giou})"] = reporter.score(giou_config, full=True)
+            for kind, label in (
+                ("grid point", trials["chosen"]),
+                ("GIoU point", trials["best_giou"]),
+            ):
+                config = dataclasses.replace(Tracker3DConfig(), **grid_points()[label])
+                if config != best:
+                    rows[f"best {kind} ({label})"] = reporter.score(config, full=True)
         rows |= {
             "ego-motion off": reporter.score(
                 dataclasses.replace(best, ego_motion=False), full=True
