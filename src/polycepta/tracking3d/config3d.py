@@ -65,7 +65,8 @@ class Tracker3DConfig:
         dist_gate: "dist": pairs at or beyond this many metres are never matched (beta_k).
         iou_min: "iou_*": pairs with IoU at or below this are never matched (beta_k = 1 - it).
         giou_min: "giou_*": pairs with GIoU at or below this are never matched (beta_k =
-            1 - it); GIoU is negative for boxes that do not overlap.
+            1 - it); GIoU is negative for boxes that do not overlap. 0 (overlapping boxes
+            only) beat -0.25 and -0.5 on the KITTI training sequences (docs/kitti3d.md).
         giou_reach: "giou_*": pairs whose bottom centres are this many metres or more apart
             are not scored (GIoU -1, never matched): a cheap pre-gate.
         high_score: detections above this (raw score) are "high".
@@ -94,7 +95,7 @@ class Tracker3DConfig:
     cost: str = "dist"
     dist_gate: float = 2.0
     iou_min: float = 0.01
-    giou_min: float = -0.5
+    giou_min: float = 0.0
     giou_reach: float = 5.0
     high_score: float = 2.0
     low_score: float = -2.5
