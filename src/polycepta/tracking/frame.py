@@ -1,4 +1,5 @@
-"""The tracker's frame boundary as typed values: one frame's detections in, its tracks out.
+"""The tracker's frame boundary as typed values: one frame's detections in, its tracks and
+the matches behind them (:class:`Association`, for diagnostics) out.
 
 :meth:`polycepta.tracking.tracker.Tracker.step` takes a :class:`FrameDetections` and returns
 :class:`FrameTracks`; :meth:`~polycepta.tracking.tracker.Tracker.update` is the same on rows
@@ -13,6 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from polycepta.structures import PolyceptaError
+
+# Stages of association, as recorded in Association.stage.
+STAGE_HIGH, STAGE_LOW, STAGE_UNCONFIRMED = 1, 2, 3
 
 
 @dataclass(frozen=True)
@@ -92,3 +96,46 @@ class FrameTracks:
             cols.append(self.classes[:, None])
         cols.append(self.det_index[:, None])
         return np.concatenate(cols, axis=1).astype(np.float64)
+
+
+@dataclass
+class Association:
+    """The matches made by one :meth:`Tracker.update` call (k rows, one per match).
+
+    Attributes:
+        track_id: (k,) int64.
+        det_index: (k,) int64, row of the matched detection in that call's input.
+        stage: (k,) int64, 1 high-score fused, 2 low-score IoU, 3 unconfirmed IoU.
+        motion_cost: (k,) the trajectory cost C_k of the pair (1 - IoU, times score with
+            ``fuse_score`` in stages 1 and 3).
+        appearance_sim: (k,) cosine similarity M_p, NaN where the appearance cue was unavailable.
+        fused_cost: (k,) the cost the assignment used.
+        appearance_updated: (k,) bool, the track's appearance was updated with this detection.
+    """
+
+    track_id: np.ndarray
+    det_index: np.ndarray
+    stage: np.ndarray
+    motion_cost: np.ndarray
+    appearance_sim: np.ndarray
+    fused_cost: np.ndarray
+    appearance_updated: np.ndarray
+
+    @classmethod
+    def empty(cls) -> Association:
+        i, f = np.zeros(0, np.int64), np.zeros(0)
+        return cls(i, i, i, f, f, f, np.zeros(0, dtype=bool))
+
+
+def stage_records(stage, track_ids, det_idx, matches, motion, sim, fused, updated):
+    """Association columns of one stage's k matches; matches (k, 2) index its matrices."""
+    r, c = matches[:, 0], matches[:, 1]
+    return (
+        track_ids,
+        det_idx,
+        np.full(len(r), stage, np.int64),
+        motion[r, c],
+        np.full(len(r), np.nan) if sim is None else sim[r, c],
+        fused[r, c],
+        updated,
+    )

@@ -27,13 +27,18 @@ from polycepta.tracking.cost import (
     motion_cost,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
-from polycepta.tracking.frame import FrameDetections, FrameTracks
+from polycepta.tracking.frame import (
+    STAGE_HIGH,
+    STAGE_LOW,
+    STAGE_UNCONFIRMED,
+    Association,
+    FrameDetections,
+    FrameTracks,
+    stage_records,
+)
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
 
 TENTATIVE, TRACKED, LOST = 0, 1, 2
-
-# Stages of association, as recorded in Association.stage.
-STAGE_HIGH, STAGE_LOW, STAGE_UNCONFIRMED = 1, 2, 3
 
 # Output columns of Tracker.update (the class column only when the input has one).
 COL_BOX = slice(0, 4)
@@ -42,49 +47,6 @@ COL_SCORE = 5
 COL_CLASS = 6  # only in (k, 8) output
 
 _VELOCITY_H = 7  # index of the height velocity in the Kalman state
-
-
-@dataclass
-class Association:
-    """The matches made by one :meth:`Tracker.update` call (k rows, one per match).
-
-    Attributes:
-        track_id: (k,) int64.
-        det_index: (k,) int64, row of the matched detection in that call's input.
-        stage: (k,) int64, 1 high-score fused, 2 low-score IoU, 3 unconfirmed IoU.
-        motion_cost: (k,) the trajectory cost C_k of the pair (1 - IoU, times score with
-            ``fuse_score`` in stages 1 and 3).
-        appearance_sim: (k,) cosine similarity M_p, NaN where the appearance cue was unavailable.
-        fused_cost: (k,) the cost the assignment used.
-        appearance_updated: (k,) bool, the track's appearance was updated with this detection.
-    """
-
-    track_id: np.ndarray
-    det_index: np.ndarray
-    stage: np.ndarray
-    motion_cost: np.ndarray
-    appearance_sim: np.ndarray
-    fused_cost: np.ndarray
-    appearance_updated: np.ndarray
-
-    @classmethod
-    def empty(cls) -> Association:
-        i, f = np.zeros(0, np.int64), np.zeros(0)
-        return cls(i, i, i, f, f, f, np.zeros(0, dtype=bool))
-
-
-def _stage_records(stage, track_ids, det_idx, matches, motion, sim, fused, updated):
-    """Association columns of one stage's k matches; matches (k, 2) index its matrices."""
-    r, c = matches[:, 0], matches[:, 1]
-    return (
-        track_ids,
-        det_idx,
-        np.full(len(r), stage, np.int64),
-        motion[r, c],
-        np.full(len(r), np.nan) if sim is None else sim[r, c],
-        fused[r, c],
-        updated,
-    )
 
 
 @dataclass(frozen=True)
@@ -210,7 +172,7 @@ class Tracker:
         if sim is not None:
             sim = np.where(track_exists[:, None] & det_valid[None, :], sim, np.nan)
         tracks, pos = pool[matches[:, 0]], matches[:, 1]
-        record = _stage_records(
+        record = stage_records(
             STAGE_HIGH, self._id[tracks], high[pos], matches, cost_k, sim, fused, det_valid[pos]
         )
         return tracks, pos, pool[u_pool], u_high, record
@@ -228,7 +190,7 @@ class Tracker:
         cost = self._class_mask(cost, tracks, det_idx, ctx.cls)
         matches, u_tracks, u_dets = linear_assignment(cost, threshold)
         rows, pos = tracks[matches[:, 0]], matches[:, 1]
-        record = _stage_records(
+        record = stage_records(
             stage, self._id[rows], det_idx[pos], matches, cost, None, cost, seen[pos]
         )
         return rows, pos, tracks[u_tracks], u_dets, record
@@ -266,21 +228,54 @@ class Tracker:
             and detection indices (:class:`~polycepta.tracking.frame.FrameTracks`).
         """
         cfg = self.config
+        ctx, low = self._prepare(detections, frame, frame_scale)
+        high = ctx.high
+        t1, pos1, rest, high_left, rec1 = self._match_fused(ctx)
+        tracked_rest = rest[self._state[rest] == TRACKED]
+        never_seen = np.zeros(len(low), dtype=bool)
+        t2, pos2, now_lost, _, rec2 = self._match_iou(
+            STAGE_LOW, ctx, tracked_rest, low, False, cfg.match_thresh_low, never_seen
+        )
+        tentative = np.flatnonzero(self._state == TENTATIVE)
+        t3, pos3, unconfirmed_missed, u_left, rec3 = self._match_iou(
+            STAGE_UNCONFIRMED,
+            ctx,
+            tentative,
+            high[high_left],
+            True,
+            cfg.match_thresh_unconfirmed,
+            ctx.det_valid[high_left],
+        )
+        pos3 = high_left[pos3]  # positions in `high`
+        matched_det = np.concatenate([high[pos1], low[pos2], high[pos3]])
+        self._apply_matches(ctx, (t1, t2, t3), matched_det, now_lost)
+        self._update_appearances(ctx, np.concatenate([t1, t3]), np.concatenate([pos1, pos3]))
+        removed = np.zeros(len(self._id), dtype=bool)
+        removed[unconfirmed_missed] = True
+        removed = self._start_from(ctx, high_left[u_left], removed)
+        removed |= (self._state == LOST) & (ctx.now - self._last > self.max_age)
+        self._drop(removed)
+        self.last_association = Association(
+            *(np.concatenate(cols) for cols in zip(rec1, rec2, rec3, strict=True))
+        )
+        return self._output(ctx.boxes, detections.classes is not None, ctx.now)
+
+    def _prepare(self, detections: FrameDetections, frame, frame_scale):
+        """Predict every track and embed the high-score detections: the frame's context and
+        the low-score detections (l,)."""
+        cfg = self.config
         boxes, scores = detections.boxes, detections.scores
-        cls = detections.class_or_unknown()
         self.frame_count += 1
         now = self.frame_count
         usable = (boxes[:, 2] > boxes[:, 0]) & (boxes[:, 3] > boxes[:, 1])
         # A NaN or infinite box or score would poison the Kalman state and the cost matrices.
         usable &= np.isfinite(boxes).all(axis=1) & np.isfinite(scores)
-
         if len(self._id):
             # ByteTrack: a lost track's height velocity is zeroed so its box does not keep
             # growing or shrinking while unobserved.
             self._mean[self._state == LOST, _VELOCITY_H] = 0.0
             self._mean, self._cov = self.kalman.predict(self._mean, self._cov)
         track_boxes = xyah_to_xyxy(self._mean)
-
         high = np.flatnonzero(usable & (scores > cfg.high_thresh))
         low = np.flatnonzero(usable & (scores > cfg.low_thresh) & (scores <= cfg.high_thresh))
         # Only high-score detections are embedded: low-score ones are mostly occluded, and
@@ -289,67 +284,41 @@ class Tracker:
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
+        cls = detections.class_or_unknown()
+        return _FrameContext(now, track_boxes, boxes, scores, cls, high, det_emb, det_valid), low
 
-        ctx = _FrameContext(now, track_boxes, boxes, scores, cls, high, det_emb, det_valid)
-        t1, pos1, rest, high_left, rec1 = self._match_fused(ctx)
-        tracked_rest = rest[self._state[rest] == TRACKED]
-        never_seen = np.zeros(len(low), dtype=bool)
-        t2, pos2, now_lost, _, rec2 = self._match_iou(
-            STAGE_LOW, ctx, tracked_rest, low, False, cfg.match_thresh_low, never_seen
-        )
-        left = high[high_left]
-        tentative = np.flatnonzero(self._state == TENTATIVE)
-        t3, pos3, unconfirmed_missed, u_left, rec3 = self._match_iou(
-            STAGE_UNCONFIRMED,
-            ctx,
-            tentative,
-            left,
-            True,
-            cfg.match_thresh_unconfirmed,
-            det_valid[high_left],
-        )
-        pos3 = high_left[pos3]  # positions in `high`
-
-        # Kalman update and bookkeeping of every match at once.
-        matched = np.concatenate([t1, t2, t3])
-        matched_det = np.concatenate([high[pos1], low[pos2], high[pos3]])
+    def _apply_matches(self, ctx: _FrameContext, stages, matched_det, now_lost) -> None:
+        """Kalman update and bookkeeping of every match at once; stages: the matched track
+        rows of stages 1, 2 and 3; matched_det: their detections, in that order."""
+        t1, t2, t3 = stages
+        matched = np.concatenate(stages)
         self._det = np.full(len(self._id), -1, np.int64)
         if len(matched):
             self._mean[matched], self._cov[matched] = self.kalman.update(
-                self._mean[matched], self._cov[matched], xyxy_to_xyah(boxes[matched_det])
+                self._mean[matched], self._cov[matched], xyxy_to_xyah(ctx.boxes[matched_det])
             )
             self._hits[matched] += 1
-            self._last[matched] = now
-            self._score[matched] = scores[matched_det]
+            self._last[matched] = ctx.now
+            self._score[matched] = ctx.scores[matched_det]
             self._det[matched] = matched_det
         self._state[np.concatenate([t1, t2])] = TRACKED
-        self._state[t3[self._hits[t3] >= cfg.min_hits]] = TRACKED
+        self._state[t3[self._hits[t3] >= self.config.min_hits]] = TRACKED
         self._state[now_lost] = LOST
-        removed = np.zeros(len(self._id), dtype=bool)
-        removed[unconfirmed_missed] = True
 
-        appearance_pos = np.concatenate([pos1, pos3])
-        appearance_tracks = np.concatenate([t1, t3])
-        self.appearance.on_matched(
-            self._id[appearance_tracks], det_emb[appearance_pos], det_valid[appearance_pos]
-        )
-        self._seen[appearance_tracks[det_valid[appearance_pos]]] = now
+    def _update_appearances(self, ctx: _FrameContext, tracks, positions) -> None:
+        """The cue learns the crops of the high-score matches (track rows, positions in high)."""
+        valid = ctx.det_valid[positions]
+        self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid)
+        self._seen[tracks[valid]] = ctx.now
 
-        # Stage 4: new tracks from the high-score detections nobody took.
-        new_pos = high_left[u_left]
-        new_pos = new_pos[scores[high[new_pos]] >= cfg.new_track_thresh]
+    def _start_from(self, ctx: _FrameContext, unmatched, removed: np.ndarray) -> np.ndarray:
+        """Stage 4: new tracks from the unmatched high-score detections (positions in high)
+        scoring at least new_track_thresh; returns ``removed`` grown to the new rows."""
+        new_pos = unmatched[ctx.scores[ctx.high[unmatched]] >= self.config.new_track_thresh]
         n_old = len(self._id)
-        self._start_tracks(boxes, scores, cls, high[new_pos], now)
-        self.appearance.on_new(self._id[n_old:], det_emb[new_pos], det_valid[new_pos])
-        removed = np.concatenate([removed, np.zeros(len(new_pos), dtype=bool)])
-
-        removed |= (self._state == LOST) & (now - self._last > self.max_age)
-        self._drop(removed)
-
-        self.last_association = Association(
-            *(np.concatenate(cols) for cols in zip(rec1, rec2, rec3, strict=True))
-        )
-        return self._output(boxes, detections.classes is not None, now)
+        self._start_tracks(ctx.boxes, ctx.scores, ctx.cls, ctx.high[new_pos], ctx.now)
+        self.appearance.on_new(self._id[n_old:], ctx.det_emb[new_pos], ctx.det_valid[new_pos])
+        return np.concatenate([removed, np.zeros(len(new_pos), dtype=bool)])
 
     def _start_tracks(self, boxes, scores, cls, det_idx: np.ndarray, now: int) -> None:
         k = len(det_idx)
