@@ -128,11 +128,37 @@ def run(args: argparse.Namespace) -> int:
 
     import torch
 
-    from polycepta.appearance.model import Polycepta, PolyceptaConfig
-    from polycepta.appearance.reid import ReidHead
+    config, memory = _checked_settings(args)
+    progress = not args.quiet
+    embedder, data = _training_data(args, progress)
+    metadata = _metadata(args, embedder, data)
+    print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
+    backbone = None
+    if args.finetune_backbone:
+        backbone = _backbone_training(args, data, progress)
+        metadata["base_backbone_fingerprint"] = embedder.fingerprint
+    started = time.perf_counter()
+    # Initial parameters are drawn from torch's global generator: seed it here, so that --seed
+    # alone decides the run (two runs in one process used to start from different weights).
+    torch.manual_seed(config.seed)
+    history = _train_model(args, config, data, metadata, backbone, progress)
+    if memory is not None:
+        _fit_memory(args.out, data, memory, progress)
+    best = max(history, key=lambda e: e.score)
+    print(
+        f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
+        f"best epoch {best.epoch} (validation score {best.score:.4f}); wrote {args.out}"
+    )
+    _print_report("estimates", best.validation)
+    if best.backbone_raw:
+        _print_report("trained backbone's frame-t embedding", best.backbone_raw)
+    return 0
+
+
+def _checked_settings(args: argparse.Namespace):
+    """(TrainConfig, MemoryFitConfig or None) of ``args``, refusing combinations that cannot
+    run before any data is read."""
     from polycepta.structures import PolyceptaError
-    from polycepta.train.loop import train_polycepta
-    from polycepta.train.reid import train_reid
 
     if args.finetune_backbone and args.model == "reid":
         raise PolyceptaError(
@@ -146,52 +172,34 @@ def run(args: argparse.Namespace) -> int:
             "a memory fit (--memory gated, or the preset's) goes over a Polycepta cell on a "
             "frozen backbone; add --memory none"
         )
-    progress = not args.quiet
-    embedder, data = _training_data(args, progress)
-    metadata = _metadata(args, embedder, data)
-    print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
-    backbone = None
-    if args.finetune_backbone:
-        backbone = _backbone_training(args, data, progress)
-        metadata["base_backbone_fingerprint"] = embedder.fingerprint
-    started = time.perf_counter()
-    # Initial parameters are drawn from torch's global generator: seed it here, so that --seed
-    # alone decides the run (two runs in one process used to start from different weights).
-    torch.manual_seed(config.seed)
+    return config, memory
+
+
+def _train_model(args: argparse.Namespace, config, data, metadata, backbone, progress):
+    """Train the ReID head or the Polycepta cell; returns the epoch logs."""
+    from polycepta.appearance.model import Polycepta, PolyceptaConfig
+    from polycepta.appearance.reid import ReidHead
+    from polycepta.train.loop import train_polycepta
+    from polycepta.train.reid import train_reid
+
     if args.model == "reid":
-        history = train_reid(
+        return train_reid(
             ReidHead(), data.train, data.validation, config, args.out, metadata, progress=progress
         )
-    else:
-        model = Polycepta(
-            PolyceptaConfig(
-                use_vrr=not args.no_vrr,
-                use_update_gate=not args.no_gate,
-                vrr_correlation=args.correlation,
-            )
-        )
-        history = train_polycepta(
-            model,
-            data.train,
-            data.validation,
-            config,
-            args.out,
-            metadata,
-            resume=args.resume,
-            progress=progress,
-            backbone=backbone,
-        )
-        if memory is not None:
-            _fit_memory(args.out, data, memory, progress)
-    best = max(history, key=lambda e: e.score)
-    print(
-        f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
-        f"best epoch {best.epoch} (validation score {best.score:.4f}); wrote {args.out}"
+    cell = PolyceptaConfig(
+        use_vrr=not args.no_vrr, use_update_gate=not args.no_gate, vrr_correlation=args.correlation
     )
-    _print_report("estimates", best.validation)
-    if best.backbone_raw:
-        _print_report("trained backbone's frame-t embedding", best.backbone_raw)
-    return 0
+    return train_polycepta(
+        Polycepta(cell),
+        data.train,
+        data.validation,
+        config,
+        args.out,
+        metadata,
+        resume=args.resume,
+        progress=progress,
+        backbone=backbone,
+    )
 
 
 def _training_data(args: argparse.Namespace, progress: bool):
