@@ -34,11 +34,11 @@ _PUBLIC = {
     "read_detections": "polycepta.io.mot",
     "read_gt": "polycepta.io.mot",
     "read_results": "polycepta.io.mot",
-    "read_seqinfo": "polycepta.io.mot",
+    "read_seqinfo": "polycepta.io.seqinfo",
     "write_detections": "polycepta.io.mot",
     "write_gt": "polycepta.io.mot",
     "write_results": "polycepta.io.mot",
-    "write_seqinfo": "polycepta.io.mot",
+    "write_seqinfo": "polycepta.io.seqinfo",
 }
 
 __all__ = sorted(_PUBLIC)

@@ -22,7 +22,7 @@ from typing import Protocol
 import cv2
 import numpy as np
 
-from polycepta.io.mot import read_seqinfo
+from polycepta.io.seqinfo import read_seqinfo
 from polycepta.structures import InputError, SequenceInfo
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp")
