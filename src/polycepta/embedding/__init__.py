@@ -5,6 +5,7 @@ Modules, each importing only those above it:
     crops     boxes of a frame -> one normalised (n, 3, h, w) batch
     backbone  the network and ``load_backbone``
     embedder  torch / onnxruntime embedders and ``make_embedder``
+    tables    embeddings of a box table's rows, looked up by (frame, track_id)
     cache     embeddings of every box of a sequence, computed once
 
 Names are imported lazily, on first use."""
@@ -18,10 +19,10 @@ _PUBLIC = {
     "Backbone": "polycepta.embedding.backbone",
     "backbone_fingerprint": "polycepta.embedding.backbone",
     "load_backbone": "polycepta.embedding.backbone",
-    "CachedEmbeddings": "polycepta.embedding.cache",
+    "CachedEmbeddings": "polycepta.embedding.tables",
     "CacheError": "polycepta.embedding.cache",
     "CorruptCacheError": "polycepta.embedding.cache",
-    "EmbeddingTable": "polycepta.embedding.cache",
+    "EmbeddingTable": "polycepta.embedding.tables",
     "StaleCacheError": "polycepta.embedding.cache",
     "build_cache": "polycepta.embedding.cache",
     "load_cache": "polycepta.embedding.cache",
