@@ -27,159 +27,52 @@ from __future__ import annotations
 
 import shutil
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
 import cv2
 import numpy as np
 
-from polycepta.data.figures import block_looks, object_texture, person_figure, random_looks
+from polycepta.data.synthetic_config import (
+    FIGURES,
+    STREAM_BACKGROUND,
+    STREAM_DETECTIONS,
+    STREAM_PIXELS,
+    SyntheticConfig,
+    crossing_scenario,
+    stream_rng,
+)
+from polycepta.data.synthetic_motion import SyntheticObjects, box_visibility, simulate_objects
 from polycepta.io.mot import write_detections, write_gt, write_seqinfo
-from polycepta.structures import BoxTable, InputError, SequenceInfo
+from polycepta.structures import BoxTable, InputError
 
-FIGURES = ("block", "person")
-OFF_SCREEN = -1e6  # a position no box near it meets the image
 MIN_DETECTION_PX = 2.0  # detections smaller than this after clipping are dropped
-# Speed limits relative to the mean speed, so random acceleration never stalls or launches one.
-MIN_SPEED_FACTOR, MAX_SPEED_FACTOR = 0.3, 2.0
-ASPECT_LIMITS = (0.2, 0.8)  # keep sampled aspect ratios upright
-MIN_OBJECT_WIDTH_PX = 4
 # Background: a coarse random colour grid blown up to a smooth field, plus fixed grain.
 BACKGROUND_GRID = (6, 8)  # rows, columns
 BACKGROUND_LEVELS = (70, 180)  # mid-range grey levels, so objects stand out in any colour
 BACKGROUND_GRAIN_STD = 8.0
-# Crossing pairs meet in the central part of the image; their sizes differ by at most 5 %, their
-# lanes by a few % of the height, and their positions wobble slightly from frame to frame.
-CROSSING_X_RANGE = (0.3, 0.7)
-CROSSING_Y_RANGE = (0.35, 0.65)
-CROSSING_SIZE_SPREAD = 0.05
-CROSSING_LANE_STD = 0.03
-POSITION_JITTER_PX = 0.3
-ENTRY_MIN_SPEED = 0.5  # entering objects move inwards at >= this x their speed
 # Detection scores: true detections score higher the more visible they are, false positives
 # lower, with overlap, as a real detector's do.
 TRUE_SCORE_BASE, TRUE_SCORE_PER_VISIBILITY, TRUE_SCORE_STD = 0.5, 0.45, 0.08
 FALSE_SCORE_RANGE = (0.05, 0.55)
 FALSE_ASPECT_RANGE = (0.3, 0.6)
 SCORE_FLOOR = 0.05
-# Seed-sequence streams, so that e.g. changing detection noise leaves trajectories unchanged.
-_STREAM_MOTION, _STREAM_LOOK, _STREAM_DETECTIONS, _STREAM_PIXELS, _STREAM_BACKGROUND = range(5)
 
-
-@dataclass(frozen=True)
-class SyntheticConfig:
-    """What to render. Sizes are fractions of the image height; speeds px per frame."""
-
-    name: str = "SYN-01"
-    n_frames: int = 100
-    width: int = 640
-    height: int = 480
-    frame_rate: float = 25.0
-    seed: int = 0
-    # objects
-    n_objects: int = 6  # objects inside the image at frame 1
-    enter_rate: float = 0.05  # mean number of new objects entering through a border per frame
-    leave_rate: float = 0.005  # per object and frame: chance it turns towards the nearest border
-    speed: float = 3.0  # mean speed
-    speed_std: float = 1.0
-    accel_std: float = 0.1  # random acceleration per axis, px / frame^2
-    vertical_ratio: float = 0.3  # vertical / horizontal speed: people cross the view sideways
-    min_height: float = 0.18  # object height range
-    max_height: float = 0.4
-    aspect: float = 0.4  # width / height, pedestrian-like
-    aspect_std: float = 0.03
-    # detections
-    det_noise_std: float = 0.04  # centre jitter (fraction of width/height) and log-size jitter
-    miss_rate: float = 0.1  # chance a visible object is not detected
-    fp_rate: float = 0.3  # mean false positives per frame
-    det_min_visibility: float = 0.35  # objects less visible than this are never detected
-    # scripted crossings
-    crossings: int = 0  # number of crossing pairs
-    crossing_interval: int = 25  # frames between successive meeting points
-    first_crossing: int = 40  # frame index (0-based) of the first meeting point
-    bounce_prob: float = 0.5  # chance a pair turns back at the meeting point instead of passing
-    crossing_miss_rate: float = 0.6  # detection miss chance close to the meeting point
-    crossing_window: int = 3  # frames on each side of the meeting point with that miss rate
-    # rendering
-    figure: str = "block"  # "block": striped rectangles; "person": figures (data/figures.py)
-    background_saturation: float = 1.0  # 0: grey like pavement, 1: full random colours
-    pixel_noise_std: float = 3.0  # per-frame sensor noise, grey levels
-    jpeg_quality: int = 90
-
-    def __post_init__(self) -> None:
-        positive = ("n_frames", "width", "height", "frame_rate", "speed", "aspect")
-        for name in positive:
-            if not getattr(self, name) > 0:
-                raise ValueError(f"SyntheticConfig.{name} must be > 0")
-        if not 0 < self.min_height <= self.max_height < 1:
-            raise ValueError("SyntheticConfig needs 0 < min_height <= max_height < 1")
-        unit = ("miss_rate", "bounce_prob", "crossing_miss_rate", "det_min_visibility")
-        for name in (*unit, "background_saturation"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"SyntheticConfig.{name} must lie in [0, 1]")
-        if min(self.n_objects, self.crossings, self.enter_rate, self.fp_rate) < 0:
-            raise ValueError("SyntheticConfig counts and rates must be >= 0")
-        if self.figure not in FIGURES:
-            raise ValueError(f"SyntheticConfig.figure must be one of {', '.join(FIGURES)}")
-
-    def sequence_info(self, image_dir: Path | None = None) -> SequenceInfo:
-        return SequenceInfo(
-            name=self.name,
-            frame_rate=self.frame_rate,
-            length=self.n_frames,
-            width=self.width,
-            height=self.height,
-            image_dir=image_dir,
-            image_ext=".jpg",
-        )
-
-
-def crossing_scenario(seed: int = 0) -> SyntheticConfig:
-    """Many motion-ambiguous crossings of pairs that look clearly different (see module doc):
-    12 pairs over 300 frames, half of them bouncing, detections mostly missed at the meeting."""
-    return SyntheticConfig(
-        name=f"SYN-CROSS-{seed}",
-        n_frames=300,
-        seed=seed,
-        n_objects=2,
-        enter_rate=0.01,
-        speed=6.0,
-        speed_std=0.5,
-        accel_std=0.03,
-        miss_rate=0.05,
-        fp_rate=0.2,
-        crossings=12,
-        crossing_interval=20,
-        first_crossing=50,
-        bounce_prob=0.5,
-        crossing_miss_rate=0.7,
-        crossing_window=3,
-    )
-
-
-@dataclass
-class SyntheticObjects:
-    """Every object of a sequence (K objects, T frames), ordered by id (= index + 1).
-
-    Attributes:
-        box: (T, K, 4) int64 x1, y1, x2, y2 pixel box of each object in each frame.
-        alive: (T, K) bool, the object is in the sequence and its box meets the image.
-        visibility: (T, K) float64, visible pixels / box area (0 where not alive).
-        depth: (K,) float64, drawing order: larger is nearer, drawn later.
-        textures: K arrays (h_k, w_k, 3) uint8 RGB.
-        masks: K arrays (h_k, w_k) bool, the pixels of the box the object covers (all of them
-            for blocks; person figures leave the background showing around them).
-        crossing_meet: (K,) int64, 0-based meeting frame of a scripted pair, -1 for the others.
-    """
-
-    box: np.ndarray
-    alive: np.ndarray
-    visibility: np.ndarray
-    depth: np.ndarray
-    textures: list[np.ndarray]
-    crossing_meet: np.ndarray
-    masks: list[np.ndarray]
+__all__ = [
+    "FIGURES",
+    "RenderedSequence",
+    "SyntheticConfig",
+    "SyntheticFrames",
+    "SyntheticObjects",
+    "box_visibility",
+    "crossing_scenario",
+    "detections",
+    "ground_truth",
+    "render_background",
+    "render_sequence",
+    "simulate_objects",
+    "write_sequence",
+]
 
 
 class RenderedSequence(NamedTuple):
@@ -216,7 +109,7 @@ class SyntheticFrames:
         # Uniform integer noise with the configured std: a Gaussian draw costs 6x more.
         half_range = round(self.config.pixel_noise_std * np.sqrt(3))
         if half_range > 0:
-            rng = _rng(self.config.seed, _STREAM_PIXELS, frame)
+            rng = stream_rng(self.config.seed, STREAM_PIXELS, frame)
             noise = rng.integers(-half_range, half_range + 1, image.shape, dtype=np.int16)
             image = np.clip(image + noise, 0, 255).astype(np.uint8)
         return image
@@ -267,207 +160,6 @@ def write_sequence(root: str | Path, config: SyntheticConfig, overwrite: bool = 
     return folder
 
 
-# --------------------------------------------------------------------------- simulation
-
-
-def _rng(seed: int, stream: int, *more: int) -> np.random.Generator:
-    return np.random.default_rng(np.random.SeedSequence([seed, stream, *more]))
-
-
-def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
-    """Trajectories, sizes, textures and visibility of every object (see SyntheticObjects)."""
-    rng = _rng(config.seed, _STREAM_MOTION)
-    T = config.n_frames
-    free = _free_objects(config, rng)
-    pairs = _crossing_pairs(config, rng)
-    centre = np.concatenate([free["centre"], pairs["centre"]], axis=1)  # (T, K, 2)
-    size = np.concatenate([free["size"], pairs["size"]])  # (K, 2) w, h
-    born = np.concatenate([free["born"], pairs["born"]])  # (K,)
-    meet = np.concatenate([np.full(len(free["born"]), -1), pairs["meet"]])
-
-    top_left = np.round(centre - size / 2).astype(np.int64)
-    box = np.concatenate([top_left, top_left + size.astype(np.int64)], axis=2)  # (T, K, 4)
-    meets_image = (
-        (box[..., 2] > 0)
-        & (box[..., 0] < config.width)
-        & (box[..., 3] > 0)
-        & (box[..., 1] < config.height)
-    )
-    started = np.arange(T)[:, None] >= born[None, :]
-    # Once an object has been in view and left, it stays gone, even if it would come back.
-    seen = np.logical_or.accumulate(started & meets_image, axis=0)
-    gone = np.logical_or.accumulate(seen & ~meets_image, axis=0)
-    alive = started & meets_image & ~gone
-
-    # Ids in order of first appearance; objects that never show up are dropped.
-    first_seen = np.where(alive.any(axis=0), alive.argmax(axis=0), T)
-    order = np.lexsort((np.arange(len(born)), first_seen))
-    order = order[first_seen[order] < T]
-    box, alive, size, meet = box[:, order], alive[:, order], size[order], meet[order]
-
-    textures, masks = _appearances(config, size, _partners(meet))
-    # Taller objects are nearer; the tiny id term breaks ties deterministically.
-    depth = size[:, 1] + 1e-6 * np.arange(len(order))
-    visibility = box_visibility(box, alive, depth, config.width, config.height)
-    return SyntheticObjects(box, alive, visibility, depth, textures, meet, masks)
-
-
-def _appearances(config: SyntheticConfig, size: np.ndarray, partner: np.ndarray):
-    """(textures, masks) of K objects of (K, 2) sizes w, h (see SyntheticObjects)."""
-    look_rng = _rng(config.seed, _STREAM_LOOK)
-    if config.figure == "person":
-        looks = random_looks(look_rng, len(size), partner)
-        pairs = zip(size, looks, strict=True)
-        drawn = [person_figure(int(h), int(w), look) for (w, h), look in pairs]
-        return [t for t, _ in drawn], [m for _, m in drawn]
-    looks = block_looks(look_rng, len(size), partner=partner)
-    textures = [
-        object_texture(int(h), int(w), *look) for (w, h), look in zip(size, looks, strict=True)
-    ]
-    return textures, [np.ones(t.shape[:2], bool) for t in textures]
-
-
-def _sizes(config: SyntheticConfig, rng: np.random.Generator, count: int) -> np.ndarray:
-    """(count, 2) integer-valued w, h."""
-    height = rng.uniform(config.min_height, config.max_height, count) * config.height
-    aspect = np.clip(rng.normal(config.aspect, config.aspect_std, count), *ASPECT_LIMITS)
-    width = np.maximum(np.round(height * aspect), MIN_OBJECT_WIDTH_PX)
-    return np.stack([width, np.round(height)], axis=1)
-
-
-def _speeds(config: SyntheticConfig, rng: np.random.Generator, count: int) -> np.ndarray:
-    low, high = MIN_SPEED_FACTOR * config.speed, MAX_SPEED_FACTOR * config.speed
-    return np.clip(rng.normal(config.speed, config.speed_std, count), low, high)
-
-
-def _free_objects(config: SyntheticConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Randomly moving objects: n_objects inside at frame 0 plus Poisson entries per frame."""
-    T, W, H = config.n_frames, config.width, config.height
-    entries = rng.poisson(config.enter_rate, T)
-    entries[0] = 0
-    born = np.concatenate([np.zeros(config.n_objects, np.int64), np.repeat(np.arange(T), entries)])
-    K = len(born)
-    size = _sizes(config, rng, K)
-    speed = _speeds(config, rng, K)
-    heading = rng.uniform(0, 2 * np.pi, K)
-    velocity = speed[:, None] * np.stack(
-        [np.cos(heading), config.vertical_ratio * np.sin(heading)], axis=1
-    )
-    position = rng.uniform(size / 2, [W, H] - size / 2)  # (K, 2) inside the image
-
-    # Entering objects start with their box one step inside a border, moving inwards.
-    entering = np.flatnonzero(born > 0)
-    side = rng.choice(4, K, p=_border_weights(config.vertical_ratio))[entering]
-    axis = side // 2  # left, right -> x; top, bottom -> y
-    inwards = np.where(side % 2 == 0, 1.0, -1.0)
-    step = np.maximum(np.abs(velocity[entering, axis]), ENTRY_MIN_SPEED * speed[entering])
-    velocity[entering, axis] = inwards * step
-    half = size[entering, axis] / 2
-    extent = np.array([W, H])[axis]
-    position[entering, axis] = np.where(inwards > 0, step - half, extent - step + half)
-
-    centre = np.full((T, K, 2), OFF_SCREEN)  # where an object is before it is born
-    low, high = MIN_SPEED_FACTOR * config.speed, MAX_SPEED_FACTOR * config.speed
-    for t in range(T):
-        active = born <= t
-        centre[t, active] = position[active]
-        turn = active & (rng.random(K) < config.leave_rate)
-        velocity[turn] = _towards_nearest_border(position[turn], velocity[turn], W, H)
-        velocity += rng.normal(0, config.accel_std, (K, 2)) * active[:, None]
-        norm = np.linalg.norm(velocity, axis=1, keepdims=True)
-        velocity *= np.clip(norm, low, high) / np.maximum(norm, 1e-9)
-        position = position + velocity * active[:, None]
-    return {"centre": centre, "size": size, "born": born}
-
-
-def _border_weights(vertical_ratio: float) -> np.ndarray:
-    weights = np.array([1.0, 1.0, vertical_ratio, vertical_ratio])
-    return weights / weights.sum()
-
-
-def _towards_nearest_border(position: np.ndarray, velocity: np.ndarray, W: int, H: int):
-    """(n, 2) velocities of the same speed pointing at the nearest border of each position."""
-    distance = np.stack([position[:, 0], W - position[:, 0], position[:, 1], H - position[:, 1]])
-    nearest = distance.argmin(axis=0)
-    directions = np.array([[-1.0, 0.0], [1.0, 0.0], [0.0, -1.0], [0.0, 1.0]])
-    return directions[nearest] * np.linalg.norm(velocity, axis=1, keepdims=True)
-
-
-def _crossing_pairs(config: SyntheticConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Scripted pairs walking towards each other on one line, meeting at frame ``meet``.
-
-    Object 2i comes from the left, 2i+1 from the right; they pass or (with bounce_prob) turn
-    back at the meeting point.
-    """
-    T, W, H, n = config.n_frames, config.width, config.height, config.crossings
-    meet = config.first_crossing + config.crossing_interval * np.arange(n)
-    meet_x = rng.uniform(*CROSSING_X_RANGE, n) * W
-    meet_y = rng.uniform(*CROSSING_Y_RANGE, n) * H
-    size = np.repeat(_sizes(config, rng, n), 2, axis=0)
-    # Nearly equal sizes, so box overlap cannot tell the two apart at the meeting point.
-    spread = rng.uniform(1 - CROSSING_SIZE_SPREAD, 1 + CROSSING_SIZE_SPREAD, (2 * n, 1))
-    size = np.round(size * spread)
-    speed = _speeds(config, rng, 2 * n)
-    bounce = np.repeat(rng.random(n) < config.bounce_prob, 2)
-    direction = np.tile([1.0, -1.0], n)  # +x for the left walker, -x for the right one
-    lane_offset = rng.normal(0, CROSSING_LANE_STD, 2 * n) * size[:, 1]
-    jitter = rng.normal(0, POSITION_JITTER_PX, (T, 2 * n, 2))
-
-    pair_meet = np.repeat(meet, 2)
-    dt = np.arange(T)[:, None] - pair_meet[None, :]  # (T, 2n) frames since the meeting
-    after = np.where(bounce, -1.0, 1.0)
-    travelled = np.where(dt < 0, dt, dt * after) * speed * direction  # signed x displacement
-    centre = np.empty((T, 2 * n, 2))
-    centre[..., 0] = np.repeat(meet_x, 2) + travelled
-    centre[..., 1] = np.repeat(meet_y, 2) + lane_offset
-    centre += jitter
-    # They exist from frame 0, so each shows up when its path first reaches the image.
-    born = np.zeros(2 * n, np.int64)
-    return {"centre": centre, "size": size, "born": born, "meet": pair_meet}
-
-
-def _partners(meet: np.ndarray) -> np.ndarray:
-    """(K,) index of each object's crossing partner, -1 for free objects."""
-    partner = np.full(len(meet), -1)
-    for value in np.unique(meet[meet >= 0]):
-        members = np.flatnonzero(meet == value)
-        if len(members) == 2:
-            partner[members] = members[::-1]
-    return partner
-
-
-def box_visibility(
-    box: np.ndarray, alive: np.ndarray, depth: np.ndarray, width: int, height: int
-) -> np.ndarray:
-    """Visible fraction of each box: pixels inside the image not covered by a nearer box,
-    divided by the box area; found by painting object indices far to near into a label image.
-
-    Args:
-        box: (T, K, 4) int x1, y1, x2, y2.
-        alive: (T, K) bool, which boxes exist in each frame.
-        depth: (K,) larger is nearer.
-    Returns:
-        (T, K) float64 in [0, 1], 0 where not alive.
-    """
-    T, K = alive.shape
-    order = np.argsort(depth, kind="stable")
-    area = ((box[..., 2] - box[..., 0]) * (box[..., 3] - box[..., 1])).astype(np.float64)
-    clipped = np.clip(box, 0, [width, height, width, height])
-    visible = np.zeros((T, K))
-    label = np.empty((height, width), np.int32)
-    for t in range(T):
-        drawn = order[alive[t, order]]
-        label.fill(-1)
-        for k in drawn:
-            x1, y1, x2, y2 = clipped[t, k]
-            label[y1:y2, x1:x2] = k
-        # Counting inside each box touches far fewer pixels than a bincount of the image.
-        for k in drawn:
-            x1, y1, x2, y2 = clipped[t, k]
-            visible[t, k] = np.count_nonzero(label[y1:y2, x1:x2] == k)
-    return np.divide(visible, area, out=np.zeros((T, K)), where=alive)
-
-
 def _paste(image: np.ndarray, texture: np.ndarray, mask: np.ndarray, box: np.ndarray) -> None:
     H, W = image.shape[:2]
     x1, y1, x2, y2 = box
@@ -480,7 +172,7 @@ def _paste(image: np.ndarray, texture: np.ndarray, mask: np.ndarray, box: np.nda
 
 def render_background(config: SyntheticConfig) -> np.ndarray:
     """(H, W, 3) uint8 static background: a smooth colour field with a fine fixed texture."""
-    rng = _rng(config.seed, _STREAM_BACKGROUND)
+    rng = stream_rng(config.seed, STREAM_BACKGROUND)
     coarse = rng.uniform(*BACKGROUND_LEVELS, (*BACKGROUND_GRID, 3)).astype(np.float32)
     grey = coarse.mean(axis=2, keepdims=True)
     coarse = grey + config.background_saturation * (coarse - grey)
@@ -509,7 +201,7 @@ def ground_truth(objects: SyntheticObjects) -> BoxTable:
 
 def detections(config: SyntheticConfig, objects: SyntheticObjects, gt: BoxTable) -> BoxTable:
     """Noisy detections of visible gt objects plus false positives (see SyntheticConfig)."""
-    rng = _rng(config.seed, _STREAM_DETECTIONS)
+    rng = stream_rng(config.seed, STREAM_DETECTIONS)
     W, H = config.width, config.height
     meet = objects.crossing_meet[gt.track_id - 1]
     near_meeting = (meet >= 0) & (np.abs(gt.frame - 1 - meet) <= config.crossing_window)
