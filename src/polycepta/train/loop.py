@@ -163,95 +163,48 @@ def _encode(batch, backbone) -> tuple[torch.Tensor, torch.Tensor]:
     return embeddings[: len(batch.x_rows)], embeddings[len(batch.x_rows) :]
 
 
+@dataclass
+class _Run:
+    """What one training run carries from epoch to epoch; the resume checkpoint saves it."""
+
+    balancer: LossBalancer
+    states: torch.Tensor
+    history: list[EpochLog] = field(default_factory=list)
+    step_losses: list[float] = field(default_factory=list)
+    best_score: float = -math.inf
+    start_epoch: int = 1
+
+
 def _train(
     model, train_objects, val_objects, config, out, metadata, resume, progress, world, backbone
 ):
     last_path = out.with_suffix(".last.pt")
     log_path = out.with_suffix(".log.jsonl")
     sampler = _sampler(config, train_objects)
-    for p in model.memory_parameters():  # the memory is fitted afterwards (memory_fit)
-        p.requires_grad_(False)
-    groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
-    if backbone is not None:
-        trained = [p for p in backbone.trainable.parameters() if p.requires_grad]
-        groups.append({"params": trained, "lr": backbone.lr})
-    optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
-    trainable = [p for group in groups for p in group["params"]]
+    optimizer, trainable = _make_optimizer(model, config, backbone)
     ddp_model = world.wrap(model)
-    balancer = LossBalancer()
-    states = torch.zeros(len(sampler), model.config.state_width)
-    history: list[EpochLog] = []
-    step_losses: list[float] = []
-    best_score, start_epoch = -math.inf, 1
-
+    run = _Run(LossBalancer(), torch.zeros(len(sampler), model.config.state_width))
     if resume and last_path.is_file():
-        saved = _read_resume_state(last_path, model, optimizer, states.shape, backbone)
-        balancer = LossBalancer(**saved["balancer"])
-        states = saved["states"]
-        history = [EpochLog(**e) for e in saved["history"]]
-        step_losses = saved["step_losses"]
-        best_score = saved["best_score"]
-        start_epoch = saved["epoch"] + 1
-        torch.set_rng_state(saved["torch_rng"])
-        if world.is_main:
-            # A kill after an epoch's log line but before its checkpoint would repeat that epoch
-            # in the log: rewrite it from the checkpoint, whose history is the truth.
-            log_path.write_text("".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in history))
+        _resume(run, last_path, log_path, model, optimizer, backbone, world)
     baselines = baseline_validation(val_objects, config.validation_gaps) if val_objects else {}
+    if run.start_epoch == 1:
+        _epoch_zero(run, model, val_objects, config, out, metadata, baselines, backbone, world)
 
-    if start_epoch == 1:
-        # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
-        val, score, backbone_raw = _validation(model, val_objects, config, backbone)
-        history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score, backbone_raw))
-        best_score = score
-        if world.is_main:
-            _save_best(out, model, config, metadata, history, baselines, backbone)
-            log_path.write_text(json.dumps(dataclasses.asdict(history[0])) + "\n")
-
-    for epoch in range(start_epoch, config.epochs + 1):
-        rng = np.random.default_rng([config.seed, epoch])
-        if config.state_erasure:
-            states = torch.zeros_like(states)  # State-Erasure Learning: H_0 = 0 every epoch
-        model.train()
-        if backbone is not None:
-            backbone.trainable.train()
+    for epoch in range(run.start_epoch, config.epochs + 1):
         started = time.perf_counter()
-        sums = np.zeros(2)
-        steps, window_loss, in_window = 0, 0.0, 0
-        bar = tqdm(
-            world.shard(sampler.epoch(rng)),
-            desc=f"epoch {epoch}/{config.epochs}",
-            unit="step",
-            disable=not (progress and world.is_main),
-            leave=False,
+        steps, sums = _train_epoch(
+            run,
+            epoch,
+            sampler,
+            model,
+            ddp_model,
+            trainable,
+            optimizer,
+            config,
+            progress,
+            world,
+            backbone,
         )
-        for batch, whole in bar:
-            local_idx = torch.from_numpy(batch.object_index)
-            x, target = _encode(batch, backbone)
-            x_hat, h = ddp_model(x, states[local_idx])
-            x_hat_all, h_all, target_all = world.gather(x_hat, h, target)
-            states = states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
-            loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
-            h_only = h_all[:, : model.config.d_state]  # L_orth is over H, not the memory
-            loss_o = orthogonality_loss(h_only, config.tau_h) if config.use_orthogonality else None
-            loss_p = (
-                prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
-            )
-            window_loss = window_loss + balancer(loss_f, loss_o, loss_p, config.prediction_weight)
-            sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
-            steps += 1
-            in_window += 1
-            if in_window == config.window:
-                _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
-                step_losses.append(window_loss.item() / in_window)
-                states = states.detach()
-                window_loss, in_window = 0.0, 0
-        if in_window:
-            _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
-            step_losses.append(window_loss.item() / in_window)
-        states = states.detach()
-        if steps == 0:
-            raise PolyceptaError("an epoch produced no batch: too few co-present training objects")
         val, score, backbone_raw = _validation(model, val_objects, config, backbone)
         entry = EpochLog(
             epoch,
@@ -263,30 +216,141 @@ def _train(
             score,
             backbone_raw,
         )
-        history.append(entry)
+        run.history.append(entry)
         if world.is_main:
-            if score > best_score or not val_objects:
-                best_score = score
-                _save_best(out, model, config, metadata, history, baselines, backbone)
+            if score > run.best_score or not val_objects:
+                run.best_score = score
+                _save_best(out, model, config, metadata, run.history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
-            atomic_torch_save(
-                {
-                    "model": model.state_dict(),
-                    "optimizer": optimizer.state_dict(),
-                    "balancer": dataclasses.asdict(balancer),
-                    "states": states,
-                    "history": [dataclasses.asdict(e) for e in history],
-                    "step_losses": step_losses,
-                    "best_score": best_score,
-                    "epoch": epoch,
-                    "torch_rng": torch.get_rng_state(),
-                    "backbone": None if backbone is None else backbone.trainable.trained_state(),
-                },
-                last_path,
-            )
-            _plot_losses(out.with_suffix(".loss.png"), step_losses, history)
-    return history
+            _save_resume_state(last_path, run, epoch, model, optimizer, backbone)
+            _plot_losses(out.with_suffix(".loss.png"), run.step_losses, run.history)
+    return run.history
+
+
+def _make_optimizer(model, config, backbone):
+    """AdamW over the cell (and the backbone's trainable blocks, at their own rate), and the
+    flat list of its parameters for gradient clipping."""
+    for p in model.memory_parameters():  # the memory is fitted afterwards (memory_fit)
+        p.requires_grad_(False)
+    groups = [{"params": [p for p in model.parameters() if p.requires_grad], "lr": config.lr}]
+    if backbone is not None:
+        trained = [p for p in backbone.trainable.parameters() if p.requires_grad]
+        groups.append({"params": trained, "lr": backbone.lr})
+    optimizer = torch.optim.AdamW(groups, lr=config.lr, weight_decay=config.weight_decay)
+    return optimizer, [p for group in groups for p in group["params"]]
+
+
+def _resume(run: _Run, last_path, log_path, model, optimizer, backbone, world) -> None:
+    saved = _read_resume_state(last_path, model, optimizer, run.states.shape, backbone)
+    run.balancer = LossBalancer(**saved["balancer"])
+    run.states = saved["states"]
+    run.history = [EpochLog(**e) for e in saved["history"]]
+    run.step_losses = saved["step_losses"]
+    run.best_score = saved["best_score"]
+    run.start_epoch = saved["epoch"] + 1
+    torch.set_rng_state(saved["torch_rng"])
+    if world.is_main:
+        # A kill after an epoch's log line but before its checkpoint would repeat that epoch
+        # in the log: rewrite it from the checkpoint, whose history is the truth.
+        log_path.write_text("".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in run.history))
+
+
+def _epoch_zero(run: _Run, model, val_objects, config, out, metadata, baselines, backbone, world):
+    # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
+    val, score, backbone_raw = _validation(model, val_objects, config, backbone)
+    run.history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score, backbone_raw))
+    run.best_score = score
+    if world.is_main:
+        _save_best(out, model, config, metadata, run.history, baselines, backbone)
+        out.with_suffix(".log.jsonl").write_text(
+            json.dumps(dataclasses.asdict(run.history[0])) + "\n"
+        )
+
+
+def _train_epoch(
+    run: _Run,
+    epoch,
+    sampler,
+    model,
+    ddp_model,
+    trainable,
+    optimizer,
+    config,
+    progress,
+    world,
+    backbone,
+) -> tuple[int, np.ndarray]:
+    """One pass over the sampler, updating ``run.states`` and ``run.step_losses``; returns the
+    step count and the summed (L_f, L_orth)."""
+    rng = np.random.default_rng([config.seed, epoch])
+    if config.state_erasure:
+        run.states = torch.zeros_like(run.states)  # State-Erasure Learning: H_0 = 0 every epoch
+    model.train()
+    if backbone is not None:
+        backbone.trainable.train()
+    sums = np.zeros(2)
+    steps, window_loss, in_window = 0, 0.0, 0
+    bar = tqdm(
+        world.shard(sampler.epoch(rng)),
+        desc=f"epoch {epoch}/{config.epochs}",
+        unit="step",
+        disable=not (progress and world.is_main),
+        leave=False,
+    )
+    for batch, whole in bar:
+        loss_f, loss_o, loss_p = _step_losses(
+            run, batch, whole, model, ddp_model, config, world, backbone
+        )
+        window_loss = window_loss + run.balancer(loss_f, loss_o, loss_p, config.prediction_weight)
+        sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
+        steps += 1
+        in_window += 1
+        if in_window == config.window:
+            _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
+            run.step_losses.append(window_loss.item() / in_window)
+            run.states = run.states.detach()
+            window_loss, in_window = 0.0, 0
+    if in_window:
+        _optimise(trainable, optimizer, window_loss / in_window, config.grad_clip)
+        run.step_losses.append(window_loss.item() / in_window)
+    run.states = run.states.detach()
+    if steps == 0:
+        raise PolyceptaError("an epoch produced no batch: too few co-present training objects")
+    return steps, sums
+
+
+def _step_losses(run: _Run, batch, whole, model, ddp_model, config, world, backbone):
+    """Advance the batch's states one step (written back into ``run.states``) and return
+    (L_f, L_orth or None, L_pred or None) over the whole gathered batch."""
+    local_idx = torch.from_numpy(batch.object_index)
+    x, target = _encode(batch, backbone)
+    x_hat, h = ddp_model(x, run.states[local_idx])
+    x_hat_all, h_all, target_all = world.gather(x_hat, h, target)
+    run.states = run.states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
+    loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
+    h_only = h_all[:, : model.config.d_state]  # L_orth is over H, not the memory
+    loss_o = orthogonality_loss(h_only, config.tau_h) if config.use_orthogonality else None
+    loss_p = prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
+    return loss_f, loss_o, loss_p
+
+
+def _save_resume_state(last_path, run: _Run, epoch, model, optimizer, backbone) -> None:
+    atomic_torch_save(
+        {
+            "model": model.state_dict(),
+            "optimizer": optimizer.state_dict(),
+            "balancer": dataclasses.asdict(run.balancer),
+            "states": run.states,
+            "history": [dataclasses.asdict(e) for e in run.history],
+            "step_losses": run.step_losses,
+            "best_score": run.best_score,
+            "epoch": epoch,
+            "torch_rng": torch.get_rng_state(),
+            "backbone": None if backbone is None else backbone.trainable.trained_state(),
+        },
+        last_path,
+    )
 
 
 _RESUME_KEYS = (
