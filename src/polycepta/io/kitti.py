@@ -119,20 +119,39 @@ def parse_kitti_labels(
     if len(rows) == 0:
         empty = np.zeros(0)
         return KittiLabels(BoxTable.empty(), empty, empty.astype(np.int64))
+    cls = _class_ids(path, rows)
+    dont_care = cls == DONT_CARE
+    frame = check_integer(path, rows, 0, "frame") + 1
+    check_frame_range(path, rows.lines, frame, info.length if info is not None else None)
+    track_id = _track_ids(path, rows, frame, dont_care)
+    occluded, visibility = _visibility(path, rows, dont_care)
+    box = _boxes(path, rows)
+    if rows.n_columns == max(LABEL_COLUMNS):
+        score = rows.values[:, -1]
+    else:
+        score = np.where(dont_care, 0.0, 1.0)
+    box, keep = _kept_boxes(path, rows, cls, box, classes, info, clip)
+    table = BoxTable(frame, track_id, box, score, cls, visibility).select(keep)
+    return KittiLabels(table, rows.values[keep, 3], occluded[keep])
+
+
+def _known_types() -> set[str]:
+    return set(KITTI_CLASSES) | set(KITTI_CLASS_ALIASES)
+
+
+def _class_ids(path: Path, rows) -> np.ndarray:
     names = rows.text[_TYPE_COLUMN]
-    known = set(KITTI_CLASSES) | set(KITTI_CLASS_ALIASES)
     first_bad_row(
         path,
         rows.lines,
-        ~np.isin(names, list(known)),
+        ~np.isin(names, list(_known_types())),
         lambda i: f"unknown KITTI type {names[i][:30]!r} (expected one of {sorted(KITTI_CLASSES)})",
     )
-    cls = np.array([kitti_class_id(n) for n in names], dtype=np.int64)
-    dont_care = cls == DONT_CARE
+    return np.array([kitti_class_id(n) for n in names], dtype=np.int64)
 
-    kitti_frame = check_integer(path, rows, 0, "frame")
-    frame = kitti_frame + 1
-    check_frame_range(path, rows.lines, frame, info.length if info is not None else None)
+
+def _track_ids(path: Path, rows, frame: np.ndarray, dont_care: np.ndarray) -> np.ndarray:
+    """Track ids, -1 on DontCare rows, unique per frame among the others."""
     track_id = check_integer(path, rows, 1, "track id")
     first_bad_row(
         path,
@@ -142,7 +161,11 @@ def parse_kitti_labels(
     )
     track_id = np.where(dont_care, -1, track_id)
     check_unique_ids(path, rows.lines[~dont_care], frame[~dont_care], track_id[~dont_care])
+    return track_id
 
+
+def _visibility(path: Path, rows, dont_care: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(the occluded column, the visible fraction it stands for)."""
     occluded = check_integer(path, rows, 4, "occluded")
     first_bad_row(
         path,
@@ -151,8 +174,10 @@ def parse_kitti_labels(
         lambda i: f"occluded must be 0, 1, 2 or 3, got {occluded[i]}",
     )
     level = np.clip(occluded, 0, len(KITTI_OCCLUSION_VISIBILITY) - 1)  # DontCare has -1
-    visibility = np.where(dont_care, 1.0, np.asarray(KITTI_OCCLUSION_VISIBILITY)[level])
+    return occluded, np.where(dont_care, 1.0, np.asarray(KITTI_OCCLUSION_VISIBILITY)[level])
 
+
+def _boxes(path: Path, rows) -> np.ndarray:
     box = rows.values[:, 6:10]
     first_bad_row(
         path,
@@ -160,13 +185,23 @@ def parse_kitti_labels(
         (box[:, 2] <= box[:, 0]) | (box[:, 3] <= box[:, 1]),
         lambda i: f"box needs right > left and bottom > top, got {box[i].tolist()}",
     )
-    if rows.n_columns == max(LABEL_COLUMNS):
-        score = rows.values[:, -1]
-    else:
-        score = np.where(dont_care, 0.0, 1.0)
+    return box
+
+
+def _kept_boxes(
+    path: Path,
+    rows,
+    cls: np.ndarray,
+    box: np.ndarray,
+    classes: Collection[str] | None,
+    info: SequenceInfo | None,
+    clip: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(the boxes, clipped to the image when ``info`` and ``clip``; the rows to keep: of
+    ``classes``, and not wholly outside the image)."""
     keep = np.ones(len(rows), dtype=bool)
     if classes is not None:
-        unknown = set(classes) - known
+        unknown = set(classes) - _known_types()
         if unknown:
             raise ValueError(f"unknown KITTI classes {sorted(unknown)}")
         keep &= np.isin(cls, [kitti_class_id(c) for c in classes])
@@ -174,8 +209,7 @@ def parse_kitti_labels(
         box, outside = clip_boxes(box, info.width, info.height)
         warn_outside(path, rows.lines, outside & keep, info)
         keep &= ~outside
-    table = BoxTable(frame, track_id, box, score, cls, visibility).select(keep)
-    return KittiLabels(table, rows.values[keep, 3], occluded[keep])
+    return box, keep
 
 
 def read_kitti_labels(
