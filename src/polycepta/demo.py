@@ -93,6 +93,33 @@ def run_demo(config: DemoConfig) -> dict:
     cache_dir = config.out / "cache"
 
     _log(f"[2/5] training Polycepta for {config.epochs} epochs on {train_folder.name}")
+    model_path, train_seconds = _train_model(config, train_folder, embedder, cache_dir)
+
+    _log(f"[3/5] tracking {test_folder.name} with each appearance cue")
+    test = load_sequence(test_folder, with_gt=False)
+    result_dirs, tables = _track_cues(config, test, embedder, cache_dir, model_path)
+
+    _log("[4/5] evaluating with TrackEval")
+    result = _evaluate_cues(config, test_folder, result_dirs)
+
+    if config.render:
+        _log("[5/5] rendering")
+        _render(config, test, tables)
+    summary = {
+        "seconds": time.perf_counter() - started,
+        "train_seconds": train_seconds,
+        "metrics": {n: result.combined(n) for n in result_dirs},
+    }
+    (config.out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
+    _log(
+        f"done in {summary['seconds']:.0f} s: {config.out}/metrics.csv, metrics.png"
+        + (", tracks.gif" if config.render else "")
+    )
+    return summary
+
+
+def _train_model(config: DemoConfig, train_folder: Path, embedder, cache_dir: Path):
+    """Train on the first half of ``train_folder``; returns (model path, training seconds)."""
     data = load_training_data(
         [train_folder],
         embedder,
@@ -113,9 +140,13 @@ def run_demo(config: DemoConfig) -> dict:
     train_seconds = time.perf_counter() - t0
     best = max(history, key=lambda e: e.score)
     _log(f"      {len(data.train)} objects, {train_seconds:.1f} s, best epoch {best.epoch}")
+    return model_path, train_seconds
 
-    _log(f"[3/5] tracking {test_folder.name} with each appearance cue")
-    test = load_sequence(test_folder, with_gt=False)
+
+def _track_cues(config: DemoConfig, test, embedder, cache_dir: Path, model_path: Path):
+    """Track ``test`` once per cue and write each result; returns (result dirs, track tables)
+    by cue name."""
+    # Embed the detections once: every cue's tracker reads the same cached features.
     cached = build_cache(test, embedder, cache_dir, include_det=True, progress=config.progress)
     precomputed = PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
     result_dirs, tables = {}, {}
@@ -127,8 +158,12 @@ def run_demo(config: DemoConfig) -> dict:
         tables[name] = track_sequence(test, tracker, progress=False)
         result_dirs[name] = config.out / "results" / name
         write_results(result_dirs[name] / f"{test.info.name}.txt", tables[name])
+    return result_dirs, tables
 
-    _log("[4/5] evaluating with TrackEval")
+
+def _evaluate_cues(config: DemoConfig, test_folder: Path, result_dirs: dict):
+    """TrackEval over every cue's results; writes metrics.csv and metrics.png and logs the
+    tables."""
     result = evaluate([test_folder], result_dirs)
     table = format_table(result)
     write_csv(result, config.out / "metrics.csv")
@@ -137,31 +172,21 @@ def run_demo(config: DemoConfig) -> dict:
         _log(table)
     for line in cue_table(result) + reading_guide(config.render):
         _log(line)
+    return result
 
-    if config.render:
-        _log("[5/5] rendering")
-        from polycepta.render.config import RenderConfig
-        from polycepta.render.render import render_comparison
 
-        render_comparison(
-            {"motion only": tables["none"], "reid (default)": tables["reid-ema"]},
-            test.info,
-            config.out / "tracks.gif",
-            RenderConfig(max_width=RENDER_WIDTH),
-            progress=config.progress,
-            frame_range=RENDER_FRAMES if config.data is None else None,
-        )
-    summary = {
-        "seconds": time.perf_counter() - started,
-        "train_seconds": train_seconds,
-        "metrics": {n: result.combined(n) for n in result_dirs},
-    }
-    (config.out / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
-    _log(
-        f"done in {summary['seconds']:.0f} s: {config.out}/metrics.csv, metrics.png"
-        + (", tracks.gif" if config.render else "")
+def _render(config: DemoConfig, test, tables: dict) -> None:
+    from polycepta.render.config import RenderConfig
+    from polycepta.render.render import render_comparison
+
+    render_comparison(
+        {"motion only": tables["none"], "reid (default)": tables["reid-ema"]},
+        test.info,
+        config.out / "tracks.gif",
+        RenderConfig(max_width=RENDER_WIDTH),
+        progress=config.progress,
+        frame_range=RENDER_FRAMES if config.data is None else None,
     )
-    return summary
 
 
 def cue_table(result) -> list[str]:
