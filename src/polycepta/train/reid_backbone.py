@@ -187,31 +187,11 @@ def train_reid_backbone(
     if resume:
         start_epoch, history = _restore(out, network, optimizer, config)
     model = world.wrap(network)
-    steps_per_epoch = len(sampler)
     for epoch in range(start_epoch, config.epochs):
-        rng = np.random.default_rng([config.seed, epoch])
-        network.train()
-        started, sums, steps = time.perf_counter(), {}, 0
-        batches = tqdm(
-            sampler.epoch(rng),
-            total=steps_per_epoch,
-            desc=f"reid epoch {epoch + 1}/{config.epochs}",
-            disable=not (progress and world.is_main),
-            leave=False,
+        started = time.perf_counter()
+        sums, steps = _train_epoch(
+            model, network, optimizer, sampler, data, config, epoch, progress, world
         )
-        for step, rows in enumerate(batches):
-            rows = np.array_split(rows.reshape(-1, config.k), world.size)[world.rank].ravel()
-            for group in optimizer.param_groups:
-                group["lr"] = config.lr_at(epoch + step / max(steps_per_epoch, 1))
-            batch = augment(data.crops[rows], rng, config.augment)
-            loss, parts = reid_loss(model, batch, torch.from_numpy(data.labels[rows]), config)
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            for key, value in parts.items():
-                sums[key] = sums.get(key, 0.0) + value
-            steps += 1
-            batches.set_postfix(loss=f"{float(loss.detach()):.3f}")
         if not world.is_main:
             continue
         scores = validate(network.backbone, data)
@@ -233,6 +213,37 @@ def train_reid_backbone(
                 f"{100 * last['val_rank1']:.1f}%, mAP {100 * last['val_mAP']:.1f}%"
             )
     return history
+
+
+def _train_epoch(
+    model, network, optimizer, sampler, data: ReidData, config, epoch, progress, world
+) -> tuple[dict, int]:
+    """One pass over the identity sampler; returns the summed loss parts and the step count."""
+    rng = np.random.default_rng([config.seed, epoch])
+    network.train()
+    sums, steps = {}, 0
+    steps_per_epoch = len(sampler)
+    batches = tqdm(
+        sampler.epoch(rng),
+        total=steps_per_epoch,
+        desc=f"reid epoch {epoch + 1}/{config.epochs}",
+        disable=not (progress and world.is_main),
+        leave=False,
+    )
+    for step, rows in enumerate(batches):
+        rows = np.array_split(rows.reshape(-1, config.k), world.size)[world.rank].ravel()
+        for group in optimizer.param_groups:
+            group["lr"] = config.lr_at(epoch + step / max(steps_per_epoch, 1))
+        batch = augment(data.crops[rows], rng, config.augment)
+        loss, parts = reid_loss(model, batch, torch.from_numpy(data.labels[rows]), config)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        for key, value in parts.items():
+            sums[key] = sums.get(key, 0.0) + value
+        steps += 1
+        batches.set_postfix(loss=f"{float(loss.detach()):.3f}")
+    return sums, steps
 
 
 def _save(out: Path, network, optimizer, config, history, metadata) -> None:
