@@ -24,11 +24,36 @@ def read_seqinfo(path: str | Path) -> SequenceInfo:
     path = Path(path)
     if path.is_dir():
         path = path / "seqinfo.ini"
-    lines = read_text(path).split("\n")
+    values, header_line = _sequence_section(path)
+    for key in SEQINFO_KEYS:
+        if key.lower() not in values:
+            raise InputError(path, f"missing key {key!r} in [Sequence]", header_line)
+    frame_rate = _number(path, values, "frameRate", float, 0.0)
+    if frame_rate == 0:
+        raise InputError(path, "frameRate must be > 0", values["framerate"][1])
+    name, image_dir, image_ext = (values[k][0] for k in ("name", "imdir", "imext"))
+    for key, text in (("name", name), ("imDir", image_dir), ("imExt", image_ext)):
+        if not text:
+            raise InputError(path, f"{key} is empty", values[key.lower()][1])
+    if not image_ext.startswith("."):
+        image_ext = "." + image_ext
+    return SequenceInfo(
+        name=name,
+        frame_rate=frame_rate,
+        length=int(_number(path, values, "seqLength", int, 1)),
+        width=int(_number(path, values, "imWidth", int, 1)),
+        height=int(_number(path, values, "imHeight", int, 1)),
+        image_dir=path.parent / image_dir,
+        image_ext=image_ext,
+    )
+
+
+def _sequence_section(path: Path) -> tuple[dict[str, tuple[str, int]], int]:
+    """The [Sequence] section's values {lower-case key: (text, line)} and its header line."""
     values: dict[str, tuple[str, int]] = {}
     section: str | None = None
     header_line: int | None = None
-    for number, raw in enumerate(lines, start=1):
+    for number, raw in enumerate(read_text(path).split("\n"), start=1):
         line = raw.strip()
         if not line or line[0] in "#;":
             continue
@@ -54,39 +79,20 @@ def read_seqinfo(path: str | Path) -> SequenceInfo:
         values[key] = (value.strip(), number)
     if header_line is None:
         raise InputError(path, "no [Sequence] section")
-    for key in SEQINFO_KEYS:
-        if key.lower() not in values:
-            raise InputError(path, f"missing key {key!r} in [Sequence]", header_line)
+    return values, header_line
 
-    def number(key: str, kind: type, minimum: float) -> int | float:
-        text, line = values[key.lower()]
-        pattern = _INTEGER if kind is int else NUMBER
-        if not pattern.fullmatch(text):
-            expected = "an integer" if kind is int else "a number"
-            raise InputError(path, f"{key} must be {expected}, got {text!r}", line)
-        value = kind(text)
-        if value < minimum:
-            raise InputError(path, f"{key} must be >= {minimum}, got {text!r}", line)
-        return value
 
-    frame_rate = number("frameRate", float, 0.0)
-    if frame_rate == 0:
-        raise InputError(path, "frameRate must be > 0", values["framerate"][1])
-    name, image_dir, image_ext = (values[k][0] for k in ("name", "imdir", "imext"))
-    for key, text in (("name", name), ("imDir", image_dir), ("imExt", image_ext)):
-        if not text:
-            raise InputError(path, f"{key} is empty", values[key.lower()][1])
-    if not image_ext.startswith("."):
-        image_ext = "." + image_ext
-    return SequenceInfo(
-        name=name,
-        frame_rate=frame_rate,
-        length=int(number("seqLength", int, 1)),
-        width=int(number("imWidth", int, 1)),
-        height=int(number("imHeight", int, 1)),
-        image_dir=path.parent / image_dir,
-        image_ext=image_ext,
-    )
+def _number(path: Path, values, key: str, kind: type, minimum: float) -> int | float:
+    """The value of ``key`` as ``kind`` (int or float), at least ``minimum``."""
+    text, line = values[key.lower()]
+    pattern = _INTEGER if kind is int else NUMBER
+    if not pattern.fullmatch(text):
+        expected = "an integer" if kind is int else "a number"
+        raise InputError(path, f"{key} must be {expected}, got {text!r}", line)
+    value = kind(text)
+    if value < minimum:
+        raise InputError(path, f"{key} must be >= {minimum}, got {text!r}", line)
+    return value
 
 
 def write_seqinfo(path: str | Path, info: SequenceInfo) -> None:
