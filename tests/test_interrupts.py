@@ -55,7 +55,7 @@ def random_embedder(backend="auto", weights=None, crop=None, threads=None, **kwa
     return real_make_embedder("torch", None, crop, threads=1, random_init=True)
 
 embedder_module.make_embedder = random_embedder
-loop._plot_losses = lambda *args: None  # seconds of matplotlib per epoch; no state in it
+loop.plot_losses = lambda *args: None  # seconds of matplotlib per epoch; no state in it
 progress = os.environ.get("POLYCEPTA_TEST_PROGRESS")
 if progress:
     real_optimise, steps = loop._optimise, [0]

@@ -21,7 +21,6 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from polycepta.appearance.checkpoint import CheckpointError, atomic_torch_save, save_checkpoint
 from polycepta.appearance.model import Polycepta
 from polycepta.data.quality import (
     ema_estimates,
@@ -40,23 +39,16 @@ from polycepta.train.losses import (
     orthogonality_loss,
     prediction_loss,
 )
+from polycepta.train.run_files import (
+    EpochLog,
+    plot_losses,
+    read_resume_state,
+    save_best,
+    save_resume_state,
+)
 from polycepta.train.sampler import CopresentSampler, LockstepSampler
 
 __all__ = ["EpochLog", "TrainConfig", "train_polycepta", "validate"]
-
-
-@dataclass
-class EpochLog:
-    epoch: int
-    steps: int
-    loss_f: float
-    loss_orth: float
-    seconds: float
-    validation: dict = field(default_factory=dict)
-    score: float = float("nan")
-    # With the backbone trained too: the trained backbone's own frame-t embedding on the
-    # validation objects (the raw-embedding baseline in the space the estimates now live in).
-    backbone_raw: dict = field(default_factory=dict)
 
 
 def selection_score(report: dict, gaps: tuple[int, ...], select_by: str) -> float:
@@ -220,11 +212,11 @@ def _train(
         if world.is_main:
             if score > run.best_score or not val_objects:
                 run.best_score = score
-                _save_best(out, model, config, metadata, run.history, baselines, backbone)
+                save_best(out, model, config, metadata, run.history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
-            _save_resume_state(last_path, run, epoch, model, optimizer, backbone)
-            _plot_losses(out.with_suffix(".loss.png"), run.step_losses, run.history)
+            save_resume_state(last_path, run, epoch, model, optimizer, backbone)
+            plot_losses(out.with_suffix(".loss.png"), run.step_losses, run.history)
     return run.history
 
 
@@ -242,7 +234,7 @@ def _make_optimizer(model, config, backbone):
 
 
 def _resume(run: _Run, last_path, log_path, model, optimizer, backbone, world) -> None:
-    saved = _read_resume_state(last_path, model, optimizer, run.states.shape, backbone)
+    saved = read_resume_state(last_path, model, optimizer, run.states.shape, backbone)
     run.balancer = LossBalancer(**saved["balancer"])
     run.states = saved["states"]
     run.history = [EpochLog(**e) for e in saved["history"]]
@@ -262,7 +254,7 @@ def _epoch_zero(run: _Run, model, val_objects, config, out, metadata, baselines,
     run.history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score, backbone_raw))
     run.best_score = score
     if world.is_main:
-        _save_best(out, model, config, metadata, run.history, baselines, backbone)
+        save_best(out, model, config, metadata, run.history, baselines, backbone)
         out.with_suffix(".log.jsonl").write_text(
             json.dumps(dataclasses.asdict(run.history[0])) + "\n"
         )
@@ -335,126 +327,8 @@ def _step_losses(run: _Run, batch, whole, model, ddp_model, config, world, backb
     return loss_f, loss_o, loss_p
 
 
-def _save_resume_state(last_path, run: _Run, epoch, model, optimizer, backbone) -> None:
-    atomic_torch_save(
-        {
-            "model": model.state_dict(),
-            "optimizer": optimizer.state_dict(),
-            "balancer": dataclasses.asdict(run.balancer),
-            "states": run.states,
-            "history": [dataclasses.asdict(e) for e in run.history],
-            "step_losses": run.step_losses,
-            "best_score": run.best_score,
-            "epoch": epoch,
-            "torch_rng": torch.get_rng_state(),
-            "backbone": None if backbone is None else backbone.trainable.trained_state(),
-        },
-        last_path,
-    )
-
-
-_RESUME_KEYS = (
-    "model",
-    "optimizer",
-    "balancer",
-    "states",
-    "history",
-    "step_losses",
-    "best_score",
-    "epoch",
-    "torch_rng",
-)
-
-
-def _read_resume_state(
-    path: Path, model: Polycepta, optimizer, states_shape, backbone: BackboneTraining | None
-) -> dict:
-    """Load ``OUT.last.pt`` into ``model`` and ``optimizer`` and return its other contents;
-    a damaged file, or one saved for another model or other data, is a CheckpointError."""
-    try:
-        saved = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as exc:  # torch raises several types for damaged zip archives and pickles
-        raise CheckpointError(
-            f"{path}: resume checkpoint is truncated or corrupt ({path.stat().st_size} bytes; "
-            f"{type(exc).__name__}); delete it to train from the start"
-        ) from None
-    missing = [k for k in _RESUME_KEYS if not isinstance(saved, dict) or k not in saved]
-    if missing:
-        raise CheckpointError(f"{path}: not a training state (missing {', '.join(missing)})")
-    if tuple(saved["states"].shape) != tuple(states_shape):
-        raise CheckpointError(
-            f"{path}: saved for {saved['states'].shape[0]} training objects, not "
-            f"{states_shape[0]}: other training data"
-        )
-    saved_blocks = saved.get("backbone")
-    if (saved_blocks is None) != (backbone is None):
-        trained = "with" if saved_blocks is not None else "without"
-        raise CheckpointError(
-            f"{path}: saved {trained} --finetune-backbone; resume with the same setting"
-        )
-    try:
-        model.load_state_dict(saved["model"])
-        if backbone is not None:
-            backbone.trainable.load_trained(saved_blocks, str(path))
-        optimizer.load_state_dict(saved["optimizer"])
-    except (RuntimeError, ValueError, KeyError) as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise CheckpointError(f"{path}: does not match this model ({first})") from None
-    return saved
-
-
 def _optimise(parameters, optimizer, loss, grad_clip: float) -> None:
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     torch.nn.utils.clip_grad_norm_(parameters, grad_clip)
     optimizer.step()
-
-
-def _save_best(out, model, config, metadata, history, baselines, backbone) -> None:
-    best = max(history, key=lambda e: e.score)
-    extra = {}
-    if backbone is not None:
-        extra = {
-            "backbone_state": backbone.trainable.trained_state(),
-            "finetuned_fingerprint": backbone.trainable.fingerprint(),
-            "finetuned_blocks": backbone.trainable.blocks,
-            "backbone_lr": backbone.lr,
-            "backbone_raw": best.backbone_raw,
-        }
-    save_checkpoint(
-        out,
-        model,
-        kind="polycepta",
-        train_config=dataclasses.asdict(config),
-        best_epoch=best.epoch,
-        validation=best.validation,
-        baselines=baselines,
-        history=[dataclasses.asdict(e) for e in history],
-        **extra,
-        **(metadata or {}),
-    )
-
-
-def _plot_losses(path: Path, step_losses: list[float], history: list[EpochLog]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax_loss, ax_val) = plt.subplots(1, 2, figsize=(10, 3.5))
-    ax_loss.plot(step_losses, lw=0.8)
-    ax_loss.set(xlabel="optimiser step", ylabel="balanced loss", title="training loss")
-    epochs = [e.epoch for e in history]
-    for key in history[-1].validation:
-        ax_val.plot(
-            epochs,
-            [e.validation.get(key, {}).get("margin", np.nan) for e in history],
-            marker="o",
-            label=f"margin {key}",
-        )
-    ax_val.set(xlabel="epoch", ylabel="mean margin D1 - D2", title="validation")
-    if history[-1].validation:
-        ax_val.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
