@@ -46,7 +46,7 @@ from polycepta.train.run_files import (
     save_best,
     save_resume_state,
 )
-from polycepta.train.sampler import CopresentSampler, LockstepSampler
+from polycepta.train.sampler import make_sampler
 
 __all__ = ["EpochLog", "TrainConfig", "train_polycepta", "validate"]
 
@@ -79,16 +79,6 @@ def baseline_validation(objects: list[ObjectSequence], gaps: tuple[int, ...]) ->
     }
 
 
-def _sampler(config: TrainConfig, objects: list[ObjectSequence]):
-    if config.sampler == "lockstep":
-        return LockstepSampler(objects, batch_size=config.batch_size, max_gap=config.max_gap)
-    return CopresentSampler(objects, max_gap=config.max_gap)
-
-
-def _seed_everything(seed: int) -> None:
-    torch.manual_seed(seed)
-
-
 def train_polycepta(
     model: Polycepta,
     train_objects: list[ObjectSequence],
@@ -112,7 +102,7 @@ def train_polycepta(
         raise PolyceptaError(
             "training the backbone under torchrun is not supported: run it in one process"
         )
-    _seed_everything(config.seed)
+    torch.manual_seed(config.seed)
     # The cell is a few dozen small operators per step: one intra-op thread is ~15x faster
     # than two on a 2-core machine (thread hand-off costs more than the arithmetic).
     threads = torch.get_num_threads()
@@ -172,7 +162,7 @@ def _train(
 ):
     last_path = out.with_suffix(".last.pt")
     log_path = out.with_suffix(".log.jsonl")
-    sampler = _sampler(config, train_objects)
+    sampler = make_sampler(config.sampler, train_objects, config.batch_size, config.max_gap)
     optimizer, trainable = _make_optimizer(model, config, backbone)
     ddp_model = world.wrap(model)
     run = _Run(LossBalancer(), torch.zeros(len(sampler), model.config.state_width))

@@ -16,14 +16,9 @@ from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.reid import ReidHead
 from polycepta.data.quality import quality_report, raw_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.train.loop import (
-    EpochLog,
-    TrainConfig,
-    _sampler,
-    _seed_everything,
-    selection_score,
-)
+from polycepta.train.loop import EpochLog, TrainConfig, selection_score
 from polycepta.train.losses import contrastive_loss
+from polycepta.train.sampler import make_sampler
 
 
 def reid_validation(
@@ -46,8 +41,8 @@ def train_reid(
 ) -> list[EpochLog]:
     """Train in place; writes the best-on-validation head to ``out`` and ``out.log.jsonl``."""
     out = Path(out)
-    _seed_everything(config.seed)
-    sampler = _sampler(config, train_objects)
+    torch.manual_seed(config.seed)
+    sampler = make_sampler(config.sampler, train_objects, config.batch_size, config.max_gap)
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay
     )

@@ -145,3 +145,11 @@ class CopresentSampler:
                 else:
                     gap = np.minimum(np.ones(len(obj), np.int64), remaining)
                 yield self.flat.batch(obj, pos, gap)
+
+
+def make_sampler(kind: str, objects: list[ObjectSequence], batch_size: int, max_gap: int):
+    """The training sampler ``kind`` ("copresent" or "lockstep", TrainConfig.sampler) over
+    ``objects``; both trainers (Polycepta and the ReID head) draw their batches from it."""
+    if kind == "lockstep":
+        return LockstepSampler(objects, batch_size=batch_size, max_gap=max_gap)
+    return CopresentSampler(objects, max_gap=max_gap)
