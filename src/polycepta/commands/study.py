@@ -36,8 +36,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--gaps", type=int, nargs="+", default=[1, 15, 30], help="frame gaps k (default 1 15 30)"
     )
-    p.add_argument("--epochs", type=int, default=5, help="epochs of every trained row (default 5)")
-    p.add_argument("--seed", type=int, default=0, help="seed of every trained row (default 0)")
+    from polycepta.train.config import TrainConfig  # no torch: the parser stays light
+
+    train = TrainConfig()
+    p.add_argument(
+        "--epochs",
+        type=int,
+        default=train.epochs,
+        help=f"epochs of every trained row (default {train.epochs}, TrainConfig's)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=train.seed,
+        help=f"seed of every trained row (default {train.seed}, TrainConfig's)",
+    )
     p.add_argument("--rows", default="raw,ema,reid,ablations,learning", help=ROWS_HELP)
     p.add_argument(
         "--select",
