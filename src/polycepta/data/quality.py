@@ -120,6 +120,15 @@ class GapQuality:
     def mean_similarity(self) -> float:
         return float(self.similarity.mean()) if self.pairs else float("nan")
 
+    def summary(self) -> dict:
+        """{"similarity", "margin", "switches", "pairs"}: one gap's row of a quality report."""
+        return {
+            "similarity": self.mean_similarity,
+            "margin": self.mean_margin,
+            "switches": self.switches,
+            "pairs": self.pairs,
+        }
+
 
 def _cat(parts: list[np.ndarray], dtype) -> np.ndarray:
     return np.concatenate(parts) if parts else np.zeros(0, dtype)
@@ -182,13 +191,4 @@ def quality_report(
 ) -> dict:
     """Mean similarity, mean margin, switches and pairs per gap, keyed "gap{k}" (see
     :func:`gap_quality`; estimates (E, d), targets (E, d) or None for the raw embeddings)."""
-    report = {}
-    for gap in gaps:
-        q = gap_quality(objects, estimates, gap, targets)
-        report[f"gap{gap}"] = {
-            "similarity": q.mean_similarity,
-            "margin": q.mean_margin,
-            "switches": q.switches,
-            "pairs": q.pairs,
-        }
-    return report
+    return {f"gap{gap}": gap_quality(objects, estimates, gap, targets).summary() for gap in gaps}

@@ -187,9 +187,9 @@ def method_estimates(
     states = states[:, : model.config.d_state]  # H only: the study's state measures
     by_gap = None
     if getattr(model, "use_memory", False):
-        from polycepta.train.memory_fit import memory_estimates
+        from polycepta.train.memory_fit import memory_readouts
 
-        by_gap = {gap: memory_estimates(model, objects, gap) for gap in gaps}
+        by_gap = memory_readouts(model, objects, gaps)
     return Estimates(estimates, states=states, by_gap=by_gap)
 
 

@@ -155,31 +155,34 @@ def fit_memory(
     return losses
 
 
-def memory_estimates(model: Polycepta, objects: list[ObjectSequence], gap: int) -> np.ndarray:
-    """What a tracker expects of each object ``gap`` frames after each appearance, (E, d_f):
-    the readout for the memory cell, the step's estimate for the paper's cell."""
+def memory_readouts(
+    model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...]
+) -> dict[int, np.ndarray]:
+    """What a tracker expects of each object ``k`` frames after each appearance, for every
+    gap k of ``gaps``: {k: (E, d_f)}; the readout for the memory cell (the recursion runs
+    once for all gaps), the step's estimate for the paper's cell."""
     padded = _pad(objects)
     with torch.no_grad():
         if not model.use_memory:
-            x_hat, _ = model.forward_sequence(padded.x)
-            return padded.flat(x_hat).numpy()
+            x_hat = padded.flat(model.forward_sequence(padded.x)[0]).numpy()
+            return dict.fromkeys(gaps, x_hat)
         x_hat, memory = _memories(model, padded)
-        return model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy()
+        return {
+            gap: model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy()
+            for gap in gaps
+        }
+
+
+def memory_estimates(model: Polycepta, objects: list[ObjectSequence], gap: int) -> np.ndarray:
+    """:func:`memory_readouts` for one gap, (E, d_f)."""
+    return memory_readouts(model, objects, (gap,))[gap]
 
 
 def memory_report(model: Polycepta, objects: list[ObjectSequence], gaps) -> dict:
     """Mean similarity, margin, switches and pairs per gap (keyed "gap{k}", as
     :func:`polycepta.data.quality.quality_report`) of the readout made for that gap."""
-    report = {}
-    for gap in gaps:
-        q = gap_quality(objects, memory_estimates(model, objects, gap), gap)
-        report[f"gap{gap}"] = {
-            "similarity": q.mean_similarity,
-            "margin": q.mean_margin,
-            "switches": q.switches,
-            "pairs": q.pairs,
-        }
-    return report
+    readouts = memory_readouts(model, objects, tuple(gaps))
+    return {f"gap{k}": gap_quality(objects, est, k).summary() for k, est in readouts.items()}
 
 
 def add_memory_to_checkpoint(
