@@ -46,7 +46,11 @@ def motion_cost(
 
     det_scores: (n,) in [0, 1]; when given, ByteTrack's ``fuse_score``: ``1 - IoU * score``.
     """
-    iou = iou_matrix(track_boxes, det_boxes)
+    return motion_cost_from_iou(iou_matrix(track_boxes, det_boxes), det_scores)
+
+
+def motion_cost_from_iou(iou: np.ndarray, det_scores: np.ndarray | None = None) -> np.ndarray:
+    """:func:`motion_cost` from an IoU matrix (m, n) already computed."""
     if det_scores is not None:
         iou = iou * np.asarray(det_scores, dtype=np.float64)[None, :]
     return 1.0 - iou

@@ -25,6 +25,7 @@ from polycepta.tracking.cost import (
     fuse_costs,
     iou_matrix,
     motion_cost,
+    motion_cost_from_iou,
 )
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking.frame import (
@@ -52,11 +53,13 @@ _VELOCITY_H = 7  # index of the height velocity in the Kalman state
 @dataclass(frozen=True)
 class _FrameContext:
     """What every association stage of one frame reads: the frame number, the tracks'
-    predicted boxes (m, 4), the detections' boxes (n, 4), scores (n,) and classes (n,), the
+    predicted boxes (m, 4) and their IoU with the high-score detections (m, h), the
+    detections' boxes (n, 4), scores (n,) and classes (n,), the
     high-score detections (h,) and their embeddings (h, d) and validity (h,)."""
 
     now: int
     track_boxes: np.ndarray
+    iou_high: np.ndarray
     boxes: np.ndarray
     scores: np.ndarray
     cls: np.ndarray
@@ -135,16 +138,10 @@ class Tracker:
         unmatched positions in ``high``, and the stage's Association columns.
         """
         cfg = self.config
-        track_boxes, boxes, scores, cls, high = (
-            ctx.track_boxes,
-            ctx.boxes,
-            ctx.scores,
-            ctx.cls,
-            ctx.high,
-        )
+        scores, cls, high = ctx.scores, ctx.cls, ctx.high
         det_emb, det_valid, now = ctx.det_emb, ctx.det_valid, ctx.now
         pool = np.flatnonzero(self._state != TENTATIVE)
-        cost_k = motion_cost(track_boxes[pool], boxes[high], self._score_weights(scores[high]))
+        cost_k = motion_cost_from_iou(ctx.iou_high[pool], self._score_weights(scores[high]))
         if cfg.motion_valid_frames is None:
             motion_valid = np.ones(len(pool), dtype=bool)
         else:
@@ -280,12 +277,16 @@ class Tracker:
         low = np.flatnonzero(usable & (scores > cfg.low_thresh) & (scores <= cfg.high_thresh))
         # Only high-score detections are embedded: low-score ones are mostly occluded, and
         # ByteTrack-family trackers with ReID (BoT-SORT) do not update features from them.
-        det_emb, det_valid = self._observe(frame, frame_scale, track_boxes, boxes[high], now)
+        iou_high = iou_matrix(track_boxes, boxes[high])  # (m, h): stage 1 and _observe
+        det_emb, det_valid = self._observe(frame, frame_scale, iou_high, boxes[high], now)
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
         cls = detections.class_or_unknown()
-        return _FrameContext(now, track_boxes, boxes, scores, cls, high, det_emb, det_valid), low
+        ctx = _FrameContext(
+            now, track_boxes, iou_high, boxes, scores, cls, high, det_emb, det_valid
+        )
+        return ctx, low
 
     def _apply_matches(self, ctx: _FrameContext, stages, matched_det, now_lost) -> None:
         """Kalman update and bookkeeping of every match at once; stages: the matched track
@@ -358,7 +359,7 @@ class Tracker:
         ):
             setattr(self, name, getattr(self, name)[keep])
 
-    def _observe(self, frame, frame_scale, track_boxes, det_boxes, now):
+    def _observe(self, frame, frame_scale, iou_high, det_boxes, now):
         """Embeddings (n, d) and validity (n,) of the high detections: all of them, or with
         ``embed_when_clear`` off only those whose match motion alone does not settle."""
         cfg = self.config
@@ -367,8 +368,7 @@ class Tracker:
         embed = np.ones(len(det_boxes), dtype=bool)
         if not cfg.embed_when_clear:
             stale = now - self._seen >= cfg.refresh_frames
-            iou = iou_matrix(track_boxes, det_boxes)
-            embed = ~clear_by_motion(iou, stale, cfg.clear_iou, cfg.apart_iou)
+            embed = ~clear_by_motion(iou_high, stale, cfg.clear_iou, cfg.apart_iou)
         if embed.all():
             return self.appearance.observe(frame, det_boxes * frame_scale)
         emb, valid = self.appearance.observe(frame, det_boxes[embed] * frame_scale)

@@ -168,8 +168,7 @@ def memory_readouts(
             return dict.fromkeys(gaps, x_hat)
         x_hat, memory = _memories(model, padded)
         return {
-            gap: model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy()
-            for gap in gaps
+            gap: model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy() for gap in gaps
         }
 
 
