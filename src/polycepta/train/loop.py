@@ -157,6 +157,22 @@ class _Run:
     start_epoch: int = 1
 
 
+@dataclass(frozen=True)
+class _Setup:
+    """What stays fixed through a run's epochs: the cell (and its DDP wrapper), the sampler,
+    the optimiser and its parameter list, the recipe, the process world and the backbone."""
+
+    model: Polycepta
+    ddp_model: torch.nn.Module
+    sampler: object
+    optimizer: torch.optim.Optimizer
+    trainable: list
+    config: TrainConfig
+    world: distributed.World
+    backbone: BackboneTraining | None
+    progress: bool
+
+
 def _train(
     model, train_objects, val_objects, config, out, metadata, resume, progress, world, backbone
 ):
@@ -172,21 +188,12 @@ def _train(
     if run.start_epoch == 1:
         _epoch_zero(run, model, val_objects, config, out, metadata, baselines, backbone, world)
 
+    setup = _Setup(
+        model, ddp_model, sampler, optimizer, trainable, config, world, backbone, progress
+    )
     for epoch in range(run.start_epoch, config.epochs + 1):
         started = time.perf_counter()
-        steps, sums = _train_epoch(
-            run,
-            epoch,
-            sampler,
-            model,
-            ddp_model,
-            trainable,
-            optimizer,
-            config,
-            progress,
-            world,
-            backbone,
-        )
+        steps, sums = _train_epoch(run, setup, epoch)
         val, score, backbone_raw = _validation(model, val_objects, config, backbone)
         entry = EpochLog(
             epoch,
@@ -250,40 +257,28 @@ def _epoch_zero(run: _Run, model, val_objects, config, out, metadata, baselines,
         )
 
 
-def _train_epoch(
-    run: _Run,
-    epoch,
-    sampler,
-    model,
-    ddp_model,
-    trainable,
-    optimizer,
-    config,
-    progress,
-    world,
-    backbone,
-) -> tuple[int, np.ndarray]:
+def _train_epoch(run: _Run, setup: _Setup, epoch: int) -> tuple[int, np.ndarray]:
     """One pass over the sampler, updating ``run.states`` and ``run.step_losses``; returns the
     step count and the summed (L_f, L_orth)."""
+    config, world, backbone = setup.config, setup.world, setup.backbone
+    trainable, optimizer = setup.trainable, setup.optimizer
     rng = np.random.default_rng([config.seed, epoch])
     if config.state_erasure:
         run.states = torch.zeros_like(run.states)  # State-Erasure Learning: H_0 = 0 every epoch
-    model.train()
+    setup.model.train()
     if backbone is not None:
         backbone.trainable.train()
     sums = np.zeros(2)
     steps, window_loss, in_window = 0, 0.0, 0
     bar = tqdm(
-        world.shard(sampler.epoch(rng)),
+        world.shard(setup.sampler.epoch(rng)),
         desc=f"epoch {epoch}/{config.epochs}",
         unit="step",
-        disable=not (progress and world.is_main),
+        disable=not (setup.progress and world.is_main),
         leave=False,
     )
     for batch, whole in bar:
-        loss_f, loss_o, loss_p = _step_losses(
-            run, batch, whole, model, ddp_model, config, world, backbone
-        )
+        loss_f, loss_o, loss_p = _step_losses(run, setup, batch, whole)
         window_loss = window_loss + run.balancer(loss_f, loss_o, loss_p, config.prediction_weight)
         sums += [loss_f.item(), loss_o.item() if loss_o is not None else 0.0]
         steps += 1
@@ -302,16 +297,17 @@ def _train_epoch(
     return steps, sums
 
 
-def _step_losses(run: _Run, batch, whole, model, ddp_model, config, world, backbone):
+def _step_losses(run: _Run, setup: _Setup, batch, whole):
     """Advance the batch's states one step (written back into ``run.states``) and return
     (L_f, L_orth or None, L_pred or None) over the whole gathered batch."""
+    config = setup.config
     local_idx = torch.from_numpy(batch.object_index)
-    x, target = _encode(batch, backbone)
-    x_hat, h = ddp_model(x, run.states[local_idx])
-    x_hat_all, h_all, target_all = world.gather(x_hat, h, target)
+    x, target = _encode(batch, setup.backbone)
+    x_hat, h = setup.ddp_model(x, run.states[local_idx])
+    x_hat_all, h_all, target_all = setup.world.gather(x_hat, h, target)
     run.states = run.states.index_copy(0, torch.from_numpy(whole.object_index), h_all)
     loss_f = contrastive_loss(x_hat_all, target_all, config.tau_f, config.symmetric_loss)
-    h_only = h_all[:, : model.config.d_state]  # L_orth is over H, not the memory
+    h_only = h_all[:, : setup.model.config.d_state]  # L_orth is over H, not the memory
     loss_o = orthogonality_loss(h_only, config.tau_h) if config.use_orthogonality else None
     loss_p = prediction_loss(x_hat_all, target_all) if config.prediction_weight > 0 else None
     return loss_f, loss_o, loss_p
