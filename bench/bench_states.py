@@ -4,19 +4,29 @@ side by side, for the paper's cell and the cell with the gated memory.
     python bench/bench_states.py [--threads 1] [--seconds 0.5]
 
 One "step" advances n objects by one frame: (x (n, 576), h (n, w)) -> (x_hat, h, gate), as the
-state bank runs it (w = 24, or 600 with the memory). Variants run round-robin per size, so a
-busy machine slows them alike; the ratios are the figures to compare.
+state bank runs it (w = 24, or 600 with the memory). Two onnxruntime graphs: the cell's
+equations exported as written (spectra as DFT matrices), and the fused form the state bank
+runs (polycepta.appearance.fused: same numbers, fewer operators). "floor" is one bare
+(n, 576) x (576, 72) product, the step's input projection alone: no form of the step can beat
+it, and it says how fast this machine is (the same code ran 2.5x faster on another day).
+Variants run round-robin per size, so a busy machine slows them alike; the ratios are the
+figures to compare.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import io
 import time
+import warnings
 
 import torch
+from torch import nn
 
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.appearance.states import _onnx_step, _scripted_step
+from polycepta.embedding.embedder import ONNX_OPSET, onnx_session
 
 SIZES = (1, 16, 64, 256)
 
@@ -33,6 +43,45 @@ def steps_per_second(fn, x, h, seconds: float) -> float:
         return count / (time.perf_counter() - start)
 
 
+class _Equations(nn.Module):
+    def __init__(self, cell: Polycepta):
+        super().__init__()
+        self.cell = cell
+
+    def forward(self, x, h):
+        return self.cell.step_with_gate(x, h)
+
+
+def _session(module: nn.Module, width: int, inputs=("x", "h")):
+    buffer = io.BytesIO()
+    shapes = {"x": (4, 576), "h": (4, width)}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(
+            module.eval(),
+            tuple(torch.randn(*shapes[name]) for name in inputs),
+            buffer,
+            input_names=list(inputs),
+            dynamic_axes={name: {0: "n"} for name in inputs},
+            opset_version=ONNX_OPSET,
+            dynamo=False,
+        )
+    session = onnx_session(buffer.getvalue(), threads=1)
+    return lambda x, h: session.run(None, {k: v for k, v in (("x", x), ("h", h)) if k in inputs})
+
+
+def equations_step(model: Polycepta):
+    """The cell's step_with_gate exported as written (its spectra as DFT matrices)."""
+    twin = Polycepta(dataclasses.replace(model.config, spectral="dft"))
+    twin.load_state_dict(model.state_dict())
+    return _session(_Equations(twin), model.config.state_width)
+
+
+def floor_step():
+    """The bare input projection, (n, 576) -> (n, 72), as one onnxruntime Gemm."""
+    return _session(nn.Linear(576, 72), 24, inputs=("x",))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1)
@@ -40,23 +89,29 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(f"threads={args.threads}  torch {torch.__version__}")
-    print("| cell | n | eager steps/s | TorchScript | onnxruntime | ort / script |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| cell | n | eager | TorchScript | ort equations | ort fused (bank) | fused / equations "
+        "| floor (input projection alone) |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
+    floor = floor_step()
     for memory in ("none", "gated"):
         model = Polycepta(PolyceptaConfig(memory=memory)).eval()
-        session = _onnx_step(model)  # takes NumPy arrays, as the state bank holds them
+        fused, equations = _onnx_step(model), equations_step(model)
         variants = {
             "eager": model.step_with_gate,
             "torchscript": _scripted_step(model),
-            "onnxruntime": lambda x, h, run=session: run(x.numpy(), h.numpy()),
+            "equations": lambda x, h, run=equations: run(x.numpy(), h.numpy()),
+            "fused": lambda x, h, run=fused: run(x.numpy(), h.numpy()),
+            "floor": lambda x, h: floor(x.numpy(), None),
         }
         for n in SIZES:
             x, h = torch.randn(n, 576), torch.randn(n, model.config.state_width)
             rates = {k: steps_per_second(f, x, h, args.seconds) for k, f in variants.items()}
-            ratio = rates["onnxruntime"] / rates["torchscript"]
             print(
                 f"| {memory} | {n} | {rates['eager']:,.0f} | {rates['torchscript']:,.0f} | "
-                f"{rates['onnxruntime']:,.0f} | {ratio:.2f} |",
+                f"{rates['equations']:,.0f} | **{rates['fused']:,.0f}** | "
+                f"{rates['fused'] / rates['equations']:.2f} | {rates['floor']:,.0f} |",
                 flush=True,
             )
 

@@ -4,13 +4,13 @@ in a C++ tracker), and to ONNX with the appearance state as an explicit input an
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from polycepta.appearance.fused import FusedStep
 from polycepta.appearance.model import Polycepta
 from polycepta.embedding.embedder import ONNX_OPSET, onnx_session
 from polycepta.io.files import atomic_write
@@ -28,15 +28,17 @@ class _Step(nn.Module):
         return self.cell.step(x, h)
 
 
-class _StepWithGate(nn.Module):
-    """forward(x (n, d_f), h (n, w)) -> (x_hat, h, gate): the bank's step as a graph."""
+class _FusedStep(nn.Module):
+    """forward(x (n, d_f), h (n, w)) -> (x_hat, h[, gate]): the fused form, for ONNX."""
 
-    def __init__(self, cell: Polycepta):
+    def __init__(self, cell: Polycepta, with_gate: bool):
         super().__init__()
-        self.cell = cell
+        self.fused = FusedStep(cell)
+        self.with_gate = with_gate
 
     def forward(self, x: torch.Tensor, h: torch.Tensor):
-        return self.cell.step_with_gate(x, h)
+        x_hat, h_new, gate = self.fused(x, h)
+        return (x_hat, h_new, gate) if self.with_gate else (x_hat, h_new)
 
 
 _STEP_OUTPUTS = ("x_hat", "h_new")
@@ -44,10 +46,11 @@ _GATE_OUTPUT = "gate"
 
 
 def _write_onnx_step(model: Polycepta, target, with_gate: bool) -> None:
-    """The step (spectra as matrices) as an ONNX graph with inputs x (n, d_f), h (n, w) and
+    """The step in its fused form (:mod:`polycepta.appearance.fused`: the same numbers in
+    fewer operators, no complex tensors) as an ONNX graph with inputs x (n, d_f), h (n, w) and
     outputs x_hat, h_new[, gate], the batch axis dynamic; ``target`` a path or a buffer."""
     cfg = model.config
-    module = _StepWithGate(_dft_twin(model)) if with_gate else _Step(_dft_twin(model))
+    module = _FusedStep(model.eval(), with_gate)
     outputs = [*_STEP_OUTPUTS, _GATE_OUTPUT] if with_gate else list(_STEP_OUTPUTS)
     torch.onnx.export(
         module,
@@ -64,7 +67,7 @@ def _write_onnx_step(model: Polycepta, target, with_gate: bool) -> None:
 def onnx_step_session(model: Polycepta, threads: int = 1):
     """An onnxruntime session of ``step_with_gate`` (inputs x, h; outputs x_hat, h_new, gate).
 
-    The step is some sixty small operators: onnxruntime dispatches them with less overhead
+    The step is a few dozen small operators: onnxruntime dispatches them with less overhead
     than TorchScript at tracking batch sizes (bench/bench_states.py).
     """
     import io
@@ -84,13 +87,6 @@ def export_torchscript(model: Polycepta, path: str | Path) -> Path:
     with atomic_write(path) as tmp:
         script_step(model).save(str(tmp))
     return Path(path)
-
-
-def _dft_twin(model: Polycepta) -> Polycepta:
-    """The same cell computing its spectra as matrix products (ONNX has no complex tensors)."""
-    twin = Polycepta(dataclasses.replace(model.config, spectral="dft"))
-    twin.load_state_dict(model.state_dict())
-    return twin.eval()
 
 
 def export_onnx(model: Polycepta, path: str | Path) -> Path:
