@@ -14,6 +14,21 @@ LIGHT = [
     "polycepta.eval",
     "polycepta.eval.results",
     "polycepta.study",
+    # Every command's parser: `polycepta --help` builds them all.
+    *(
+        f"polycepta.commands.{name}"
+        for name in (
+            "demo",
+            "track",
+            "track3d",
+            "train_reid",
+            "eval",
+            "eval_reid",
+            "study",
+            "bench",
+            "export",
+        )
+    ),
 ]
 
 

@@ -24,9 +24,9 @@ from polycepta.embedding.backbone import (
 from polycepta.embedding.reid_eval import query_mask, reid_scores
 from polycepta.io.reid_folders import find_reid_split, parse_reid_name, read_reid_folder
 from polycepta.structures import InputError, PolyceptaError
-from polycepta.train.reid_backbone import ReidTrainConfig, batch_hard_triplet
+from polycepta.train.reid_backbone import batch_hard_triplet
+from polycepta.train.reid_config import AugmentConfig, ReidTrainConfig
 from polycepta.train.reid_data import (
-    AugmentConfig,
     IdentitySampler,
     augment,
     validation_identities,

@@ -8,11 +8,12 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.embedding.backbone import load_backbone
-from polycepta.embedding.reid_eval import plot_cmc, score_split
 from polycepta.io.reid_folders import find_reid_split, find_train_folder, read_reid_folder
 from polycepta.structures import PolyceptaError
-from polycepta.train.reid_data import MARKET_VALIDATION_FRACTION, held_out_split, load_crops
+from polycepta.train.reid_config import MARKET_VALIDATION_FRACTION
+
+# The backbone and scoring modules load torch (seconds): imported where they are used, so
+# that building the command line (`polycepta --help`) does not wait for them.
 
 
 def add_parser(sub) -> None:
@@ -61,6 +62,8 @@ def _label(path: Path, paths: list[Path]) -> str:
 
 
 def _models(args) -> list[tuple[str, object]]:
+    from polycepta.embedding.backbone import load_backbone
+
     models: list[tuple[str, object]] = []
     if args.shipped or not (args.weights or args.reid_onnx):
         models.append(("shipped backbone", load_backbone()))
@@ -74,6 +77,8 @@ def _models(args) -> list[tuple[str, object]]:
 
 
 def _split(args):
+    from polycepta.train.reid_data import held_out_split
+
     if not args.held_out:
         return find_reid_split(args.data, args.gallery)
     if args.gallery is not None:
@@ -85,6 +90,9 @@ def _split(args):
 
 
 def run(args: argparse.Namespace) -> int:
+    from polycepta.embedding.reid_eval import plot_cmc, score_split
+    from polycepta.train.reid_data import load_crops
+
     for target in (args.plot, args.json):
         if target is not None and target.is_dir():
             raise PolyceptaError(f"{target} is a folder; name the file to write")

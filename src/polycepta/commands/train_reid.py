@@ -5,23 +5,20 @@ from __future__ import annotations
 import argparse
 import platform
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import torch
 
 from polycepta.commands.options import add_config_args, config_from_args
-from polycepta.embedding.backbone import backbone_fingerprint, load_imagenet_backbone
 from polycepta.io.mot import find_sequences
 from polycepta.io.reid_folders import find_train_folder, read_reid_folder
 from polycepta.structures import PolyceptaError
-from polycepta.train.reid_backbone import ReidData, ReidTrainConfig, train_reid_backbone
-from polycepta.train.reid_data import (
-    MARKET_VALIDATION_FRACTION,
-    held_out_split,
-    identity_labels,
-    load_crops,
-    mot_identity_crops,
-)
+from polycepta.train.reid_config import MARKET_VALIDATION_FRACTION, ReidTrainConfig
+
+# The training modules load torch (seconds): imported where they are used, so that building
+# the command line (`polycepta --help`) does not wait for them.
+if TYPE_CHECKING:
+    from polycepta.train.reid_backbone import ReidData
 
 
 def add_parser(sub) -> None:
@@ -83,6 +80,14 @@ def read_training_data(
 ) -> tuple[ReidData, dict]:
     """Crops and labels of a ReID folder split into training and held-out identities, plus
     the identities of MOT sequences' training halves when ``mot`` names any."""
+    from polycepta.train.reid_backbone import ReidData
+    from polycepta.train.reid_data import (
+        held_out_split,
+        identity_labels,
+        load_crops,
+        mot_identity_crops,
+    )
+
     train, val = held_out_split(read_reid_folder(find_train_folder(folder)), validation_fraction)
     held_out = np.unique(val.query.person)
     if max_identities is not None:
@@ -122,6 +127,11 @@ def read_training_data(
 
 
 def run(args: argparse.Namespace) -> int:
+    import torch
+
+    from polycepta.embedding.backbone import backbone_fingerprint, load_imagenet_backbone
+    from polycepta.train.reid_backbone import train_reid_backbone
+
     if args.threads:
         torch.set_num_threads(args.threads)
     config = config_from_args(args, ReidTrainConfig, skip={"augment"})

@@ -24,11 +24,7 @@ from polycepta.embedding.crops import normalise
 from polycepta.embedding.reid_eval import query_gallery_split
 from polycepta.io.frames import read_image
 from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, ReidSplit
-
-# Held-out validation identities of Market-1501's training split: 100 of its 751, at sorted
-# positions round(7.51 i), i = 0..99 (every 7th or 8th, spread over the whole id range and so
-# over the collection). docs/reid.md lists them.
-MARKET_VALIDATION_FRACTION = 100 / 751
+from polycepta.train.reid_config import AugmentConfig
 
 
 def validation_identities(identities: np.ndarray, fraction: float) -> np.ndarray:
@@ -122,24 +118,6 @@ class IdentitySampler:
     def __len__(self) -> int:
         groups = sum(-(-len(g) // self.k) for g in self.groups)
         return groups // self.p
-
-
-@dataclass(frozen=True)
-class AugmentConfig:
-    """The training augmentations (applied per image).
-
-    flip: probability of a horizontal flip. pad: zero-padding (pixels per 256 rows of input,
-    scaled with the input height) before a random crop back to size. erase: probability of
-    random erasing (Zhong et al., 2020) of a rectangle of ``erase_area`` of the image with
-    aspect in [erase_aspect, 1 / erase_aspect], filled with the ImageNet mean (0 after
-    normalisation).
-    """
-
-    flip: float = 0.5
-    pad: int = 10
-    erase: float = 0.5
-    erase_area: tuple[float, float] = (0.02, 0.4)
-    erase_aspect: float = 0.3
 
 
 _MAX_ERASE_TRIES = 10
