@@ -40,6 +40,7 @@ ALL_STAGES = {
     "association/motion-only",
     "full/onnxruntime",
     "full/torch-channels-last",
+    "full/onnxruntime-read-ahead",
     "full/stages-summed",
 }
 
@@ -83,22 +84,48 @@ def test_counts_match_the_detections(report, sequence):
     counts = [len(det.rows_at(f)) for f in timed]
     assert report.frames == len(counts)
     assert report.mean_detections == pytest.approx(np.mean(counts))
+    # The tracker embeds high-score detections only, and not all of them (clear pairs skip).
     high = [int((det.score[det.rows_at(f)] > 0.5).sum()) for f in timed]
-    assert report.mean_embedded == pytest.approx(np.mean(high))
-    # Every state update is one matched or new track with a high-score detection.
+    assert 0 < report.mean_embedded <= np.mean(high)
+    # Every state update is one matched or new track with an embedded detection.
     assert 0 < report.mean_state_updates <= report.mean_embedded
+    features = report.stage("features/onnxruntime")
+    assert 0 < features.items <= report.mean_embedded * report.frames
 
 
-def test_crops_counted_are_the_valid_boxes(report, sequence):
-    from polycepta.embedding.crops import box_pixels
+def test_the_feature_stage_times_the_crops_the_tracker_asked_for(sequence):
+    """RecordingEmbedder logs exactly the boxes a full-system tracker embeds; the bench's
+    feature stage and crop count come from that log."""
+    from polycepta.appearance.states import AppearanceStateBank
+    from polycepta.embedding.backbone import load_backbone
+    from polycepta.embedding.embedder import TorchEmbedder
+    from polycepta.profiling.pipeline import RecordingEmbedder, full_system
+    from polycepta.tracking.cues import make_cue
+    from polycepta.tracking.tracker import Tracker
 
-    det = sequence.det
-    valid = 0
-    for frame in range(WARMUP + 1, FRAMES + 1):
-        boxes = det.box[det.rows_at(frame)]
-        valid += int(box_pixels(boxes, (240, 320), SMALL_CROP)[1].sum())
-    for key in ("features/torch-eager", "features/torch-channels-last", "features/onnxruntime"):
-        assert report.stage(key).items == valid
+    embedder = TorchEmbedder(load_backbone(None, random_init=True), SMALL_CROP)
+    calls = []
+
+    class Counting:
+        dim, crop, fingerprint = embedder.dim, embedder.crop, embedder.fingerprint
+
+        def __call__(self, image, boxes):
+            calls.append(len(boxes))
+            return embedder(image, boxes)
+
+    recording = RecordingEmbedder(Counting())
+    bank = AppearanceStateBank(Polycepta())
+    tracker = Tracker(appearance=make_cue("polycepta", recording, bank=bank))
+    frames = tp._prepare_frames(sequence, tp.ThroughputConfig(max_frames=6, decode_reduce=2))
+    assert frames.reduce == 2 and frames.image(0).shape[:2] == (120, 160)
+    seconds = full_system(frames, tracker, recording)
+    assert len(seconds) == len(recording.boxes) == 6
+    assert sum(len(b) for b in recording.boxes) == sum(calls) > 0
+    for boxes, dets in zip(recording.boxes, frames.dets, strict=True):
+        assert len(boxes) <= len(dets)
+        # In decoded-image pixels: each one half of a detection's box.
+        half = dets[:, :4] / 2
+        assert all(np.isclose(half, b).all(axis=1).any() for b in boxes)
 
 
 def test_recording_bank_changes_nothing_and_times_every_frame(sequence):
@@ -107,6 +134,7 @@ def test_recording_bank_changes_nothing_and_times_every_frame(sequence):
     hold one time per frame, positive where the bank was used."""
     from polycepta.appearance.states import AppearanceStateBank
     from polycepta.tracking.build import PrecomputedEmbedder
+    from polycepta.tracking.config import TrackerConfig
     from polycepta.tracking.cues import make_cue
     from polycepta.tracking.tracker import Tracker
 
@@ -132,7 +160,9 @@ def test_recording_bank_changes_nothing_and_times_every_frame(sequence):
         if name == "recorded":
             bank = recording = RecordingBank(bank)
         embedder = PrecomputedEmbedder(table, SMALL_CROP, "test")
-        tracker = Tracker(appearance=make_cue("polycepta", embedder, bank=bank))
+        # Every high detection embedded: the bank works on every frame.
+        config = TrackerConfig(embed_when_clear=True)
+        tracker = Tracker(config, make_cue("polycepta", embedder, bank=bank))
         outputs[name] = []
         for d in dets:
             if name == "recorded":

@@ -571,3 +571,46 @@ def test_clear_pairs_skip_their_crops_until_the_appearance_is_stale():
     assert counts[False] == 24
     # Frame 1 (no tracks yet) and the refreshes at frames 6 and 11: 3 frames x 2 crops.
     assert counts[True] == 6
+
+
+def test_precomputed_embeddings_skip_the_clear_crops_as_the_live_pipeline_does():
+    """A sweep over the embedding cache must track exactly as live tracking: with the default
+    skip of clear pairs, a detection the live tracker would not embed gets no appearance from
+    the cache either (else every tuned default would be chosen for another tracker)."""
+    from polycepta.embedding.cache import EmbeddingTable
+    from polycepta.tracking.build import PrecomputedEmbedder
+
+    rng = np.random.default_rng(3)
+    frames = []
+    for t in range(14):  # two people crossing (not clear) and one alone (clear)
+        frames.append(dets(box(100 + 8 * t), box(204 - 8 * t, 104), box(500, 300 + t)))
+    boxes = np.concatenate([f[:, :4] for f in frames])
+    table_emb = rng.standard_normal((len(boxes), 576)).astype(np.float32)
+    by_box = {b.tobytes(): e for b, e in zip(boxes.astype(np.float64), table_emb, strict=True)}
+
+    class LiveEmbedder:
+        def __call__(self, image, boxes):
+            rows = [by_box[np.asarray(b, np.float64).tobytes()] for b in boxes]
+            return np.array(rows), np.ones(len(boxes), bool)
+
+    table = EmbeddingTable(
+        frame=np.repeat(np.arange(1, 15), 3),
+        track_id=np.full(len(boxes), -1),
+        box=boxes,
+        visibility=np.ones(len(boxes)),
+        embedding=table_emb,
+        valid=np.ones(len(boxes), bool),
+    )
+    outputs, memories = {}, {}
+    for name, embedder in (
+        ("live", LiveEmbedder()),
+        ("cache", PrecomputedEmbedder(table, None, "t")),
+    ):
+        cue = make_cue("reid", embedder)
+        tracker = Tracker(TrackerConfig(refresh_frames=5), appearance=cue)
+        image = np.zeros((480, 640, 3), np.uint8)
+        outputs[name] = [tracker.update(f, image) for f in frames]
+        memories[name] = cue.track_appearance(np.array([1, 2, 3]))[0]  # each track's EMA
+    for live, cached in zip(outputs["live"], outputs["cache"], strict=True):
+        np.testing.assert_array_equal(live, cached)
+    np.testing.assert_array_equal(memories["live"], memories["cache"])

@@ -4,10 +4,11 @@
 timed on its own with :func:`time.perf_counter` around exactly that stage, on a fixed number of
 CPU threads (torch, onnxruntime and OpenCV):
 
-* image decoding: :func:`polycepta.io.frames.read_image` of each frame (JPEG read + decode);
-* feature extraction: ``crop_batch`` + backbone on the frame's detections, for torch eager
-  (NCHW), torch channels_last and onnxruntime (BatchNorm folded, as the tracker runs them);
-  images are decoded outside the timed region;
+* image decoding: :func:`polycepta.io.frames.read_image` of each frame (JPEG read + decode), at
+  the tracker's reduction (1080p at half size by default);
+* feature extraction: ``crop_batch`` + backbone on the crops the full system's tracker asked
+  for on that frame, for torch eager (NCHW), torch channels_last and onnxruntime (BatchNorm
+  folded, as the tracker runs them); images are decoded outside the timed region;
 * Polycepta state evolution: the state-bank operations (predict, update, add, remove) the
   tracker made on each frame, replayed on a fresh bank; and the bare step
   ``(x (k, 576), h (k, 24)) -> (x_hat, h)`` on the same per-frame batches, eager and TorchScript;
@@ -15,7 +16,9 @@ CPU threads (torch, onnxruntime and OpenCV):
   state-bank time inside it is measured too, so the fusion + assignment part is reported alone;
   and the motion-only tracker (no appearance cue);
 * the full system: decode + crops + backbone + states + fusion + assignment, per frame, with
-  onnxruntime and with torch (channels_last) as the backbone runtime.
+  onnxruntime and with torch (channels_last) as the backbone runtime, and with the next frames
+  decoded in a background thread as ``polycepta track`` does (:mod:`polycepta.profiling.
+  pipeline`). Decode + features + association add up to the first sequential full system.
 
 Every stage and variant gets its own pass over the frames (see :func:`_time_frames` for why they
 do not take turns). The first ``warmup_frames`` frames of every pass are run but not timed
@@ -36,14 +39,20 @@ from polycepta.appearance.model import Polycepta
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone
 from polycepta.embedding.cache import EmbeddingTable
-from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, crop_batch
+from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, box_pixels, crop_batch
 from polycepta.embedding.embedder import (
     TorchEmbedder,
     cached_onnx_embedder,
     onnxruntime_available,
 )
-from polycepta.io.frames import read_image
+from polycepta.io.frames import auto_decode_reduce
 from polycepta.profiling.machine import load_average, machine_info, thread_limits
+from polycepta.profiling.pipeline import (
+    Frames,
+    RecordingEmbedder,
+    full_system,
+    full_system_read_ahead,
+)
 from polycepta.profiling.report import STAGES, StageRate, ThroughputReport
 from polycepta.profiling.states import RecordingBank, evolve_states, update_ids
 from polycepta.profiling.timing import time_frames
@@ -74,6 +83,9 @@ class ThroughputConfig:
         tracker: tracker settings of the association and full-system stages.
         crop: crop size of the backbone input.
         onnx_cache_dir: where the ONNX export of the backbone is kept (None: the user cache).
+        decode_reduce: decode frames this many times smaller on each side (1, 2 or 4); None:
+            the tracker's default for the sequence (:func:`polycepta.io.frames.
+            auto_decode_reduce`).
     """
 
     max_frames: int | None = None
@@ -86,6 +98,7 @@ class ThroughputConfig:
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
     crop: CropConfig = DEFAULT_CROP
     onnx_cache_dir: Path | None = None
+    decode_reduce: int | None = None
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -116,28 +129,21 @@ def resolve_model(path: Path | None) -> tuple[Polycepta, str, dict]:
 # --------------------------------------------------------------------------- measurement
 
 
-@dataclass
-class _Frames:
-    """The processed frames' detections, prepared outside every timed region."""
-
-    numbers: list[int]  # 1-based frames
-    dets: list[np.ndarray]  # per frame (n, 6) x1, y1, x2, y2, score, cls
-    paths: list[Path]
-
-
-def _prepare_frames(sequence: Sequence, max_frames: int | None) -> _Frames:
+def _prepare_frames(sequence: Sequence, config: ThroughputConfig) -> Frames:
     info, det = sequence.info, sequence.det
     if det is None:
         raise PolyceptaError(f"sequence {info.name} has no detections to benchmark with")
     if info.image_dir is None:
         raise PolyceptaError(f"sequence {info.name} has no image folder: frames cannot be read")
+    max_frames = config.max_frames
     last = info.length if max_frames is None else min(max_frames, info.length)
     numbers = list(range(1, last + 1))
     dets = []
     for frame in numbers:
         rows = det.rows_at(frame)
         dets.append(np.column_stack([det.box[rows], det.score[rows], det.cls[rows]]))
-    return _Frames(numbers, dets, [info.image_path(f) for f in numbers])
+    reduce = config.decode_reduce or auto_decode_reduce(info.height)
+    return Frames(numbers, dets, [info.image_path(f) for f in numbers], reduce)
 
 
 def _embedders(config: ThroughputConfig, weights: Path | None) -> tuple[dict, str]:
@@ -171,31 +177,35 @@ def _slug(label: str) -> str:
     return label.replace(" ", "-").replace("_", "-")
 
 
-def _decode_and_features(frames: _Frames, embedders: dict):
-    """Decoding alone, then each runtime's crop_batch + backbone on frames decoded untimed.
-
-    Returns ({"decode" or runtime label: seconds (F,)}, embeddings (n, d_f) per frame of the
-    last runtime, valid (n,) per frame).
-    """
-    n = len(frames.dets)
-    seconds = {"decode": time_frames(n, lambda i: read_image(frames.paths[i]))}
+def _features(frames: Frames, embedders: dict, asked: list[np.ndarray]) -> dict:
+    """Each runtime's crop_batch + backbone on the boxes ``asked`` (per frame, decoded-image
+    pixels), on frames decoded untimed: {runtime label: seconds (F,)}."""
     image: list[np.ndarray] = []  # the current frame, decoded by ``prepare``
-    embeddings: list[np.ndarray | None] = [None] * n
-    valids: list[np.ndarray | None] = [None] * n
 
     def decode(i: int) -> None:
-        image[:] = [read_image(frames.paths[i])]
+        image[:] = [frames.image(i)]
 
+    seconds = {}
     for label, embedder in embedders.items():
 
         def work(i: int, embedder=embedder) -> None:
-            embeddings[i], valids[i] = _embed(embedder, image[0], frames.dets[i][:, :4])
+            _embed(embedder, image[0], asked[i])
 
-        seconds[label] = time_frames(n, work, prepare=decode)
-    return seconds, embeddings, valids
+        seconds[label] = time_frames(len(frames.dets), work, prepare=decode)
+    return seconds
 
 
-def _embedding_table(frames: _Frames, embeddings, valids) -> EmbeddingTable:
+def _all_embeddings(frames: Frames, embedder) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Untimed: every detection's embedding (n, d_f) and validity (n,) per frame, as the
+    tracker crops them (decoded-image pixels)."""
+    pairs = [
+        _embed(embedder, frames.image(i), d[:, :4] * frames.scale)
+        for i, d in enumerate(frames.dets)
+    ]
+    return [p[0] for p in pairs], [p[1] for p in pairs]
+
+
+def _embedding_table(frames: Frames, embeddings, valids) -> EmbeddingTable:
     counts = [len(d) for d in frames.dets]
     n = sum(counts)
     return EmbeddingTable(
@@ -208,7 +218,7 @@ def _embedding_table(frames: _Frames, embeddings, valids) -> EmbeddingTable:
     )
 
 
-def _associate(frames: _Frames, config: TrackerConfig, frame_rate: float, cue, recording):
+def _associate(frames: Frames, config: TrackerConfig, frame_rate: float, cue, recording):
     """The Polycepta-cue tracker (embeddings precomputed, bank recorded), then the motion-only
     tracker. Returns {"tracker", "motion": seconds (F,)}."""
     n = len(frames.dets)
@@ -220,24 +230,6 @@ def _associate(frames: _Frames, config: TrackerConfig, frame_rate: float, cue, r
         ),
         "motion": time_frames(n, lambda i: motion.update(frames.dets[i])),
     }
-
-
-def _full_system(frames: _Frames, trackers: dict[str, Tracker]) -> dict[str, np.ndarray]:
-    """Decode + Tracker.update with a real embedder, one pass per runtime."""
-    seconds = {}
-    for label, tracker in trackers.items():
-
-        def work(i: int, tracker=tracker) -> None:
-            tracker.update(frames.dets[i], read_image(frames.paths[i]))
-
-        seconds[label] = time_frames(len(frames.dets), work)
-    return seconds
-
-
-def _high_count(dets: np.ndarray, high_thresh: float) -> int:
-    """Detections (n, 6) the tracker embeds: usable boxes scoring above ``high_thresh``."""
-    usable = (dets[:, 2] > dets[:, 0]) & (dets[:, 3] > dets[:, 1])
-    return int((usable & (dets[:, 4] > high_thresh)).sum())
 
 
 def measure_throughput(
@@ -257,7 +249,7 @@ def measure_throughput(
             weights (unless ``random_backbone``), or a model trained on other weights.
     """
     config = config or ThroughputConfig()
-    frames = _prepare_frames(sequence, config.max_frames)
+    frames = _prepare_frames(sequence, config)
     warmup = config.warmup_frames
     if len(frames.numbers) <= warmup:
         raise PolyceptaError(
@@ -266,11 +258,12 @@ def measure_throughput(
     model, model_description, meta = resolve_model(config.model)
     load_before = load_average()
     with thread_limits(config.threads):
-        seconds, valids, recording = _time_stages(
+        seconds, asked, recording = _time_stages(
             frames, config, model, meta, sequence.info.frame_rate
         )
     timed = slice(warmup, None)
-    crops = int(sum(int(v.sum()) for v in valids[timed]))
+    shape = frames.image(0).shape[:2]
+    crops = int(sum(int(box_pixels(b, shape, config.crop)[1].sum()) for b in asked[timed]))
     n_updates = sum(len(x) for ops in recording.frames[timed] for x in update_ids(ops))
     counted = {"features": (crops, "crops"), "states": (n_updates, "track updates")}
     stages = [
@@ -295,9 +288,7 @@ def measure_throughput(
         threads=config.threads,
         image_size=(sequence.info.width, sequence.info.height),
         mean_detections=float(np.mean([len(d) for d in timed_dets])),
-        mean_embedded=float(
-            np.mean([_high_count(d, config.tracker.high_thresh) for d in timed_dets])
-        ),
+        mean_embedded=float(np.mean([len(b) for b in asked[timed]])),
         mean_state_updates=n_updates / len(timed_dets),
         model=model_description,
         weights=_weights_description(config),
@@ -313,38 +304,51 @@ def _weights_description(config: ThroughputConfig) -> str:
 
 
 def _time_stages(
-    frames: _Frames, config: ThroughputConfig, model: Polycepta, meta: dict, frame_rate: float
+    frames: Frames, config: ThroughputConfig, model: Polycepta, meta: dict, frame_rate: float
 ) -> tuple[dict[str, np.ndarray], list[np.ndarray], RecordingBank]:
-    """Every stage's pass: -> ({stage key: seconds (F,)}, valid crops (n,) per frame, the
-    recorded state-bank operations of the association pass)."""
+    """Every stage's pass: -> ({stage key: seconds (F,)}, the boxes the first full system's
+    tracker embedded (k, 4) per frame, the recorded state-bank operations of the association
+    pass)."""
     weights = None if config.random_backbone else config.weights
     embedders, fingerprint = _embedders(config, weights)
     check_model_backbone(meta, fingerprint, config.random_backbone)
-    image_seconds, embeddings, valids = _decode_and_features(frames, embedders)
+    seconds = {"decode": time_frames(len(frames.dets), frames.image)}
+    full_runtimes = [rt for rt in ("onnxruntime", "torch channels_last") if rt in embedders]
+    asked: list[np.ndarray] = []
+    for label in full_runtimes:
+        recording_embedder = RecordingEmbedder(embedders[label])
+        seconds[f"full/{_slug(label)}"] = full_system(
+            frames, _tracker(config, model, recording_embedder, frame_rate), recording_embedder
+        )
+        asked = asked or recording_embedder.boxes
+    if full_runtimes:
+        label = full_runtimes[0]
+        tracker = _tracker(config, model, embedders[label], frame_rate)
+        seconds[f"full/{_slug(label)}-read-ahead"] = full_system_read_ahead(frames, tracker)
+    else:  # no full system: the features stage takes every detection
+        asked = [d[:, :4] * frames.scale for d in frames.dets]
+    features = _features(frames, embedders, asked)
+    seconds |= {f"features/{_slug(label)}": t for label, t in features.items()}
+
+    embeddings, valids = _all_embeddings(frames, next(reversed(embedders.values())))
     recording = RecordingBank(AppearanceStateBank(model))
     precomputed = PrecomputedEmbedder(
         _embedding_table(frames, embeddings, valids), config.crop, fingerprint
     )
     cue = make_cue("polycepta", precomputed, bank=recording)
     assoc = _associate(frames, config.tracker, frame_rate, cue, recording)
-    full_runtimes = [rt for rt in ("onnxruntime", "torch channels_last") if rt in embedders]
-    trackers = {
-        label: Tracker(
-            config.tracker,
-            make_cue("polycepta", embedders[label], bank=AppearanceStateBank(model)),
-            frame_rate=frame_rate,
-        )
-        for label in full_runtimes
-    }
-    seconds = {"decode": image_seconds["decode"]}
-    seconds |= {f"features/{_slug(label)}": image_seconds[label] for label in embedders}
     seconds |= {f"states/{name}": t for name, t in evolve_states(model, recording).items()}
     seconds["association/tracker"] = assoc["tracker"]
     seconds["association/fusion-assignment"] = assoc["tracker"] - np.array(recording.seconds)
     seconds["association/motion-only"] = assoc["motion"]
-    seconds |= {f"full/{_slug(label)}": t for label, t in _full_system(frames, trackers).items()}
     if full_runtimes:
-        # What the full system should cost if the stages are measured right.
+        # What the sequential full system should cost if the stages are measured right.
         parts = ("decode", f"features/{_slug(full_runtimes[0])}", "association/tracker")
         seconds["full/stages-summed"] = sum(seconds[k] for k in parts)
-    return seconds, valids, recording
+    return seconds, asked, recording
+
+
+def _tracker(config: ThroughputConfig, model: Polycepta, embedder, frame_rate: float) -> Tracker:
+    """A fresh Polycepta-cue tracker on ``embedder`` with a fresh state bank."""
+    cue = make_cue("polycepta", embedder, bank=AppearanceStateBank(model))
+    return Tracker(config.tracker, cue, frame_rate=frame_rate)

@@ -62,6 +62,10 @@ STAGES = {
         "Full system, torch channels_last (decode + crops + backbone + states + association)",
         "full",
     ),
+    "full/onnxruntime-read-ahead": (
+        "Full system, onnxruntime, next frames decoded ahead (as `polycepta track` runs)",
+        "full",
+    ),
     "full/stages-summed": (
         "Sum of the stages above (decode + the first full system's features + association)",
         None,
@@ -146,7 +150,8 @@ class ThroughputReport:
         sequence: sequence name; frames: timed frames; warmup_frames: untimed ones before them.
         threads: CPU threads used; image_size: (width, height).
         mean_detections: detections per timed frame (after the score rule).
-        mean_embedded: high-score detections per timed frame (the ones the tracker embeds).
+        mean_embedded: crops the full system's tracker embedded per timed frame (high-score
+            detections whose pair motion does not settle).
         mean_state_updates: tracks whose appearance state was stepped, per timed frame.
         model: which Polycepta model ran; weights: which backbone weights.
         stages: the timed stages, in pipeline order.
@@ -235,7 +240,7 @@ def summary_lines(report: ThroughputReport) -> list[str]:
         f"{report.warmup_frames} warm-up frames; {report.threads} threads "
         "(torch, onnxruntime, OpenCV).",
         f"Detections per frame: {report.mean_detections:.2f} (after the score rule); "
-        f"{report.mean_embedded:.2f} high-score (embedded by the tracker); "
+        f"{report.mean_embedded:.2f} embedded by the tracker; "
         f"{report.mean_state_updates:.2f} appearance-state updates.",
         f"Model: {report.model}. Backbone weights: {report.weights}.",
         f"Machine: {m['cpu']}, {m['cores']} cores visible; torch {m['torch']}, onnxruntime "

@@ -363,15 +363,16 @@ class Tracker:
         """Embeddings (n, d) and validity (n,) of the high detections: all of them, or with
         ``embed_when_clear`` off only those whose match motion alone does not settle."""
         cfg = self.config
-        if not self.appearance.needs_image:
-            return self.appearance.observe(None, det_boxes)
         embed = np.ones(len(det_boxes), dtype=bool)
         if not cfg.embed_when_clear:
             stale = now - self._seen >= cfg.refresh_frames
             embed = ~clear_by_motion(iou_high, stale, cfg.clear_iou, cfg.apart_iou)
+        # Precomputed embeddings (no image) skip the same crops, so that a sweep over the
+        # embedding cache tracks exactly as the live pipeline does.
+        frame, scale = (frame, frame_scale) if self.appearance.needs_image else (None, 1.0)
         if embed.all():
-            return self.appearance.observe(frame, det_boxes * frame_scale)
-        emb, valid = self.appearance.observe(frame, det_boxes[embed] * frame_scale)
+            return self.appearance.observe(frame, det_boxes * scale)
+        emb, valid = self.appearance.observe(frame, det_boxes[embed] * scale)
         det_emb = np.zeros((len(det_boxes), emb.shape[1]), np.float32)
         det_valid = np.zeros(len(det_boxes), dtype=bool)
         det_emb[embed], det_valid[embed] = emb, valid
