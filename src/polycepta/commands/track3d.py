@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import fnmatch
+import inspect
+import re
 from pathlib import Path
 
 from polycepta.commands.common import add_backbone_args, cue_argument
@@ -14,11 +17,40 @@ SPLITS = ("val", "training")
 # Tracker3DConfig fields that have a fixed set of values (cost3d.COST_NAMES, kept import-free).
 _COSTS = ("dist", "iou_bev", "iou_3d", "giou_bev", "giou_3d")
 _CHOICES = {"cost": _COSTS, "output_box": ("kalman", "detection")}
+# An ``Attributes:`` entry of a Google-style docstring: four-space indent, "name[, name]: text".
+# A name may be a pattern ("*_std: ..." documents every field ending in _std).
+_ENTRY = re.compile(r"^    ([*a-z_0-9]+(?:, [*a-z_0-9]+)*): (.*)$")
+
+
+def field_help(cls) -> dict[str, str]:
+    """Field name -> its text in the class docstring's ``Attributes:`` section (entries
+    ``name: text``, ``a, b: text`` or ``*_std: text``, continued on deeper-indented lines):
+    the options' help is the one documentation of the fields, written once."""
+    doc = inspect.getdoc(cls) or ""
+    if "Attributes:" not in doc:
+        return {}
+    texts: dict[str, str] = {}
+    names: list[str] = []
+    for line in doc.split("Attributes:", 1)[1].splitlines():
+        entry = _ENTRY.match(line)
+        if entry:
+            names = [n.strip() for n in entry.group(1).split(",")]
+            for n in names:
+                texts[n] = entry.group(2).strip()
+        elif line.startswith(" " * 8) and names:
+            for n in names:
+                texts[n] += " " + line.strip()
+    fields = [f.name for f in dataclasses.fields(cls)]
+    for pattern in [n for n in texts if "*" in n]:
+        for name in fnmatch.filter(fields, pattern):
+            texts.setdefault(name, texts[pattern])
+    return texts
 
 
 def _config_options(p: argparse.ArgumentParser, cls, prefix: str = "") -> None:
     """One option per scalar field of a config dataclass (``--max-age``, ``--fusion2d-...``),
-    default None (= the dataclass default, shown in the help)."""
+    default None (= the dataclass default, shown in the help with the field's doc)."""
+    texts = field_help(cls)
     for f in dataclasses.fields(cls):
         default = f.default
         if isinstance(default, bool):
@@ -28,9 +60,9 @@ def _config_options(p: argparse.ArgumentParser, cls, prefix: str = "") -> None:
         else:
             continue  # nested configs get their own prefixed options
         name = f"--{prefix}{f.name.replace('_', '-')}"
-        p.add_argument(
-            name, dest=f"cfg_{prefix}{f.name}", default=None, **kind, help=f"(default {default})"
-        )
+        text = texts.get(f.name, "").replace("%", "%%")
+        help_text = f"{text} (default {default})".strip()
+        p.add_argument(name, dest=f"cfg_{prefix}{f.name}", default=None, **kind, help=help_text)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

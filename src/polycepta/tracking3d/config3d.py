@@ -76,11 +76,30 @@ class Tracker3DConfig:
         min_hits: matched frames for a tentative track to be confirmed (and reported).
         confirm_on_first_frame: tracks started in the first frame are confirmed at once.
         max_age: frames a confirmed track is kept without a match (predicted), then removed.
+        max_age_per_hit: a confirmed track may coast ``floor(max_age_per_hit * hits)``
+            frames longer than ``max_age`` (hits: its matched frames), up to ``max_age_cap``:
+            a long-lived track is more likely a real car hidden for a while than a false one.
+        max_age_cap: the longest coasting that ``max_age_per_hit`` allows (frames; never
+            below ``max_age``).
         tentative_max_age: the same for a tentative track (0: removed when missed once).
         ego_motion: keep tracks in world coordinates using the ego poses (ego-motion
             compensation); False tracks in each frame's camera coordinates.
         output_box: report the Kalman-updated box ("kalman", as AB3DMOT) or the matched
             detection ("detection").
+        coast_output_frames: a confirmed track that no 3D detection matched for at most this
+            many frames is still reported, with its predicted box (RobMOT's output of short
+            gaps: a LiDAR miss of one or two frames is not a car leaving); 0: only matched
+            tracks are reported.
+        coast_min_confidence: coasted boxes are reported only for tracks whose confidence
+            (below) is at least this: the gap of a track built on weak detections is more
+            likely the end of a false track.
+        confidence_momentum: a track's confidence is the running mean of its matched
+            detections' scores, ``c <- m c + (1 - m) score`` (a new track: its first score).
+        output_min_confidence: tracks whose confidence is below this are not reported (they
+            are still tracked and matched).
+        measurement_std_per_logit: a detection scoring ``d`` logits below ``high_score`` is
+            trusted less in the Kalman update: its measurement standard deviations are
+            multiplied by ``1 + measurement_std_per_logit * d`` (0: every detection alike).
         *_std: Kalman noise standard deviations (metres, radians, per frame): position, yaw
             and size for the initial state, the process and the measurement; velocities for
             the initial state and the process.
@@ -104,9 +123,16 @@ class Tracker3DConfig:
     min_hits: int = 2
     confirm_on_first_frame: bool = True
     max_age: int = 10
+    max_age_per_hit: float = 0.0
+    max_age_cap: int = 40
     tentative_max_age: int = 0
     ego_motion: bool = True
     output_box: str = "kalman"
+    coast_output_frames: int = 0
+    coast_min_confidence: float = float("-inf")
+    confidence_momentum: float = 0.5
+    output_min_confidence: float = float("-inf")
+    measurement_std_per_logit: float = 0.0
     init_position_std: float = 1.0
     init_yaw_std: float = 0.5
     init_size_std: float = 0.5
@@ -139,6 +165,17 @@ class Tracker3DConfig:
             raise PolyceptaError("giou_min must be in [-1, 1) and giou_reach > 0")
         if self.min_hits < 1 or self.max_age < 0 or self.tentative_max_age < 0:
             raise PolyceptaError("min_hits must be >= 1, max_age and tentative_max_age >= 0")
+        if self.max_age_per_hit < 0 or self.coast_output_frames < 0:
+            raise PolyceptaError("max_age_per_hit and coast_output_frames must be >= 0")
+        if not 0 <= self.confidence_momentum < 1 or self.measurement_std_per_logit < 0:
+            raise PolyceptaError(
+                "confidence_momentum must be in [0, 1) and measurement_std_per_logit >= 0"
+            )
+
+    @property
+    def longest_coast(self) -> int:
+        """Frames the most experienced confirmed track may go unmatched before removal."""
+        return max(self.max_age, self.max_age_cap) if self.max_age_per_hit else self.max_age
 
     @property
     def beta_k(self) -> float:

@@ -87,15 +87,23 @@ class KalmanFilter3D:
         return new_mean, new_cov
 
     def update(
-        self, mean: np.ndarray, cov: np.ndarray, boxes: np.ndarray
+        self,
+        mean: np.ndarray,
+        cov: np.ndarray,
+        boxes: np.ndarray,
+        std_scale: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Correct mean (k, 10), cov (k, 10, 10) with detections (k, 7) (row i with row i)."""
+        """Correct mean (k, 10), cov (k, 10, 10) with detections (k, 7) (row i with row i);
+        ``std_scale`` (k,) multiplies each detection's measurement standard deviations."""
         z = boxes_to_measurements(boxes)
         z[:, STATE_YAW] = aligned_yaw(z[:, STATE_YAW], mean[:, STATE_YAW])
         d = MEASUREMENT_DIM
+        variance = np.broadcast_to(self._measurement_var, (len(z), d))
+        if std_scale is not None:
+            variance = variance * np.square(std_scale)[:, None]
         # H = [I 0]: H P H^T + R and P H^T are slices of P.
         s = cov[:, :d, :d].copy()
-        s[:, np.arange(d), np.arange(d)] += self._measurement_var
+        s[:, np.arange(d), np.arange(d)] += variance
         gain = np.linalg.solve(s, cov[:, :d, :]).transpose(0, 2, 1)  # (k, 10, 7)
         innovation = z - mean[:, :d]
         new_mean = mean + np.einsum("kij,kj->ki", gain, innovation)

@@ -4,7 +4,11 @@ gated fusion with appearance when it is available, and 2D detections as a second
 Tracks live in parallel arrays (means, covariances, ids, counters), so prediction, costs and
 updates run once per frame over all tracks. Life cycle: a new track is *tentative* and is
 confirmed after ``min_hits`` matched frames (at once in the first frame); a track without a
-match for more than ``max_age`` frames (``tentative_max_age`` while tentative) is removed.
+match for more than ``max_age`` frames (``tentative_max_age`` while tentative; longer for
+long-lived tracks with ``max_age_per_hit``) is removed. A confirmed track is reported when a
+detection matched it this frame, or while it coasts through a short gap
+(``coast_output_frames``), if its confidence (running mean of its detection scores) is high
+enough.
 Ids start at 1 per instance (and after :meth:`Tracker3D.reset`) and are never reused.
 
 Host: RobMOT-like motion-only 3D tracking; the appearance term follows section "Integration
@@ -63,7 +67,8 @@ class Output3D:
     Attributes:
         track_id: (k,) int64. boxes: (k, 7) tracking-frame boxes. score: (k,) score of the
         last matched detection. det_index: (k,) row of the matched 3D detection, -1 when only
-        a 2D detection kept the track. box2d: (k, 4) that 2D detection's box, NaN otherwise.
+        a 2D detection kept the track or it coasts (predicted box). box2d: (k, 4) that 2D
+        detection's box, NaN otherwise.
     """
 
     track_id: np.ndarray
@@ -87,7 +92,8 @@ class Tracker3D:
             projected boxes; None (or NoAppearance): motion only, gamma_p = 0 everywhere.
     """
 
-    _ARRAYS = ("_mean", "_cov", "_id", "_state", "_hits", "_last", "_seen", "_score", "_det")
+    # the per-track arrays, row i = track i
+    _ARRAYS = tuple("_mean _cov _id _state _hits _last _seen _score _conf _det".split())
 
     def __init__(
         self, config: Tracker3DConfig | None = None, appearance: AppearanceCue | None = None
@@ -121,6 +127,7 @@ class Tracker3D:
         self._last = np.zeros(0, np.int64)  # frame of the last 3D match
         self._seen = np.zeros(0, np.int64)  # frame of the last 3D or 2D match
         self._score = np.zeros(0)
+        self._conf = np.zeros(0)  # running mean of the matched detections' scores
         self._det = np.zeros(0, np.int64)  # 3D detection matched this frame, -1 if none
         self.appearance.reset()
 
@@ -215,21 +222,25 @@ class Tracker3D:
 
         self._det = np.full(len(self._id), -1, np.int64)
         if len(matched):
+            matched_scores = scores[matched_det]
             self._mean[matched], self._cov[matched] = self.kalman.update(
-                self._mean[matched], self._cov[matched], boxes[matched_det]
+                self._mean[matched],
+                self._cov[matched],
+                boxes[matched_det],
+                self._measurement_scale(matched_scores),
             )
             self._hits[matched] += 1
             self._last[matched] = self._seen[matched] = now
-            self._score[matched] = scores[matched_det]
+            self._score[matched] = matched_scores
+            m = cfg.confidence_momentum
+            self._conf[matched] = m * self._conf[matched] + (1 - m) * matched_scores
             self._det[matched] = matched_det
         self._state[self._hits >= cfg.min_hits] = CONFIRMED
         self.appearance.on_matched(self._id[m1[:, 0]], det_emb[m1[:, 1]], det_valid[m1[:, 1]])
         unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
         kept = self._keep_alive(frame, unmatched, now)
 
-        age = now - self._seen
-        limit = np.where(self._state == CONFIRMED, cfg.max_age, cfg.tentative_max_age)
-        removed = age > limit
+        removed = now - self._seen > self._age_limit()
         self._drop(removed)
         kept = kept[~removed]
 
@@ -242,6 +253,22 @@ class Tracker3D:
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
         kept = np.concatenate([kept, np.full((len(self._id) - n_old, 4), np.nan)])
         return self._output(boxes, kept, now)
+
+    def _measurement_scale(self, scores: np.ndarray) -> np.ndarray | None:
+        """Measurement std factor per matched detection: 1 at or above ``high_score``, larger
+        the further below it a detection scores (``measurement_std_per_logit``)."""
+        slope = self.config.measurement_std_per_logit
+        if slope == 0:
+            return None
+        return 1.0 + slope * np.maximum(self.config.high_score - scores, 0.0)
+
+    def _age_limit(self) -> np.ndarray:
+        """(m,) frames each track may go unmatched: ``tentative_max_age`` while tentative;
+        ``max_age`` plus ``max_age_per_hit`` per matched frame (capped) once confirmed."""
+        c = self.config
+        grown = c.max_age + np.floor(c.max_age_per_hit * self._hits)
+        confirmed = np.minimum(grown, c.longest_coast)
+        return np.where(self._state == CONFIRMED, confirmed, c.tentative_max_age)
 
     def _start_tracks(self, boxes, scores, det_idx, now) -> None:
         k = len(det_idx)
@@ -259,6 +286,7 @@ class Tracker3D:
         self._last = np.concatenate([self._last, np.full(k, now, np.int64)])
         self._seen = np.concatenate([self._seen, np.full(k, now, np.int64)])
         self._score = np.concatenate([self._score, scores[det_idx]])
+        self._conf = np.concatenate([self._conf, scores[det_idx]])
         self._det = np.concatenate([self._det, det_idx])
 
     def _drop(self, removed: np.ndarray) -> None:
@@ -269,11 +297,17 @@ class Tracker3D:
             setattr(self, name, getattr(self, name)[~removed])
 
     def _output(self, boxes: np.ndarray, kept: np.ndarray, now: int) -> Output3D:
-        """Confirmed tracks matched now by a 3D detection, or kept by a 2D one (when
-        ``fusion2d.output_kept``); kept (m, 4) holds the keeping 2D boxes (NaN: none)."""
+        """Confirmed, confident tracks matched now by a 3D detection, kept by a 2D one (when
+        ``fusion2d.output_kept``) or coasting through a short gap; kept (m, 4) holds the
+        keeping 2D boxes (NaN: none)."""
+        c = self.config
         by_3d = self._last == now
-        by_2d = ~np.isnan(kept[:, 0]) & self.config.fusion2d.output_kept
-        shown = np.flatnonzero((self._state == CONFIRMED) & (by_3d | by_2d))
+        by_2d = ~np.isnan(kept[:, 0]) & c.fusion2d.output_kept
+        coasting = (now - self._last <= c.coast_output_frames) & (
+            self._conf >= c.coast_min_confidence
+        )
+        reported = (self._state == CONFIRMED) & (self._conf >= c.output_min_confidence)
+        shown = np.flatnonzero(reported & (by_3d | by_2d | coasting))
         shown = shown[np.argsort(self._id[shown], kind="stable")]
         det = np.where(by_3d[shown], self._det[shown], -1)
         if self.config.output_box == "detection":
