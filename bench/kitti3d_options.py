@@ -1,0 +1,183 @@
+"""Issue #17: the 3D tracker's newer options, measured from the robust settings on training.
+
+    python bench/kitti3d_options.py [--root ../shared/data/KITTI-tracking] [--out runs/k3o]
+
+For each detector the robust protocol's chosen setting (:data:`START`, docs/kitti3d.md) is
+the current point. Each round scores every candidate (:func:`candidates`: one change of one
+option group) per training sequence (the ten outside val); the best mean rank among the
+current point and the candidates is adopted only if the leave-one-sequence-out check agrees
+(the rule, choosing on nine sequences, gains on the held-out one on average). An adopted
+group leaves the search; the finer grid is rebuilt around the new point. Then, with
+``--val``, the final setting (and the starting one, the same-machine baseline) is scored
+once on val, 3D only and with the RRC 2D detections (the second setting), with the tracker's
+own frame rate. Prints markdown tables and writes ``OUT/summary.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import kitti3d as kb
+from paths import data_root
+from polycepta.io.kitti3d import read_seqmap
+from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
+
+SMOOTH = {"measurement_position_std": 0.6, "process_velocity_std": 0.1}
+# The robust protocol's settings (docs/kitti3d.md, 2026-12-15): grid point + second stage.
+START = {
+    "pointrcnn": {**SMOOTH, "dist_gate": 1.5, "low_score": -1.0, "max_age": 20}
+    | {"measurement_yaw_std": 0.1},
+    "pvrcnn": {**SMOOTH, "high_score": 1.0, "new_track_score": 1.0, "low_score": -1.0}
+    | {"measurement_size_std": 0.05, "measurement_yaw_std": 0.1},
+    "virconv": {**SMOOTH, "high_score": 1.0, "new_track_score": 1.0, "low_score": -1.0}
+    | {"min_hits": 1, "measurement_yaw_std": 0.1},
+}
+# Steps of the finer grid around the current point: factors for the Kalman noise, logits for
+# the score cuts (the robust grid's levels were 0.6 / 1.0 m, 0.1 / 0.05, 1 / 2 / 3, -2.5 / -1).
+NOISE_FACTORS = (0.75, 1.33)
+SCORE_STEPS = (-0.5, 0.5)
+# Confidence cuts are set relative to high_score (the detectors' score scales differ).
+COAST_CONFIDENCE_STEPS = (1.0, 3.0)
+OUTPUT_CONFIDENCE_STEPS = (-1.0, 0.0)
+ROUNDS = 2
+
+
+def candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
+    """Option group -> label -> config changes, each one step from the current config ``c``."""
+    h = c.high_score
+    coast = {f"coast {n}": {"coast_output_frames": n} for n in (1, 2)}
+    for n in (1, 2):
+        for step in COAST_CONFIDENCE_STEPS:
+            change = {"coast_output_frames": n, "coast_min_confidence": h + step}
+            coast[f"coast {n}, conf >= high{step:+g}"] = change
+    grid: dict[str, dict[str, dict]] = {"mpos": {}, "pvel": {}, "high": {}, "low": {}}
+    for f in NOISE_FACTORS:
+        mpos, pvel = c.measurement_position_std * f, c.process_velocity_std * f
+        grid["mpos"][f"mpos {mpos:.3g}"] = {"measurement_position_std": mpos}
+        grid["pvel"][f"pvel {pvel:.3g}"] = {"process_velocity_std": pvel}
+    for step in SCORE_STEPS:
+        if c.low_score < h + step:
+            grid["high"][f"high {h + step:g}"] = {
+                "high_score": h + step,
+                "new_track_score": h + step,
+            }
+        if c.low_score + step < h:
+            grid["low"][f"low {c.low_score + step:g}"] = {"low_score": c.low_score + step}
+    return {
+        "coast": coast,
+        "noise": {f"noise/logit {s:g}": {"measurement_std_per_logit": s} for s in (0.25, 0.5, 1.0)},
+        "age": {
+            "age +0.5/hit": {"max_age_per_hit": 0.5, "max_age_cap": 2 * c.max_age},
+            "max_age 5 +0.5/hit": {"max_age": 5, "max_age_per_hit": 0.5, "max_age_cap": c.max_age},
+        },
+        "confidence": {
+            f"out conf >= high{s:+g}": {"output_min_confidence": h + s}
+            for s in OUTPUT_CONFIDENCE_STEPS
+        },
+        **grid,
+    }
+
+
+def search(runner: kb.Runner, start: dict, log, rounds: int = ROUNDS) -> tuple[dict, list]:
+    """Rounds of :func:`candidates` from ``start`` -> (final changes, per-round records)."""
+    current, done, records = dict(start), set(), []
+    base = kb._per_sequence_hota(runner, dataclasses.replace(Tracker3DConfig(), **current))
+    log(f"    current: HOTA {base['COMBINED']:.2f}")
+    for round_ in range(1, rounds + 1):
+        config = dataclasses.replace(Tracker3DConfig(), **current)
+        table, group_of = {"current": base}, {}
+        for group, options in candidates(config).items():
+            if group in done:
+                continue
+            for label, change in options.items():
+                table[label] = kb._per_sequence_hota(runner, dataclasses.replace(config, **change))
+                group_of[label] = group
+                log(f"    round {round_}: {label}: HOTA {table[label]['COMBINED']:.2f}")
+        record = choose(table, runner.names)
+        records.append({"round": round_, **record, "table": table})
+        log(
+            f"    round {round_}: best rank {record['pick']} ({record['rank']:.2f} vs current "
+            f"{record['current_rank']:.2f}), held-out gain {record['held_out_gain']:+.2f} -> "
+            f"{'adopted' if record['adopted'] else 'kept current'}"
+        )
+        if not record["adopted"]:
+            break
+        current |= candidates(config)[group_of[record["pick"]]][record["pick"]]
+        done.add(group_of[record["pick"]])
+        base = table[record["pick"]]
+    return current, records
+
+
+def choose(table: dict[str, dict[str, float]], seqs: list[str]) -> dict:
+    """The robust rule: best mean rank among current and candidates, adopted only when the
+    leave-one-sequence-out check (choose on nine, score the tenth) gains on average."""
+    ranks = kb.mean_rank(table, seqs)
+    pick = kb.RULES["best mean rank"](table, seqs)
+    loo = kb.leave_one_out(table, seqs, "current")["best mean rank"]
+    gain = loo["mean_gain"]
+    return {
+        "pick": pick,
+        "rank": ranks[pick],
+        "current_rank": ranks["current"],
+        "held_out_gain": gain,
+        "held_out_picks": loo["picks"],
+        "adopted": pick != "current" and gain > 0,
+    }
+
+
+def report_val(root: Path, detector: str, val: list[str], out: Path, settings: dict) -> dict:
+    """Label -> (val scores, tracker frames/s) for each setting, 3D only and 2D+3D."""
+    runner = kb.Runner(root, detector, val, out)
+    rows = {}
+    for label, changes in settings.items():
+        config = dataclasses.replace(Tracker3DConfig(), **changes)
+        rows[f"{label} (3D only)"] = runner.score(config, full=True)
+        fused = dataclasses.replace(config, fusion2d=Fusion2DConfig())
+        rows[f"{label} 2D+3D"] = runner.score(fused, with_2d=True, full=True)
+    return rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
+    parser.add_argument("--out", type=Path, default=Path("runs/kitti3d-options"))
+    parser.add_argument("--detectors", nargs="+", default=list(START), choices=list(START))
+    parser.add_argument("--rounds", type=int, default=ROUNDS)
+    parser.add_argument("--val", action="store_true", help="score the final settings on val")
+    args = parser.parse_args()
+    gt = args.root / "gt"
+    val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
+    train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
+    summary: dict = {"date": time.strftime("%Y-%m-%d"), "train": train, "val": val}
+    table = ["| detector / setting | " + " | ".join(kb.REPORTED) + " | tracker frames/s |"]
+    table.append("|" + "---|" * (len(kb.REPORTED) + 2))
+    log = lambda line: print(line, flush=True)  # noqa: E731
+    for detector in args.detectors:
+        log(f"{detector}: searching on training")
+        runner = kb.Runner(args.root, detector, train, args.out / detector / "train")
+        final, records = search(runner, START[detector], log, args.rounds)
+        fused = dataclasses.replace(Tracker3DConfig(), **final, fusion2d=Fusion2DConfig())
+        train_2d = runner.score(fused, with_2d=True)[0]["HOTA"]
+        log(f"    final: {final}\n    final 2D+3D training HOTA {train_2d:.2f}")
+        entry = {"start": START[detector], "final": final, "rounds": records}
+        entry["train_2d3d"] = train_2d
+        if args.val:
+            settings = {"start": START[detector]}
+            if final != START[detector]:
+                settings["final"] = final
+            rows = report_val(args.root, detector, val, args.out / detector / "val", settings)
+            for name, (scores, fps) in rows.items():
+                table.append(kb.row(f"{detector}: {name}", scores, fps))
+            entry["val"] = {name: {**s, "fps": fps} for name, (s, fps) in rows.items()}
+            log("\n".join(table))
+        summary[detector] = entry
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

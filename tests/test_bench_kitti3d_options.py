@@ -1,0 +1,73 @@
+"""bench/kitti3d_options.py: the candidates around a point and the adoption rule (mean rank
+plus the leave-one-sequence-out check)."""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+from pathlib import Path
+
+import pytest
+
+from polycepta.tracking3d.config3d import Tracker3DConfig
+
+BENCH = Path(__file__).resolve().parents[1] / "bench"
+SEQS = ["a", "b", "c", "d"]
+
+
+@pytest.fixture(scope="module")
+def ko():
+    sys.path.insert(0, str(BENCH))
+    try:
+        import kitti3d_options
+
+        yield kitti3d_options
+    finally:
+        sys.path.remove(str(BENCH))
+
+
+def test_candidates_are_valid_single_steps(ko):
+    for start in ko.START.values():
+        config = dataclasses.replace(Tracker3DConfig(), **start)
+        groups = ko.candidates(config)
+        assert {"coast", "noise", "age", "confidence", "mpos", "pvel", "high", "low"} <= set(groups)
+        labels = [label for options in groups.values() for label in options]
+        assert len(labels) == len(set(labels))
+        for options in groups.values():
+            for change in options.values():
+                dataclasses.replace(config, **change)  # raises on an invalid setting
+
+
+def test_adoption_needs_rank_and_held_out_gain(ko):
+    steady = {"current": dict(a=50, b=60, c=70, d=40), "x": dict(a=51, b=61, c=71, d=40)}
+    assert ko.choose(steady, SEQS)["adopted"]
+    # "x" wins a and b by 0.1 and loses c by 5: the better mean rank on all four, but held
+    # out, c costs 5 and a, b gain nothing (on the other three x and current tie in rank)
+    spike = {"current": dict(a=50, b=60, c=70, d=40), "x": dict(a=50.1, b=60.1, c=65, d=40)}
+    record = ko.choose(spike, SEQS)
+    assert record["pick"] == "x" and record["held_out_gain"] == pytest.approx(-5 / 4)
+    assert not record["adopted"]
+
+
+class FakeRunner:
+    """HOTA per sequence peaks at measurement_position_std 0.45, the same on every sequence."""
+
+    names = SEQS
+
+    def score(self, config, per_sequence=False):
+        hota = 80.0 - 10 * (config.measurement_position_std - 0.45) ** 2
+        return {**{s: hota for s in SEQS}, "COMBINED": {"HOTA": hota}}, 1.0
+
+
+def test_search_adopts_the_better_neighbour_then_stops(ko, monkeypatch):
+    monkeypatch.setattr(
+        ko.kb,
+        "_per_sequence_hota",
+        lambda runner, config: (
+            {s: runner.score(config)[0][s] for s in SEQS}
+            | {"COMBINED": runner.score(config)[0]["COMBINED"]["HOTA"]}
+        ),
+    )
+    final, records = ko.search(FakeRunner(), ko.START["pointrcnn"], lambda line: None, 2)
+    assert final["measurement_position_std"] == pytest.approx(0.45)
+    assert [r["adopted"] for r in records] == [True, False]
