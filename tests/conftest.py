@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib
 import os
+import sys
 from pathlib import Path
 
 import pytest
@@ -13,6 +15,16 @@ REPO = Path(__file__).resolve().parents[1]
 def data_root() -> Path:
     """``$POLYCEPTA_DATA``, else ``<repo>/../shared/data``."""
     return Path(os.environ.get("POLYCEPTA_DATA") or REPO.parent / "shared" / "data")
+
+
+def import_bench(name: str):
+    """Yield the bench script ``bench/NAME.py`` as a module; bench/ is on sys.path only
+    meanwhile (the scripts import their siblings, e.g. ``paths``). For module fixtures."""
+    sys.path.insert(0, str(REPO / "bench"))
+    try:
+        yield importlib.import_module(name)
+    finally:
+        sys.path.remove(str(REPO / "bench"))
 
 
 @pytest.fixture(scope="session")

@@ -2,23 +2,14 @@
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
+from conftest import import_bench
 
 
 @pytest.fixture(scope="module")
 def kb():
-    sys.path.insert(0, str(BENCH))
-    try:
-        import kitti3d
-
-        yield kitti3d
-    finally:
-        sys.path.remove(str(BENCH))
+    yield from import_bench("kitti3d")
 
 
 # Point "spike" wins one sequence by a lot and loses the others; "steady" is second everywhere.

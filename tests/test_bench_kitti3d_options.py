@@ -4,26 +4,18 @@ plus the leave-one-sequence-out check)."""
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import pytest
 
+from conftest import import_bench
 from polycepta.tracking3d.config3d import Tracker3DConfig
 
-BENCH = Path(__file__).resolve().parents[1] / "bench"
 SEQS = ["a", "b", "c", "d"]
 
 
 @pytest.fixture(scope="module")
 def ko():
-    sys.path.insert(0, str(BENCH))
-    try:
-        import kitti3d_options
-
-        yield kitti3d_options
-    finally:
-        sys.path.remove(str(BENCH))
+    yield from import_bench("kitti3d_options")
 
 
 def test_candidates_are_valid_single_steps(ko):
