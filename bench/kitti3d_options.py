@@ -141,6 +141,25 @@ def report_val(root: Path, detector: str, val: list[str], out: Path, settings: d
     return rows
 
 
+def training_table(summary: dict) -> list[str]:
+    """Markdown rows of round 1 for every detector in ``summary``: candidate -> combined
+    training HOTA (mean rank among the round's points)."""
+    detectors = [d for d in START if d in summary]
+    firsts = {d: summary[d]["rounds"][0] for d in detectors}
+    labels = list(dict.fromkeys(label for r in firsts.values() for label in r["table"]))
+    lines = ["| candidate | " + " | ".join(detectors) + " |", "|---" * (len(detectors) + 1) + "|"]
+    ranks = {d: kb.mean_rank(r["table"], summary["train"]) for d, r in firsts.items()}
+    for label in labels:
+        cells = []
+        for d in detectors:
+            entry = firsts[d]["table"].get(label)
+            cells.append(
+                "" if entry is None else f"{entry['COMBINED']:.2f} ({ranks[d][label]:.1f})"
+            )
+        lines.append(f"| {label} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
@@ -148,7 +167,13 @@ def main() -> None:
     parser.add_argument("--detectors", nargs="+", default=list(START), choices=list(START))
     parser.add_argument("--rounds", type=int, default=ROUNDS)
     parser.add_argument("--val", action="store_true", help="score the final settings on val")
+    parser.add_argument(
+        "--table", type=Path, help="only print round 1's training table of this summary.json"
+    )
     args = parser.parse_args()
+    if args.table is not None:
+        print("\n".join(training_table(json.loads(args.table.read_text()))))
+        return
     gt = args.root / "gt"
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
     train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]

@@ -63,3 +63,10 @@ def test_search_adopts_the_better_neighbour_then_stops(ko, monkeypatch):
     final, records = ko.search(FakeRunner(), ko.START["pointrcnn"], lambda line: None, 2)
     assert final["measurement_position_std"] == pytest.approx(0.45)
     assert [r["adopted"] for r in records] == [True, False]
+
+
+def test_training_table_shows_hota_and_mean_rank(ko):
+    table = {"current": {**dict(a=50, b=60), "COMBINED": 55.0}}
+    table["x"] = {**dict(a=51, b=59), "COMBINED": 55.5}
+    summary = {"train": ["a", "b"], "pvrcnn": {"rounds": [{"table": table}]}}
+    assert ko.training_table(summary)[2:] == ["| current | 55.00 (1.5) |", "| x | 55.50 (1.5) |"]
