@@ -37,10 +37,16 @@ class MemoryFitConfig:
     tau: float = 0.05
     steps: int = 60
     lr: float = 0.05
+    # Objects are padded to a common length scene by scene in buckets of at most this many
+    # (step, object) cells (x 576 floats x 4 bytes: about 75 MB a tensor), so that hundreds of
+    # short Market-1501 tracklets are not padded to a 500-frame MOT object's length.
+    bucket_cells: int = 1 << 15
 
     def __post_init__(self) -> None:
         if not self.gaps or min(self.gaps) < 1 or self.steps < 0 or self.tau <= 0:
             raise PolyceptaError("memory fit: gaps >= 1, steps >= 0 and tau > 0 are required")
+        if self.bucket_cells < 1:
+            raise PolyceptaError("memory fit: bucket_cells >= 1 is required")
 
 
 @dataclass
@@ -106,13 +112,75 @@ def _memories(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Te
 
 
 def _association_loss(readout, truth, pairs, tau: float) -> torch.Tensor:
-    """Cross-entropy of each truth column over the co-present readouts."""
+    """Cross-entropy of each truth column over the co-present readouts, summed over the
+    columns (the caller divides by the number of columns of all buckets)."""
     est, target, column, same, columns = pairs
+    if columns == 0:
+        return readout.new_zeros(())
     logits = (F.normalize(readout[est], dim=-1) * truth[target]).sum(-1) / tau  # (P,)
     top = torch.full((columns,), -torch.inf).scatter_reduce(0, column, logits.detach(), "amax")
     total = torch.zeros(columns).index_add(0, column, torch.exp(logits - top[column]))
     positive = torch.zeros(columns).index_add(0, column, logits * same.to(logits.dtype))
-    return (torch.log(total) + top - positive).mean()
+    return (torch.log(total) + top - positive).sum()
+
+
+def buckets(objects: list[ObjectSequence], cells: int) -> list[list[ObjectSequence]]:
+    """``objects`` cut into groups of whole scenes (pairs never cross a scene), scenes in
+    order of their longest object, each group padded to at most ``cells`` (step, object)
+    cells unless one scene alone is larger."""
+    by_scene: dict[str, list[ObjectSequence]] = {}
+    for o in objects:
+        by_scene.setdefault(o.scene, []).append(o)
+    scenes = sorted(by_scene.values(), key=lambda group: max(len(o) for o in group))
+    out: list[list[ObjectSequence]] = []
+    for group in scenes:  # sorted: a group's longest object is the bucket's longest so far
+        longest = max(len(o) for o in group)
+        if out and longest * (len(out[-1]) + len(group)) <= cells:
+            out[-1].extend(group)
+        else:
+            out.append(list(group))
+    return out
+
+
+@dataclass
+class _Bucket:
+    """One bucket's padded objects, unit truth rows (E, d) and co-present pairs per gap."""
+
+    padded: _Padded
+    truth: torch.Tensor
+    pairs: dict
+
+    @classmethod
+    def of(cls, objects: list[ObjectSequence], gaps) -> _Bucket:
+        padded = _pad(objects)
+        truth = F.normalize(padded.flat(padded.x), dim=-1)
+        return cls(padded, truth, {k: copresent_pairs(objects, k) for k in gaps})
+
+
+def _fit_step(model: Polycepta, parts: list[_Bucket], gaps, tau: float) -> float:
+    """Backpropagate the mean over gaps of the mean cross-entropy over every bucket's columns
+    at that gap (gaps no bucket has a pair for are left out), bucket by bucket so that only
+    one bucket's graph is held at a time; returns the loss."""
+    columns = {k: sum(part.pairs[k][4] for part in parts) for k in gaps}
+    weight = {
+        k: 1.0 / (columns[k] * sum(c > 0 for c in columns.values())) for k in gaps if columns[k]
+    }
+    total = 0.0
+    for part in parts:
+        x_hat, memory = _memories(model, part.padded)
+        loss = sum(
+            _association_loss(
+                model.read_memory(x_hat, memory, torch.tensor(float(k))),
+                part.truth,
+                part.pairs[k],
+                tau,
+            )
+            * w
+            for k, w in weight.items()
+        )
+        loss.backward()
+        total += float(loss.detach())
+    return total
 
 
 def fit_memory(
@@ -124,9 +192,9 @@ def fit_memory(
         raise PolyceptaError("fit_memory needs a cell with memory='gated'")
     if not objects:
         raise PolyceptaError("fit_memory needs training objects")
-    padded = _pad(objects)
-    truth = F.normalize(padded.flat(padded.x), dim=-1)  # (E, d)
-    pairs = {k: copresent_pairs(objects, k) for k in config.gaps}
+    parts = [_Bucket.of(group, config.gaps) for group in buckets(objects, config.bucket_cells)]
+    if not any(part.pairs[k][4] for part in parts for k in config.gaps):
+        raise PolyceptaError("fit_memory: no co-present objects at any gap of the fit")
     params = model.memory_parameters()
     frozen = [p for p in model.parameters() if all(p is not q for q in params)]
     saved = [p.requires_grad for p in frozen]
@@ -139,15 +207,8 @@ def fit_memory(
     try:
         for _ in tqdm(range(config.steps), desc="memory fit", unit="step", disable=not progress):
             optimizer.zero_grad()
-            x_hat, memory = _memories(model, padded)
-            loss = sum(
-                _association_loss(model.read_memory(x_hat, memory, torch.tensor(float(k))),
-                                  truth, pairs[k], config.tau)
-                for k in config.gaps
-            ) / len(config.gaps)  # fmt: skip
-            loss.backward()
+            losses.append(_fit_step(model, parts, config.gaps, config.tau))
             optimizer.step()
-            losses.append(loss.item())
     finally:
         for p, flag in zip(frozen, saved, strict=True):
             p.requires_grad_(flag)
