@@ -15,6 +15,7 @@ cell instead of training one.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import shutil
 import time
@@ -25,10 +26,11 @@ import torch
 from paths import data_root
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.appearance.model import Polycepta, PolyceptaConfig
+from polycepta.commands.common import add_market_args, market_config_from
 from polycepta.commands.options import add_config_args, config_from_args
 from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
 from polycepta.embedding.embedder import make_embedder
-from polycepta.train.dataset import DataConfig, load_training_data
+from polycepta.train.dataset import DataConfig, add_market_tracklets, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
 from polycepta.train.memory_fit import add_memory_to_checkpoint
 from polycepta.train.presets import PRESETS
@@ -86,7 +88,8 @@ def model_card(path: Path, seconds: float) -> str:
         'The appearance memory (ours, not the paper\'s; `memory="gated"`) was then fitted over '
         f"the trained cell on the training halves: {memory['steps']} full-batch Adam steps "
         f"(lr {memory['lr']}, temperature {memory['tau']}, gaps {memory['gaps']}), the cell "
-        "frozen. Tracking reads it for the frames since a track's last match; the paper's cell "
+        f"frozen{_market_words(memory)}. Tracking reads it for the frames since a track's last "
+        "match; the paper's cell "
         "(the same weights, memory off) is its own row.",
         "",
     ]
@@ -104,6 +107,19 @@ def model_card(path: Path, seconds: float) -> str:
         ]
     lines.append(_verdict(meta["validation_readout"], meta["gap_baselines"]))
     return "\n".join(lines) + "\n"
+
+
+def _market_words(memory: dict) -> str:
+    """Where the memory's objects came from, when not the annotated boxes alone."""
+    words = " on the detections covering annotated people" if memory.get("boxes") == "det" else ""
+    market = memory.get("market")
+    if market:
+        config = market["config"]
+        words += (
+            f" and {market['tracklets']} Market-1501 tracklets (identities "
+            f"{config['identities']}, jitter {config['jitter']:g})"
+        )
+    return words
 
 
 def _backbone_name(meta: dict) -> str:
@@ -146,13 +162,28 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--out", type=Path, default=DEFAULT_MODEL)
     parser.add_argument("--cell", type=Path, help="a trained cell to start from (no training)")
+    parser.add_argument(
+        "--boxes",
+        choices=("gt", "det"),
+        default="gt",
+        help="objects from the annotated boxes (gt, default) or from the public detections "
+        "covering them (det; DataConfig.boxes)",
+    )
+    add_market_args(parser)
     add_config_args(
         parser, TrainConfig, title="defaults: the shipped preset", defaults=RECIPE.train
     )
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", args.weights, threads=2)
-    data = load_training_data([args.data], embedder, DataConfig(cache_dir=args.cache_dir))
+    data = load_training_data(
+        [args.data], embedder, DataConfig(boxes=args.boxes, cache_dir=args.cache_dir)
+    )
+    if args.market is not None:
+        data = add_market_tracklets(
+            data, args.market, embedder, market_config_from(args), args.cache_dir
+        )
+        print(f"Market-1501 tracklets: {len(data.market)} (for {args.market_for})")
     config = config_from_args(args, TrainConfig, base=RECIPE.train)
     metadata = {
         "backbone_fingerprint": embedder.fingerprint,
@@ -164,16 +195,34 @@ def main() -> None:
         "sequences": data.sequences,
         "train_objects": len(data.train),
         "validation_objects": len(data.validation),
+        "boxes": args.boxes,
     }
+    provenance = {"boxes": args.boxes}
+    if data.market:
+        provenance["market"] = {
+            "path": str(args.market),
+            "tracklets": len(data.market),
+            "for": args.market_for,
+            "config": dataclasses.asdict(market_config_from(args)),
+        }
+    metadata.update(provenance)
+    market_cell = data.market if args.market_for == "all" else []
     torch.manual_seed(config.seed)  # the cell's random initial weights, before it is built
     started = time.perf_counter()
     if args.cell is None:
         train_polycepta(
-            Polycepta(PolyceptaConfig()), data.train, data.validation, config, args.out, metadata
+            Polycepta(PolyceptaConfig()),
+            data.train + market_cell,
+            data.validation,
+            config,
+            args.out,
+            metadata,
         )
     elif args.cell.resolve() != args.out.resolve():
         shutil.copyfile(args.cell, args.out)
-    add_memory_to_checkpoint(args.out, data.train, data.validation, RECIPE.memory)
+    add_memory_to_checkpoint(
+        args.out, data.train + data.market, data.validation, RECIPE.memory, provenance=provenance
+    )
     _add_gap_baselines(args.out, data.validation)
     seconds = time.perf_counter() - started
     args.out.with_suffix(".last.pt").unlink(missing_ok=True)  # only the model ships

@@ -188,3 +188,47 @@ def test_memory_fit_over_buckets_is_the_one_batch_fit():
         losses[cells] = fit_memory(cell, objects, config, progress=False)
     assert losses[1] == pytest.approx(losses[1 << 20], rel=1e-5)
     assert losses[1][-1] < losses[1][0]
+
+
+def test_train_with_market_fits_the_memory_on_both_sources(synthetic_sequence, tmp_path):
+    from polycepta.appearance.checkpoint import load_polycepta
+    from polycepta.cli import main
+
+    folder = market_folder(tmp_path / "market")
+    out, cache = tmp_path / "memory.pt", tmp_path / "cache"
+    argv = ["train", synthetic_sequence, "--out", out, "--epochs", 1, "--memory", "gated"]
+    argv += ["--market", folder, "--market-identities", "all", "--market-jitter", 0.05]
+    argv += ["--boxes", "det", "--cache-dir", cache, "--quiet"]
+    assert main([str(a) for a in argv]) == 0
+    model, meta = load_polycepta(out)
+    assert model.use_memory
+    assert meta["boxes"] == "det"
+    assert meta["market"]["tracklets"] == 4 and meta["market"]["for"] == "memory"
+    assert meta["market"]["config"]["jitter"] == 0.05
+    assert meta["memory_fit"]["objects"] == meta["train_objects"] + 4
+
+
+def test_train_help_states_the_market_defaults(capsys):
+    from polycepta.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    for words in (
+        "--market DIR",
+        "(default: memory)",
+        "(default: train)",
+        "(default: 0)",
+        "(default: 15)",
+        "(default: 30)",
+        "(default: 16)",
+        "--boxes {gt,det}",
+    ):
+        assert words in text, words
+
+
+def test_market_with_finetuning_is_refused(synthetic_sequence, tmp_path):
+    from polycepta.cli import main
+
+    argv = ["train", synthetic_sequence, "--market", tmp_path, "--finetune-backbone"]
+    assert main([str(a) for a in argv]) == 2

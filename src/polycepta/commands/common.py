@@ -77,3 +77,67 @@ def cue_argument(spelling: str) -> str:
     except PolyceptaError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return spelling
+
+
+def add_market_args(p: argparse.ArgumentParser) -> None:
+    """Market-1501 tracklets as more training objects (ours, issue 13: train, and
+    bench/make_default_model.py)."""
+    from polycepta.data.market_tracklets import IDENTITY_PARTS, TrackletConfig
+
+    d = TrackletConfig()
+    g = p.add_argument_group(
+        "Market-1501 tracklets (ours): one identity's crops by camera, sequence and frame form "
+        "a tracklet; a change of camera is a re-appearance after a long gap"
+    )
+    g.add_argument(
+        "--market",
+        type=Path,
+        metavar="DIR",
+        help="a Market-style folder (bounding_box_train, or a root holding it) whose "
+        "identities join the training objects (default: none)",
+    )
+    g.add_argument(
+        "--market-for",
+        choices=("memory", "all"),
+        default="memory",
+        help="memory: only the appearance memory's fit learns from them; all: the cell's "
+        "training too (default: memory)",
+    )
+    g.add_argument(
+        "--market-identities",
+        choices=IDENTITY_PARTS,
+        default=d.identities,
+        help="train: the 651 identities the shipped ReID backbone was trained on; held-out: "
+        f"the 100 it never saw; all (default: {d.identities})",
+    )
+    g.add_argument(
+        "--market-jitter",
+        type=float,
+        default=d.jitter,
+        help="detection-like box noise: centre moved by up to this fraction of the box, sides "
+        f"scaled by 1 +- it, one seeded draw per crop (default: {d.jitter:g})",
+    )
+    numbers = (
+        ("pass_step", "timeline frames between crops of one pass"),
+        ("camera_gap", "timeline frames of a camera change or a new pass"),
+        ("scene_size", "identities per scene, co-present with each other"),
+        ("seed", "seed of the jitter and of dealing identities into scenes"),
+    )
+    for name, words in numbers:
+        default = getattr(d, name)
+        option = "--market-" + name.replace("_", "-")
+        g.add_argument(option, type=int, default=default, help=f"{words} (default: {default})")
+
+
+def market_config_from(args: argparse.Namespace):
+    """The :class:`~polycepta.data.market_tracklets.TrackletConfig` of the --market-* options."""
+    from polycepta.data.market_tracklets import TrackletConfig
+
+    return TrackletConfig(
+        identities=args.market_identities,
+        pass_step=args.market_pass_step,
+        camera_gap=args.market_camera_gap,
+        scene_size=args.market_scene_size,
+        jitter=args.market_jitter,
+        seed=args.market_seed,
+    )

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from polycepta.commands.common import add_embedding_args
+from polycepta.commands.common import add_embedding_args, add_market_args, market_config_from
 from polycepta.commands.options import add_config_args, config_from_args, shown_options
 from polycepta.train.config import TrainConfig
 from polycepta.train.memory_fit import MemoryFitConfig
@@ -58,6 +58,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=0.25,
         help="ground-truth boxes less visible than this are not trained on (default 0.25)",
     )
+    p.add_argument(
+        "--boxes",
+        choices=("gt", "det"),
+        default="gt",
+        help="gt: the annotated boxes (default); det: the public detections that cover an "
+        "annotated person (IoU >= 0.5), labelled with its identity: the crops a tracker sees",
+    )
     p.add_argument("--no-vrr", action="store_true", help="ablation: no Visual Relational Reasoning")
     p.add_argument("--no-gate", action="store_true", help="ablation: additive update, no U-gate")
     p.add_argument(
@@ -73,6 +80,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="VRR as a true circular cross-correlation (conjugate spectrum)",
     )
     add_embedding_args(p)
+    add_market_args(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
     p.add_argument(
         "--finetune-backbone",
@@ -132,7 +140,14 @@ def run(args: argparse.Namespace) -> int:
     progress = not args.quiet
     embedder, data = _training_data(args, progress)
     metadata = _metadata(args, embedder, data)
-    print(f"training objects: {len(data.train)}, validation objects: {len(data.validation)}")
+    print(
+        f"training objects: {len(data.train)}, validation objects: {len(data.validation)}"
+        + (
+            f", Market-1501 tracklets: {len(data.market)} (for {args.market_for})"
+            if data.market
+            else ""
+        )
+    )
     backbone = None
     if args.finetune_backbone:
         backbone = _backbone_training(args, data, progress)
@@ -144,6 +159,8 @@ def run(args: argparse.Namespace) -> int:
     history = _train_model(args, config, data, metadata, backbone, progress)
     if memory is not None:
         _fit_memory(args.out, data, memory, progress)
+    elif data.market and args.market_for == "memory":
+        print("note: --market without a memory fit: the tracklets were not used")
     best = max(history, key=lambda e: e.score)
     print(
         f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
@@ -166,6 +183,10 @@ def _checked_settings(args: argparse.Namespace):
         )
     if args.finetune_blocks is not None and not args.finetune_backbone:
         raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
+    if args.market is not None and args.finetune_backbone:
+        raise PolyceptaError(
+            "--market gives embeddings of a frozen backbone; not with --finetune-backbone"
+        )
     config, memory = train_settings(args)
     if memory is not None and (args.finetune_backbone or args.model == "reid"):
         raise PolyceptaError(
@@ -184,14 +205,20 @@ def _train_model(args: argparse.Namespace, config, data, metadata, backbone, pro
 
     if args.model == "reid":
         return train_reid(
-            ReidHead(), data.train, data.validation, config, args.out, metadata, progress=progress
+            ReidHead(),
+            data.train + (data.market if args.market_for == "all" else []),
+            data.validation,
+            config,
+            args.out,
+            metadata,
+            progress=progress,
         )
     cell = PolyceptaConfig(
         use_vrr=not args.no_vrr, use_update_gate=not args.no_gate, vrr_correlation=args.correlation
     )
     return train_polycepta(
         Polycepta(cell),
-        data.train,
+        data.train + (data.market if args.market_for == "all" else []),
         data.validation,
         config,
         args.out,
@@ -207,19 +234,25 @@ def _training_data(args: argparse.Namespace, progress: bool):
     from polycepta.data.sequences import ObjectFilter
     from polycepta.embedding.crops import CropConfig
     from polycepta.embedding.embedder import make_embedder
-    from polycepta.train.dataset import DataConfig, load_training_data
+    from polycepta.train.dataset import DataConfig, add_market_tracklets, load_training_data
 
     embedder = make_embedder(
         args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
     )
     data_config = DataConfig(
         split=args.split,
+        boxes=args.boxes,
         object_filter=ObjectFilter(
             classes=tuple(args.classes) or None, min_visibility=args.min_visibility
         ),
         cache_dir=args.cache_dir,
     )
-    return embedder, load_training_data(args.data, embedder, data_config, progress=progress)
+    data = load_training_data(args.data, embedder, data_config, progress=progress)
+    if args.market is not None:
+        data = add_market_tracklets(
+            data, args.market, embedder, market_config_from(args), args.cache_dir, progress
+        )
+    return embedder, data
 
 
 def _metadata(args: argparse.Namespace, embedder, data) -> dict:
@@ -232,6 +265,24 @@ def _metadata(args: argparse.Namespace, embedder, data) -> dict:
         "sequences": data.sequences,
         "train_objects": len(data.train),
         "validation_objects": len(data.validation),
+        "boxes": args.boxes,
+        **_market_metadata(args, data),
+    }
+
+
+def _market_metadata(args: argparse.Namespace, data) -> dict:
+    """Where the Market-1501 tracklets came from, if any (the checkpoint's provenance)."""
+    import dataclasses
+
+    if not data.market:
+        return {}
+    return {
+        "market": {
+            "path": str(args.market),
+            "tracklets": len(data.market),
+            "for": args.market_for,
+            "config": dataclasses.asdict(market_config_from(args)),
+        }
     }
 
 
@@ -239,7 +290,9 @@ def _fit_memory(out: Path, data, memory: MemoryFitConfig, progress: bool) -> Non
     """The memory (ours) fitted on the training objects over the best cell, in ``out``."""
     from polycepta.train.memory_fit import add_memory_to_checkpoint
 
-    report = add_memory_to_checkpoint(out, data.train, data.validation, memory, progress)
+    report = add_memory_to_checkpoint(
+        out, data.train + data.market, data.validation, memory, progress
+    )
     if report:
         _print_report("memory readout for each gap", report)
 

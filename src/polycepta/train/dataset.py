@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -46,9 +47,25 @@ class DataConfig:
 
 @dataclass
 class TrainingData:
+    """train / validation: the MOT objects; market: Market-1501 tracklets (ours), extra
+    training objects, never validation (``add_market_tracklets``)."""
+
     train: list[ObjectSequence]
     validation: list[ObjectSequence]
     sequences: list[dict]  # provenance: name, path, frames of each part, objects
+    market: list[ObjectSequence] = field(default_factory=list)
+
+
+def add_market_tracklets(
+    data: TrainingData, folder: Path, embedder: Embedder, config, cache_dir=None, progress=True
+) -> TrainingData:
+    """``data`` with the tracklets of a Market-style folder
+    (:func:`polycepta.data.market_tracklets.load_market_tracklets`, ``config`` its
+    TrackletConfig) as ``market``."""
+    from polycepta.data.market_tracklets import load_market_tracklets
+
+    market = load_market_tracklets(folder, embedder, config, cache_dir, progress)
+    return dataclasses.replace(data, market=market)
 
 
 def sequence_folders(paths: list[str | Path]) -> list[Path]:

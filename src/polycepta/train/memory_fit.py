@@ -251,18 +251,21 @@ def add_memory_to_checkpoint(
     val_objects: list[ObjectSequence],
     config: MemoryFitConfig,
     progress: bool = True,
+    provenance: dict | None = None,
 ) -> dict:
     """Give the trained paper cell in ``path`` a memory fitted on ``train_objects`` and write
-    it back (the memory cell; its metadata gains ``memory_fit`` and, with validation objects,
-    ``validation_readout`` / ``validation_paper`` per gap). Returns the readout's report."""
+    it back (the memory cell; its metadata gains ``memory_fit``, with ``provenance`` (where
+    the objects came from) in it, and, with validation objects, ``validation_readout`` /
+    ``validation_paper`` per gap). Returns the readout's report."""
     from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
     from polycepta.appearance.model import with_memory, without_memory
 
     trained, metadata = load_polycepta(path)
     cell = with_memory(without_memory(trained) if trained.use_memory else trained)
     losses = fit_memory(cell, train_objects, config, progress)
-    metadata = {**metadata, "memory_fit": {**asdict(config), "first_loss": losses[:1],
-                                           "last_loss": losses[-1:]}}  # fmt: skip
+    fit = {**asdict(config), "first_loss": losses[:1], "last_loss": losses[-1:]}
+    metadata = {**metadata, "memory_fit": {**fit, "objects": len(train_objects),
+                                           **(provenance or {})}}  # fmt: skip
     report = {}
     if val_objects:
         gaps = tuple(sorted({1, *config.gaps}))
