@@ -232,3 +232,20 @@ def test_market_with_finetuning_is_refused(synthetic_sequence, tmp_path):
 
     argv = ["train", synthetic_sequence, "--market", tmp_path, "--finetune-backbone"]
     assert main([str(a) for a in argv]) == 2
+
+
+def test_a_saturated_gate_after_an_objects_end_gives_no_nan():
+    """Padding after a short object's end is not fed to its memory: with a gate of 1 the
+    zero padding used to empty the memory, whose norm then had a NaN gradient."""
+    from polycepta.appearance.model import Polycepta, PolyceptaConfig
+
+    torch.manual_seed(0)
+    cell = Polycepta(PolyceptaConfig(memory="gated")).eval()
+    with torch.no_grad():
+        cell.memory_gate.bias.fill_(50.0)  # sigmoid(50) == 1 in float32
+    objects = _objects("s", [6, 2, 4], dim=576)
+    for o in objects:
+        o.frames = np.arange(1, len(o) + 1)
+    losses = fit_memory(cell, objects, MemoryFitConfig(gaps=(1, 2), steps=2), progress=False)
+    assert np.isfinite(losses).all()
+    assert all(torch.isfinite(p).all() for p in cell.memory_parameters())

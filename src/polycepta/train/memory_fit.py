@@ -105,8 +105,12 @@ def _memories(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Te
     h = states[..., : model.d_state]
     memory = padded.x.new_zeros(padded.x.shape[1:])
     memories = []
-    for t in range(padded.x.shape[0]):  # padded steps after an object's end are never read
-        memory, _ = model.remember(padded.x[t], h[t], memory)
+    alive = padded.x.abs().sum(-1, keepdim=True) > 0  # (T, n, 1); False after an end
+    for t in range(padded.x.shape[0]):
+        # After an object's end its memory is held, not updated with the zero padding: a gate
+        # of 1 would empty it, and the norm of an empty memory has no gradient (NaN).
+        new, _ = model.remember(padded.x[t], h[t], memory)
+        memory = torch.where(alive[t], new, memory)
         memories.append(memory)
     return padded.flat(x_hat), padded.flat(torch.stack(memories))
 
