@@ -11,6 +11,7 @@ import torch
 
 from polycepta.data.market_tracklets import (
     TrackletConfig,
+    deal_scenes,
     jitter_boxes,
     load_market_tracklets,
     market_tracklets,
@@ -249,3 +250,16 @@ def test_a_saturated_gate_after_an_objects_end_gives_no_nan():
     losses = fit_memory(cell, objects, MemoryFitConfig(gaps=(1, 2), steps=2), progress=False)
     assert np.isfinite(losses).all()
     assert all(torch.isfinite(p).all() for p in cell.memory_parameters())
+
+
+def test_similar_scenes_gather_look_alikes():
+    ids = np.array([3, 4, 5, 6])
+    # 3 and 5 look alike, 4 and 6 look alike
+    means = np.array([[1.0, 0.0], [0.0, 1.0], [0.9, 0.1], [0.1, 0.9]])
+    scenes = deal_scenes(ids, means, TrackletConfig(scene_size=2, scenes="similar"))
+    assert scenes[3] == scenes[5] and scenes[4] == scenes[6] and scenes[3] != scenes[4]
+    assert sorted(scenes.values()) == [0, 0, 1, 1]
+    # random: a seeded permutation in chunks of 2
+    order = np.random.default_rng(0).permutation(4)
+    random = deal_scenes(ids, means, TrackletConfig(scene_size=2))
+    assert random == {int(ids[j]): i // 2 for i, j in enumerate(order)}

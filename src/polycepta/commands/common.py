@@ -82,7 +82,7 @@ def cue_argument(spelling: str) -> str:
 def add_market_args(p: argparse.ArgumentParser) -> None:
     """Market-1501 tracklets as more training objects (ours, issue 13: train, and
     bench/make_default_model.py)."""
-    from polycepta.data.market_tracklets import IDENTITY_PARTS, TrackletConfig
+    from polycepta.data.market_tracklets import IDENTITY_PARTS, SCENE_RULES, TrackletConfig
 
     d = TrackletConfig()
     g = p.add_argument_group(
@@ -117,6 +117,13 @@ def add_market_args(p: argparse.ArgumentParser) -> None:
         help="detection-like box noise: centre moved by up to this fraction of the box, sides "
         f"scaled by 1 +- it, one seeded draw per crop (default: {d.jitter:g})",
     )
+    g.add_argument(
+        "--market-scenes",
+        choices=SCENE_RULES,
+        default=d.scenes,
+        help="random: identities dealt into scenes at random; similar: each scene a random "
+        f"identity and its look-alikes (hard negatives) (default: {d.scenes})",
+    )
     numbers = (
         ("pass_step", "timeline frames between crops of one pass"),
         ("camera_gap", "timeline frames of a camera change or a new pass"),
@@ -138,6 +145,7 @@ def market_config_from(args: argparse.Namespace):
         pass_step=args.market_pass_step,
         camera_gap=args.market_camera_gap,
         scene_size=args.market_scene_size,
+        scenes=args.market_scenes,
         jitter=args.market_jitter,
         seed=args.market_seed,
     )

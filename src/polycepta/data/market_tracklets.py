@@ -30,6 +30,7 @@ from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, read_reid_folde
 from polycepta.structures import PolyceptaError
 
 IDENTITY_PARTS = ("train", "held-out", "all")
+SCENE_RULES = ("random", "similar")
 # Crops embedded per backbone call: large enough to amortise the call, small enough that a
 # batch of 128x64 crops stays a few MB.
 _EMBED_BATCH = 256
@@ -52,6 +53,11 @@ class TrackletConfig:
     camera_gap: timeline frames of a re-appearance (camera change, new pass): 30, the longest
         gap the memory fit reads and a lost track is kept for (ByteTrack's 30-frame buffer).
     scene_size: identities per scene (co-present candidates, as in a MOT frame).
+    scenes: how identities are dealt into scenes: "random" (seeded), or "similar": each scene
+        a (seeded) random identity and its most similar unassigned others by the cosine of
+        their mean embeddings. Sixteen random Market people are told apart almost always
+        (the fit's loss starts near 0.003, no signal); look-alikes are the crowd crossings
+        a tracker confuses.
     jitter: detection-like box noise: each crop is re-cut from its image with its centre moved
         by up to ``jitter`` of the box's width / height and each side scaled by a factor in
         [1 - jitter, 1 + jitter] (0: the crop as given).
@@ -64,6 +70,7 @@ class TrackletConfig:
     pass_frames: int = 250
     camera_gap: int = 30
     scene_size: int = 16
+    scenes: str = "random"
     jitter: float = 0.0
     seed: int = 0
     min_length: int = 2
@@ -77,6 +84,8 @@ class TrackletConfig:
             raise PolyceptaError(
                 "pass_step, pass_frames, camera_gap >= 1 and scene_size >= 2 are required"
             )
+        if self.scenes not in SCENE_RULES:
+            raise PolyceptaError(f"scenes must be one of {SCENE_RULES}, got {self.scenes!r}")
         if not 0.0 <= self.jitter < 1.0:
             raise PolyceptaError(f"jitter must be in [0, 1), got {self.jitter}")
 
@@ -115,8 +124,7 @@ def market_tracklets(
     """Object sequences of ``images`` (N) with their embeddings (N, d): one per identity with
     at least ``min_length`` crops, dealt into scenes ``market-000``, ``market-001``, ..."""
     ids = images.identities()
-    rng = np.random.default_rng(config.seed)
-    scene_of = {int(p): i // config.scene_size for i, p in enumerate(rng.permutation(ids))}
+    scene_of = deal_scenes(ids, _mean_embeddings(images, embeddings, ids), config)
     out = []
     for person in ids:
         rows = np.flatnonzero(images.person == person)
@@ -134,6 +142,34 @@ def market_tracklets(
             )
         )
     return out
+
+
+def _mean_embeddings(images: ReidImages, embeddings: np.ndarray, ids: np.ndarray) -> np.ndarray:
+    """(I, d) mean unit embedding of each identity of ``ids``."""
+    from polycepta.vectors import l2_normalise
+
+    unit = l2_normalise(embeddings.astype(np.float64))
+    return np.stack([unit[images.person == p].mean(0) for p in ids])
+
+
+def deal_scenes(ids: np.ndarray, means: np.ndarray, config: TrackletConfig) -> dict[int, int]:
+    """{identity: scene number} for ``ids`` (I,) with mean embeddings ``means`` (I, d), by
+    ``config.scenes`` (see :class:`TrackletConfig`)."""
+    order = np.random.default_rng(config.seed).permutation(len(ids))
+    if config.scenes == "random":
+        return {int(ids[j]): i // config.scene_size for i, j in enumerate(order)}
+    unit = means / np.maximum(np.linalg.norm(means, axis=1, keepdims=True), 1e-12)
+    free = np.ones(len(ids), bool)
+    scene_of: dict[int, int] = {}
+    for seed in order:
+        if not free[seed]:
+            continue
+        similarity = np.where(free, unit @ unit[seed], -np.inf)  # the seed itself is first
+        members = np.argsort(-similarity, kind="stable")[: min(config.scene_size, free.sum())]
+        free[members] = False
+        number = len(set(scene_of.values()))
+        scene_of.update({int(ids[m]): number for m in members})
+    return scene_of
 
 
 def jitter_boxes(shape: tuple[int, int], count: int, jitter: float, rng) -> np.ndarray:
