@@ -70,8 +70,10 @@ def test_the_shipped_model_was_trained_with_the_shipped_preset():
     assert trained.pop("identity_weight") == 0.0 and trained.pop("train_skip") is True
     recipe = PRESETS["shipped"]
     assert trained == json_like(dataclasses.asdict(recipe.train))
-    fitted = {k: meta["memory_fit"][k] for k in ("gaps", "tau", "steps", "lr")}
-    assert fitted == json_like(dataclasses.asdict(recipe.memory))
+    # The fields that shape the fit (bucket_cells only lays the same loss out in memory).
+    shaping = ("gaps", "tau", "steps", "lr")
+    fitted = {k: meta["memory_fit"][k] for k in shaping}
+    assert fitted == {k: json_like(dataclasses.asdict(recipe.memory))[k] for k in shaping}
 
 
 def json_like(values: dict) -> dict:
