@@ -185,8 +185,8 @@ def test_memory_fit_over_buckets_is_the_one_batch_fit():
     for cells in (1, 1 << 20):
         torch.manual_seed(0)
         cell = Polycepta(PolyceptaConfig(memory="gated")).eval()
-        config = MemoryFitConfig(gaps=(1, 15, 30), steps=3, bucket_cells=cells)
-        losses[cells] = fit_memory(cell, objects, config, progress=False)
+        config = MemoryFitConfig(gaps=(1, 15, 30), steps=3)
+        losses[cells] = fit_memory(cell, objects, config, progress=False, bucket_cells=cells)
     assert losses[1] == pytest.approx(losses[1 << 20], rel=1e-5)
     assert losses[1][-1] < losses[1][0]
 

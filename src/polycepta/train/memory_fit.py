@@ -37,16 +37,17 @@ class MemoryFitConfig:
     tau: float = 0.05
     steps: int = 60
     lr: float = 0.05
-    # Objects are padded to a common length scene by scene in buckets of at most this many
-    # (step, object) cells (x 576 floats x 4 bytes: about 75 MB a tensor), so that hundreds of
-    # short Market-1501 tracklets are not padded to a 500-frame MOT object's length.
-    bucket_cells: int = 1 << 15
 
     def __post_init__(self) -> None:
         if not self.gaps or min(self.gaps) < 1 or self.steps < 0 or self.tau <= 0:
             raise PolyceptaError("memory fit: gaps >= 1, steps >= 0 and tau > 0 are required")
-        if self.bucket_cells < 1:
-            raise PolyceptaError("memory fit: bucket_cells >= 1 is required")
+
+
+# Objects are padded to a common length scene by scene in buckets of at most this many
+# (step, object) cells (x 576 floats x 4 bytes: about 75 MB a tensor), so that hundreds of
+# short Market-1501 tracklets are not padded to a 500-frame MOT object's length. Only memory
+# and speed depend on it, not the fit (the loss is the one-batch loss).
+BUCKET_CELLS = 1 << 15
 
 
 @dataclass
@@ -188,15 +189,20 @@ def _fit_step(model: Polycepta, parts: list[_Bucket], gaps, tau: float) -> float
 
 
 def fit_memory(
-    model: Polycepta, objects: list[ObjectSequence], config: MemoryFitConfig, progress=True
+    model: Polycepta,
+    objects: list[ObjectSequence],
+    config: MemoryFitConfig,
+    progress=True,
+    bucket_cells: int = BUCKET_CELLS,
 ) -> list[float]:
     """Fit the memory gate and readout of ``model`` (a memory cell) in place on ``objects``;
-    the rest of the cell is frozen. Returns the loss of every step."""
+    the rest of the cell is frozen (``bucket_cells``: see :data:`BUCKET_CELLS`). Returns the
+    loss of every step."""
     if not model.use_memory:
         raise PolyceptaError("fit_memory needs a cell with memory='gated'")
     if not objects:
         raise PolyceptaError("fit_memory needs training objects")
-    parts = [_Bucket.of(group, config.gaps) for group in buckets(objects, config.bucket_cells)]
+    parts = [_Bucket.of(group, config.gaps) for group in buckets(objects, bucket_cells)]
     if not any(part.pairs[k][4] for part in parts for k in config.gaps):
         raise PolyceptaError("fit_memory: no co-present objects at any gap of the fit")
     params = model.memory_parameters()
