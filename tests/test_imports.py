@@ -39,6 +39,13 @@ def test_import_loads_no_torch(module):
     assert out.stdout.strip() == "False", module
 
 
+def test_the_command_line_builds_without_torch():
+    """`polycepta --help` (every subcommand's parser) stays light: about 0.3 s, not 3-5 s."""
+    code = "import sys; from polycepta.cli import build_parser; build_parser(); print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
 def test_the_check_sees_torch_when_it_is_loaded():
     """The probe itself: a module that does import torch is reported."""
     code = "import sys, polycepta.tracking.cues; print('torch' in sys.modules)"

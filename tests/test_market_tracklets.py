@@ -22,7 +22,8 @@ from polycepta.data.sequences import ObjectSequence
 from polycepta.embedding.crops import CropConfig
 from polycepta.io.reid_folders import read_reid_folder
 from polycepta.structures import InputError, PolyceptaError
-from polycepta.train.memory_fit import MemoryFitConfig, buckets, fit_memory
+from polycepta.train.config import MemoryFitConfig
+from polycepta.train.memory_fit import buckets, fit_memory
 
 
 class FakeEmbedder:

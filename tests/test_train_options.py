@@ -10,8 +10,7 @@ from polycepta.appearance.checkpoint import DEFAULT_MODEL, read_checkpoint
 from polycepta.cli import build_parser
 from polycepta.commands.train import train_settings
 from polycepta.structures import PolyceptaError
-from polycepta.train.config import TrainConfig
-from polycepta.train.memory_fit import MemoryFitConfig
+from polycepta.train.config import MemoryFitConfig, TrainConfig
 from polycepta.train.presets import PRESETS, preset
 
 

@@ -7,8 +7,7 @@ from pathlib import Path
 
 from polycepta.commands.common import add_embedding_args, add_market_args, market_config_from
 from polycepta.commands.options import add_config_args, config_from_args, shown_options
-from polycepta.train.config import TrainConfig
-from polycepta.train.memory_fit import MemoryFitConfig
+from polycepta.train.config import MemoryFitConfig, TrainConfig
 from polycepta.train.presets import PRESETS, preset
 
 

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from polycepta.embedding.cache import EmbeddingTable
+from polycepta.embedding.tables import EmbeddingTable
 
 PEDESTRIAN = 1  # MOTChallenge class id
 

@@ -72,3 +72,19 @@ class TrainConfig:
             raise PolyceptaError(f"prediction_weight must be >= 0, got {self.prediction_weight}")
         if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
             raise PolyceptaError("epochs >= 0, window >= 1 and max_gap >= 1 are required")
+
+
+@dataclass(frozen=True)
+class MemoryFitConfig:
+    """gaps: frames ahead the readout is fitted for; tau: softmax temperature of the
+    similarities; steps: full-batch Adam steps at learning rate lr (a fixed count: nothing is
+    selected on validation)."""
+
+    gaps: tuple[int, ...] = (1, 3, 8, 15, 30)
+    tau: float = 0.05
+    steps: int = 60
+    lr: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not self.gaps or min(self.gaps) < 1 or self.steps < 0 or self.tau <= 0:
+            raise PolyceptaError("memory fit: gaps >= 1, steps >= 0 and tau > 0 are required")

@@ -25,23 +25,7 @@ from polycepta.appearance.model import Polycepta
 from polycepta.data.quality import _flat_index, _frame_groups, gap_quality
 from polycepta.data.sequences import ObjectSequence
 from polycepta.structures import PolyceptaError
-
-
-@dataclass(frozen=True)
-class MemoryFitConfig:
-    """gaps: frames ahead the readout is fitted for; tau: softmax temperature of the
-    similarities; steps: full-batch Adam steps at learning rate lr (a fixed count: nothing is
-    selected on validation)."""
-
-    gaps: tuple[int, ...] = (1, 3, 8, 15, 30)
-    tau: float = 0.05
-    steps: int = 60
-    lr: float = 0.05
-
-    def __post_init__(self) -> None:
-        if not self.gaps or min(self.gaps) < 1 or self.steps < 0 or self.tau <= 0:
-            raise PolyceptaError("memory fit: gaps >= 1, steps >= 0 and tau > 0 are required")
-
+from polycepta.train.config import MemoryFitConfig
 
 # Objects are padded to a common length scene by scene in buckets of at most this many
 # (step, object) cells (x 576 floats x 4 bytes: about 75 MB a tensor), so that hundreds of

@@ -10,8 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from polycepta.structures import PolyceptaError
-from polycepta.train.config import TrainConfig
-from polycepta.train.memory_fit import MemoryFitConfig
+from polycepta.train.config import MemoryFitConfig, TrainConfig
 
 
 @dataclass(frozen=True)
