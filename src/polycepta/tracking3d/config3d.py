@@ -64,6 +64,11 @@ class Tracker3DConfig:
             (1 - IoU of the rotated boxes), "giou_bev" or "giou_3d" (1 - GIoU, in [0, 2)).
         dist_gate: "dist": pairs at or beyond this many metres are never matched (beta_k).
         iou_min: "iou_*": pairs with IoU at or below this are never matched (beta_k = 1 - it).
+        dist_gate_per_miss: "dist": a track's gate grows by this many metres per frame it
+            went unmatched (a coasting track's prediction drifts; 0: one gate for all).
+        dist_gate_per_speed: "dist": a track's gate grows by this times its estimated speed
+            (metres per frame): a fast car's prediction is further off (0: off).
+        dist_gate_max: the largest gate those two may grow to (metres).
         giou_min: "giou_*": pairs with GIoU at or below this are never matched (beta_k =
             1 - it); GIoU is negative for boxes that do not overlap. 0 (overlapping boxes
             only) beat -0.25 and -0.5 on the KITTI training sequences (docs/kitti3d.md).
@@ -73,6 +78,19 @@ class Tracker3DConfig:
         low_score: detections at or below this are dropped.
         new_track_score: minimum raw score to start a track.
         match_thresh: limit on the fused, normalised cost in [0, 1] (1: only the gate).
+        match_by_age: stage 1 in order of frames since the last match (DeepSORT's matching
+            cascade): tracks matched last frame take their detections first, then those
+            missed once, and so on; False: every track in one assignment.
+        rematch_dist_gate: a cascade round for lost tracks (CasTrack / PC3T style): after
+            stages 1 and 2, confirmed tracks still unmatched vs the high detections still
+            unmatched, by centre distance below this looser gate (metres), before those
+            detections start tracks; 0: no such round.
+        birth_velocity_gate: a new track's velocity starts from the nearest detection of
+            the previous frame that neither matched a track nor started one, if it lies
+            closer than this (metres; one-to-one): a car often shows first as a low box no
+            track takes; 0: new tracks start at rest.
+        birth_velocity_std: the standard deviation of that velocity prior (metres per
+            frame; the difference of two noisy boxes).
         min_hits: matched frames for a tentative track to be confirmed (and reported).
         confirm_on_first_frame: tracks started in the first frame are confirmed at once.
         max_age: frames a confirmed track is kept without a match (predicted), then removed.
@@ -114,12 +132,19 @@ class Tracker3DConfig:
     cost: str = "dist"
     dist_gate: float = 2.0
     iou_min: float = 0.01
+    dist_gate_per_miss: float = 0.0
+    dist_gate_per_speed: float = 0.0
+    dist_gate_max: float = 4.0
     giou_min: float = 0.0
     giou_reach: float = 5.0
     high_score: float = 2.0
     low_score: float = -2.5
     new_track_score: float = 2.0
     match_thresh: float = 1.0
+    match_by_age: bool = False
+    rematch_dist_gate: float = 0.0
+    birth_velocity_gate: float = 0.0
+    birth_velocity_std: float = 1.0
     min_hits: int = 2
     confirm_on_first_frame: bool = True
     max_age: int = 10
@@ -161,6 +186,12 @@ class Tracker3DConfig:
             )
         if self.dist_gate <= 0 or not 0 <= self.iou_min < 1:
             raise PolyceptaError("dist_gate must be > 0 and iou_min in [0, 1)")
+        metres = (self.dist_gate_per_miss, self.dist_gate_per_speed, self.rematch_dist_gate)
+        if min(*metres, self.birth_velocity_gate) < 0 or self.birth_velocity_std <= 0:
+            raise PolyceptaError(
+                "dist_gate_per_miss, dist_gate_per_speed, rematch_dist_gate and "
+                "birth_velocity_gate must be >= 0, birth_velocity_std > 0"
+            )
         if not -1 <= self.giou_min < 1 or self.giou_reach <= 0:
             raise PolyceptaError("giou_min must be in [-1, 1) and giou_reach > 0")
         if self.min_hits < 1 or self.max_age < 0 or self.tentative_max_age < 0:

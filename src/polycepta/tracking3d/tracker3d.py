@@ -9,6 +9,9 @@ long-lived tracks with ``max_age_per_hit``) is removed. A confirmed track is rep
 detection matched it this frame, or while it coasts through a short gap
 (``coast_output_frames``), if its confidence (running mean of its detection scores) is high
 enough.
+Optional cascade pieces (:mod:`.association3d`, all off by default): per-track gates that
+grow with missed frames or speed, stage 1 level by level of track age, a looser third stage
+for lost confirmed tracks, and a velocity prior for new tracks.
 Ids start at 1 per instance (and after :meth:`Tracker3D.reset`) and are never reused.
 
 Host: RobMOT-like motion-only 3D tracking; the appearance term follows section "Integration
@@ -26,9 +29,10 @@ import numpy as np
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.cost import FORBIDDEN, appearance_similarity, fuse_costs, iou_matrix
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
+from polycepta.tracking3d.association3d import VELOCITY, age_levels, birth_velocity, gate_reach
 from polycepta.tracking3d.boxes import BOX_DIM, FrameView
 from polycepta.tracking3d.config3d import Tracker3DConfig
-from polycepta.tracking3d.cost3d import trajectory_cost
+from polycepta.tracking3d.cost3d import centre_distance, trajectory_cost
 from polycepta.tracking3d.kalman3d import KalmanFilter3D, states_to_boxes
 
 TENTATIVE, CONFIRMED = 0, 1
@@ -129,6 +133,8 @@ class Tracker3D:
         self._score = np.zeros(0)
         self._conf = np.zeros(0)  # running mean of the matched detections' scores
         self._det = np.zeros(0, np.int64)  # 3D detection matched this frame, -1 if none
+        # last frame's detections that no track took and none started (birth_velocity_gate)
+        self._leftover = np.zeros((0, BOX_DIM))
         self.appearance.reset()
 
     def __len__(self) -> int:
@@ -157,25 +163,52 @@ class Tracker3D:
         c = self.config
         return trajectory_cost(c.cost, track_boxes, det_boxes, c.giou_reach, c.giou_min)
 
-    def _match_fused(self, track_boxes, boxes, high, det_emb, det_valid):
-        """Stage 1: every track vs the high detections with the fused cost C_fuse."""
-        cost_k = self._cost(track_boxes, boxes[high])
-        sim = np.zeros_like(cost_k)
-        exists = np.zeros(len(self._id), bool)
-        if len(self._id) and det_valid.any():
-            track_emb, exists = self.appearance.track_appearance(self._id)
-            if exists.any():
-                sim = appearance_similarity(track_emb, det_emb)
-        motion_valid = np.ones(len(self._id), bool)  # a Kalman estimate always exists here
-        fused = fuse_costs(cost_k, sim, motion_valid, det_valid, exists, self.fusion)
-        return linear_assignment(fused, self.config.match_thresh)
+    def _match_fused(self, track_boxes, boxes, high, det_emb, det_valid, reach, missed):
+        """Stage 1: tracks vs the high detections with the fused cost C_fuse, all at once or
+        level by level of missed frames (``match_by_age``); ``reach`` (m,) widens each
+        track's gate (dividing its cost by it keeps one normalisation for the fusion).
+        -> matches (k, 2) [track row, position in high], unmatched rows, unmatched positions."""
+        free = np.arange(len(high))
+        pairs = [np.zeros((0, 2), np.int64)]
+        for rows in age_levels(missed, self.config.match_by_age):
+            if len(free) == 0:
+                break
+            cost_k = self._cost(track_boxes[rows], boxes[high[free]]) / reach[rows, None]
+            sim = np.zeros_like(cost_k)
+            exists = np.zeros(len(rows), bool)
+            if len(rows) and det_valid[free].any():
+                track_emb, exists = self.appearance.track_appearance(self._id[rows])
+                if exists.any():
+                    sim = appearance_similarity(track_emb, det_emb[free])
+            motion_valid = np.ones(len(rows), bool)  # a Kalman estimate always exists here
+            fused = fuse_costs(cost_k, sim, motion_valid, det_valid[free], exists, self.fusion)
+            found, _, _ = linear_assignment(fused, self.config.match_thresh)
+            pairs.append(np.stack([rows[found[:, 0]], free[found[:, 1]]], axis=1))
+            free = np.delete(free, found[:, 1])
+        matches = np.concatenate(pairs)
+        matches = matches[np.argsort(matches[:, 0], kind="stable")]
+        return matches, np.setdiff1d(np.arange(len(self._id)), matches[:, 0]), free
 
-    def _match_low(self, track_boxes, rows, boxes, low, now):
+    def _match_low(self, track_boxes, rows, boxes, low, now, reach):
         """Stage 2: tracks matched last frame but not in stage 1 vs the low detections."""
         rows = rows[self._last[rows] == now - 1]
-        cost = _gated(self._cost(track_boxes[rows], boxes[low]), self.config.beta_k)
-        matches, _, _ = linear_assignment(cost, self.config.match_thresh)
+        cost = self._cost(track_boxes[rows], boxes[low]) / reach[rows, None]
+        matches, _, _ = linear_assignment(
+            _gated(cost, self.config.beta_k), self.config.match_thresh
+        )
         return rows[matches[:, 0]], low[matches[:, 1]]
+
+    def _rematch(self, track_boxes, rows, boxes, high, free):
+        """The cascade round for lost tracks (``rematch_dist_gate``): confirmed tracks left
+        by stages 1-2 vs the high detections left, centre distance below the looser gate.
+        -> (matched rows, their positions in high, positions still free)."""
+        gate = self.config.rematch_dist_gate
+        rows = rows[self._state[rows] == CONFIRMED]
+        if gate <= 0 or len(rows) == 0 or len(free) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), free
+        cost = _gated(centre_distance(track_boxes[rows], boxes[high[free]]), gate)
+        found, _, _ = linear_assignment(cost, self.config.match_thresh)
+        return rows[found[:, 0]], free[found[:, 1]], np.delete(free, found[:, 1])
 
     def _keep_alive(self, frame: Frame3D, unmatched: np.ndarray, now: int) -> np.ndarray:
         """Second setting: confirmed unmatched tracks vs free 2D boxes; (m, 4) kept 2D boxes
@@ -215,10 +248,16 @@ class Tracker3D:
         low = np.flatnonzero(usable & ~is_high & (scores > cfg.low_score))
         det_emb, det_valid = self._appearance(frame, high)
 
-        m1, u_tracks, u_high = self._match_fused(track_boxes, boxes, high, det_emb, det_valid)
-        t2, d2 = self._match_low(track_boxes, u_tracks, boxes, low, now)
-        matched = np.concatenate([m1[:, 0], t2])
-        matched_det = np.concatenate([high[m1[:, 1]], d2])
+        missed = now - 1 - self._last  # frames each track went unmatched before this one
+        reach = gate_reach(cfg, self._mean, missed)
+        m1, u_tracks, u_high = self._match_fused(
+            track_boxes, boxes, high, det_emb, det_valid, reach, missed
+        )
+        t2, d2 = self._match_low(track_boxes, u_tracks, boxes, low, now, reach)
+        t3, h3, u_high = self._rematch(track_boxes, np.setdiff1d(u_tracks, t2), boxes, high, u_high)
+        matched = np.concatenate([m1[:, 0], t2, t3])
+        matched_det = np.concatenate([high[m1[:, 1]], d2, high[h3]])
+        first = np.concatenate([m1, np.stack([t3, h3], axis=1)])  # high matches, for the cue
 
         self._det = np.full(len(self._id), -1, np.int64)
         if len(matched):
@@ -236,7 +275,9 @@ class Tracker3D:
             self._conf[matched] = m * self._conf[matched] + (1 - m) * matched_scores
             self._det[matched] = matched_det
         self._state[self._hits >= cfg.min_hits] = CONFIRMED
-        self.appearance.on_matched(self._id[m1[:, 0]], det_emb[m1[:, 1]], det_valid[m1[:, 1]])
+        self.appearance.on_matched(
+            self._id[first[:, 0]], det_emb[first[:, 1]], det_valid[first[:, 1]]
+        )
         unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
         kept = self._keep_alive(frame, unmatched, now)
 
@@ -250,6 +291,9 @@ class Tracker3D:
         new = u_high[starts[high[u_high]]]
         n_old = len(self._id)
         self._start_tracks(boxes, scores, high[new], now)
+        taken = np.zeros(len(boxes), bool)
+        taken[np.concatenate([matched_det, high[new]])] = True
+        self._leftover = boxes[usable & (scores > cfg.low_score) & ~taken]
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
         kept = np.concatenate([kept, np.full((len(self._id) - n_old, 4), np.nan)])
         return self._output(boxes, kept, now)
@@ -275,6 +319,13 @@ class Tracker3D:
         if k == 0:
             return
         mean, cov = self.kalman.initiate(boxes[det_idx])
+        velocity, prior = birth_velocity(
+            boxes[det_idx], self._leftover, self.config.birth_velocity_gate
+        )
+        mean[prior, VELOCITY] = velocity[prior]
+        cov[np.ix_(prior, np.arange(7, 10), np.arange(7, 10))] = (
+            np.eye(3) * self.config.birth_velocity_std**2
+        )
         first = now == 1 and self.config.confirm_on_first_frame
         confirmed = self.config.min_hits <= 1 or first
         self._mean = np.concatenate([self._mean, mean])
