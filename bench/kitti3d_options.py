@@ -10,7 +10,13 @@ current point and the candidates is adopted only if the leave-one-sequence-out c
 group leaves the search; the finer grid is rebuilt around the new point. Then, with
 ``--val``, the final setting (and the starting one, the same-machine baseline) is scored
 once on val, 3D only and with the RRC 2D detections (the second setting), with the tracker's
-own frame rate. Prints markdown tables and writes ``OUT/summary.json``.
+own frame rate (``--val-final-only``: the final setting alone, 3D only). Prints markdown
+tables and writes ``OUT/summary.json``.
+
+``--candidates``: "options" (default) the second round's candidates (:func:`candidates`:
+coasting, confidence, score-dependent noise, age-dependent max_age, a finer grid), "cascade"
+the third round's (:func:`cascade_candidates`: finer and growing distance gates, age order,
+rematch of lost tracks, birth velocity, yaw and size noise), "all" both.
 """
 
 from __future__ import annotations
@@ -36,6 +42,9 @@ START = {
     "virconv": {**SMOOTH, "high_score": 1.0, "new_track_score": 1.0, "low_score": -1.0}
     | {"min_hits": 1, "measurement_yaw_std": 0.1},
 }
+# The settings after the second round (docs/kitti3d.md, 2026-12-18): PV-RCNN adopted low -0.5.
+ADOPTED = START | {"pvrcnn": START["pvrcnn"] | {"low_score": -0.5}}
+STARTS = {"robust": START, "adopted": ADOPTED}
 # Steps of the finer grid around the current point: factors for the Kalman noise, logits for
 # the score cuts (the robust grid's levels were 0.6 / 1.0 m, 0.1 / 0.05, 1 / 2 / 3, -2.5 / -1).
 NOISE_FACTORS = (0.75, 1.33)
@@ -44,6 +53,19 @@ SCORE_STEPS = (-0.5, 0.5)
 COAST_CONFIDENCE_STEPS = (1.0, 3.0)
 OUTPUT_CONFIDENCE_STEPS = (-1.0, 0.0)
 ROUNDS = 2
+# The 2026-12-18 (third) round's candidates (:func:`cascade_candidates`): distance-gate steps
+# (metres) and its growth per missed frame (metres) and per unit of speed (metres per m/frame),
+# the rematch round's gate beyond the current one and the birth-velocity gate (metres), and
+# factors for the yaw and size Kalman noise (never searched before except one yaw / size
+# measurement step in the robust protocol's second stage).
+GATE_STEPS = (-0.25, 0.25)
+GATE_PER_MISS = (0.1, 0.25)
+GATE_PER_SPEED = (0.5, 1.0)
+REMATCH_BEYOND = (1.0, 2.0)
+BIRTH_GATES = (2.0, 4.0)
+SHAPE_NOISE_FACTORS = (0.5, 2.0)
+SHAPE_NOISE = ("process_yaw_std", "measurement_yaw_std", "process_size_std")
+SHAPE_NOISE += ("measurement_size_std",)
 
 
 def candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
@@ -82,15 +104,54 @@ def candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
     }
 
 
-def search(runner: kb.Runner, start: dict, log, rounds: int = ROUNDS) -> tuple[dict, list]:
-    """Rounds of :func:`candidates` from ``start`` -> (final changes, per-round records)."""
+def cascade_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
+    """The third round's option groups (issue #17, 2026-12-18), one step from ``c``: a finer
+    distance gate and gates that grow with missed frames or speed, stage 1 in order of track
+    age, a looser rematch round for lost tracks, a velocity prior at birth, yaw / size noise."""
+    groups: dict[str, dict[str, dict]] = {"gate": {}, "gate growth": {}}
+    if c.cost == "dist":
+        for step in GATE_STEPS:
+            groups["gate"][f"gate {c.dist_gate + step:g}"] = {"dist_gate": c.dist_gate + step}
+        for g in GATE_PER_MISS:
+            groups["gate growth"][f"gate +{g:g}/miss"] = {"dist_gate_per_miss": g}
+        for g in GATE_PER_SPEED:
+            groups["gate growth"][f"gate +{g:g}*speed"] = {"dist_gate_per_speed": g}
+    groups["age order"] = {"match by age": {"match_by_age": True}}
+    # metres beyond the current gate (dist_gate is the metre scale for the other costs too)
+    groups["rematch"] = {
+        f"rematch {c.dist_gate + b:g} m": {"rematch_dist_gate": c.dist_gate + b}
+        for b in REMATCH_BEYOND
+    }
+    groups["birth"] = {f"birth v {g:g} m": {"birth_velocity_gate": g} for g in BIRTH_GATES}
+    for name in SHAPE_NOISE:
+        short = name.replace("_std", "").replace("measurement", "meas").replace("process", "proc")
+        groups[short] = {
+            f"{short} x{f:g}": {name: getattr(c, name) * f} for f in SHAPE_NOISE_FACTORS
+        }
+    return {group: options for group, options in groups.items() if options}
+
+
+# Candidate sets of the search (``--candidates``): the second round's (2026-12-18 morning) and
+# the third's, or both.
+CANDIDATE_SETS = {
+    "options": candidates,
+    "cascade": cascade_candidates,
+    "all": lambda c: candidates(c) | cascade_candidates(c),
+}
+
+
+def search(
+    runner: kb.Runner, start: dict, log, rounds: int = ROUNDS, make=candidates
+) -> tuple[dict, list]:
+    """Rounds of ``make`` (a :data:`CANDIDATE_SETS` entry) from ``start`` -> (final changes,
+    per-round records)."""
     current, done, records = dict(start), set(), []
     base = kb._per_sequence_hota(runner, dataclasses.replace(Tracker3DConfig(), **current))
     log(f"    current: HOTA {base['COMBINED']:.2f}")
     for round_ in range(1, rounds + 1):
         config = dataclasses.replace(Tracker3DConfig(), **current)
         table, group_of = {"current": base}, {}
-        for group, options in candidates(config).items():
+        for group, options in make(config).items():
             if group in done:
                 continue
             for label, change in options.items():
@@ -106,7 +167,7 @@ def search(runner: kb.Runner, start: dict, log, rounds: int = ROUNDS) -> tuple[d
         )
         if not record["adopted"]:
             break
-        current |= candidates(config)[group_of[record["pick"]]][record["pick"]]
+        current |= make(config)[group_of[record["pick"]]][record["pick"]]
         done.add(group_of[record["pick"]])
         base = table[record["pick"]]
     return current, records
@@ -129,13 +190,18 @@ def choose(table: dict[str, dict[str, float]], seqs: list[str]) -> dict:
     }
 
 
-def report_val(root: Path, detector: str, val: list[str], out: Path, settings: dict) -> dict:
-    """Label -> (val scores, tracker frames/s) for each setting, 3D only and 2D+3D."""
+def report_val(
+    root: Path, detector: str, val: list[str], out: Path, settings: dict, with_2d: bool = True
+) -> dict:
+    """Label -> (val scores, tracker frames/s) for each setting, 3D only and (``with_2d``)
+    2D+3D."""
     runner = kb.Runner(root, detector, val, out)
     rows = {}
     for label, changes in settings.items():
         config = dataclasses.replace(Tracker3DConfig(), **changes)
         rows[f"{label} (3D only)"] = runner.score(config, full=True)
+        if not with_2d:
+            continue
         fused = dataclasses.replace(config, fusion2d=Fusion2DConfig())
         rows[f"{label} 2D+3D"] = runner.score(fused, with_2d=True, full=True)
     return rows
@@ -168,6 +234,19 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=ROUNDS)
     parser.add_argument("--val", action="store_true", help="score the final settings on val")
     parser.add_argument(
+        "--val-final-only",
+        action="store_true",
+        help="with --val: score only the final setting, 3D only, and only if it is not the "
+        "start (no baseline re-score, no 2D+3D row: the fewest looks at val)",
+    )
+    parser.add_argument("--candidates", default="options", choices=list(CANDIDATE_SETS))
+    parser.add_argument(
+        "--start",
+        default="robust",
+        choices=list(STARTS),
+        help="current point of round 1: the robust settings or those adopted by round two",
+    )
+    parser.add_argument(
         "--table", type=Path, help="only print round 1's training table of this summary.json"
     )
     args = parser.parse_args()
@@ -178,23 +257,28 @@ def main() -> None:
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
     train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
     summary: dict = {"date": time.strftime("%Y-%m-%d"), "train": train, "val": val}
+    summary["candidates"] = args.candidates
     table = ["| detector / setting | " + " | ".join(kb.REPORTED) + " | tracker frames/s |"]
     table.append("|" + "---|" * (len(kb.REPORTED) + 2))
     log = lambda line: print(line, flush=True)  # noqa: E731
+    starts = STARTS[args.start]
+    summary["start"] = args.start
     for detector in args.detectors:
         log(f"{detector}: searching on training")
         runner = kb.Runner(args.root, detector, train, args.out / detector / "train")
-        final, records = search(runner, START[detector], log, args.rounds)
+        make = CANDIDATE_SETS[args.candidates]
+        final, records = search(runner, starts[detector], log, args.rounds, make)
         fused = dataclasses.replace(Tracker3DConfig(), **final, fusion2d=Fusion2DConfig())
         train_2d = runner.score(fused, with_2d=True)[0]["HOTA"]
         log(f"    final: {final}\n    final 2D+3D training HOTA {train_2d:.2f}")
-        entry = {"start": START[detector], "final": final, "rounds": records}
+        entry = {"start": starts[detector], "final": final, "rounds": records}
         entry["train_2d3d"] = train_2d
         if args.val:
-            settings = {"start": START[detector]}
-            if final != START[detector]:
+            settings = {} if args.val_final_only else {"start": starts[detector]}
+            if final != starts[detector]:
                 settings["final"] = final
-            rows = report_val(args.root, detector, val, args.out / detector / "val", settings)
+            out = args.out / detector / "val"
+            rows = report_val(args.root, detector, val, out, settings, not args.val_final_only)
             for name, (scores, fps) in rows.items():
                 table.append(kb.row(f"{detector}: {name}", scores, fps))
             entry["val"] = {name: {**s, "fps": fps} for name, (s, fps) in rows.items()}

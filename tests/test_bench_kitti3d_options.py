@@ -70,3 +70,24 @@ def test_training_table_shows_hota_and_mean_rank(ko):
     table["x"] = {**dict(a=51, b=59), "COMBINED": 55.5}
     summary = {"train": ["a", "b"], "pvrcnn": {"rounds": [{"table": table}]}}
     assert ko.training_table(summary)[2:] == ["| current | 55.00 (1.5) |", "| x | 55.50 (1.5) |"]
+
+
+def test_cascade_candidates_are_valid_single_steps(ko):
+    for starts in ko.STARTS.values():
+        for start in starts.values():
+            config = dataclasses.replace(Tracker3DConfig(), **start)
+            groups = ko.cascade_candidates(config)
+            assert {"gate", "gate growth", "age order", "rematch", "birth"} <= set(groups)
+            for options in groups.values():
+                for change in options.values():
+                    changed = dataclasses.replace(config, **change)
+                    assert changed != config
+    assert ko.ADOPTED["pvrcnn"]["low_score"] == -0.5
+    assert ko.ADOPTED["pointrcnn"] == ko.START["pointrcnn"]
+
+
+def test_pointrcnn_gate_steps_are_the_issue_values(ko):
+    config = dataclasses.replace(Tracker3DConfig(), **ko.START["pointrcnn"])
+    assert sorted(ko.cascade_candidates(config)["gate"]) == ["gate 1.25", "gate 1.75"]
+    both = ko.CANDIDATE_SETS["all"](config)
+    assert set(ko.candidates(config)) | set(ko.cascade_candidates(config)) == set(both)
