@@ -66,6 +66,7 @@ BIRTH_GATES = (2.0, 4.0)
 SHAPE_NOISE_FACTORS = (0.5, 2.0)
 SHAPE_NOISE = ("process_yaw_std", "measurement_yaw_std", "process_size_std")
 SHAPE_NOISE += ("measurement_size_std",)
+TENTATIVE_STEPS = (1, 2)  # frames a tentative track may miss, added to the current limit
 
 
 def candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
@@ -131,22 +132,73 @@ def cascade_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
     return {group: options for group, options in groups.items() if options}
 
 
+def life_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
+    """Two output / life-cycle choices never searched before: reporting the matched
+    detection's box instead of the Kalman one, and tentative tracks that survive misses."""
+    return {
+        "output box": {"output detection box": {"output_box": "detection"}},
+        "tentative": {
+            f"tentative age {a}": {"tentative_max_age": c.tentative_max_age + a}
+            for a in TENTATIVE_STEPS
+        },
+    }
+
+
 # Candidate sets of the search (``--candidates``): the second round's (2026-12-18 morning) and
-# the third's, or both.
+# the third's ("cascade+" adds two life-cycle groups to it), or all.
 CANDIDATE_SETS = {
     "options": candidates,
     "cascade": cascade_candidates,
-    "all": lambda c: candidates(c) | cascade_candidates(c),
+    "cascade+": lambda c: cascade_candidates(c) | life_candidates(c),
+    "all": lambda c: candidates(c) | cascade_candidates(c) | life_candidates(c),
 }
 
 
+def _key(config: Tracker3DConfig) -> str:
+    """One key per tracker setting, however its changes were spelt."""
+    return json.dumps(kb.changed_fields(config), sort_keys=True, default=str)
+
+
+def cache_key(changes: dict) -> str:
+    return _key(dataclasses.replace(Tracker3DConfig(), **changes))
+
+
+def cache_from_summary(entry: dict, make) -> dict[str, dict]:
+    """Setting key -> per-sequence HOTA from one detector's entry of an earlier summary.json,
+    replaying its rounds with ``make`` (a superset of the candidate set it was run with):
+    the scores are deterministic, so an extended search need not score them again."""
+    current, cache = dict(entry["start"]), {}
+    for record in entry["rounds"]:
+        config = dataclasses.replace(Tracker3DConfig(), **current)
+        options = {label: ch for group in make(config).values() for label, ch in group.items()}
+        for label, scores in record["table"].items():
+            cache[cache_key(current | options.get(label, {}))] = scores
+        if record["adopted"]:
+            current |= options[record["pick"]]
+    return cache
+
+
 def search(
-    runner: kb.Runner, start: dict, log, rounds: int = ROUNDS, make=candidates
+    runner: kb.Runner,
+    start: dict,
+    log,
+    rounds: int = ROUNDS,
+    make=candidates,
+    cache: dict | None = None,
 ) -> tuple[dict, list]:
     """Rounds of ``make`` (a :data:`CANDIDATE_SETS` entry) from ``start`` -> (final changes,
-    per-round records)."""
+    per-round records). ``cache``: setting key -> scores already known (see
+    :func:`cache_from_summary`), filled with the new ones."""
+    cache = {} if cache is None else cache
+
+    def score(config: Tracker3DConfig) -> dict:
+        key = _key(config)
+        if key not in cache:
+            cache[key] = kb._per_sequence_hota(runner, config)
+        return cache[key]
+
     current, done, records = dict(start), set(), []
-    base = kb._per_sequence_hota(runner, dataclasses.replace(Tracker3DConfig(), **current))
+    base = score(dataclasses.replace(Tracker3DConfig(), **current))
     log(f"    current: HOTA {base['COMBINED']:.2f}")
     for round_ in range(1, rounds + 1):
         config = dataclasses.replace(Tracker3DConfig(), **current)
@@ -155,7 +207,7 @@ def search(
             if group in done:
                 continue
             for label, change in options.items():
-                table[label] = kb._per_sequence_hota(runner, dataclasses.replace(config, **change))
+                table[label] = score(dataclasses.replace(config, **change))
                 group_of[label] = group
                 log(f"    round {round_}: {label}: HOTA {table[label]['COMBINED']:.2f}")
         record = choose(table, runner.names)
@@ -241,6 +293,13 @@ def main() -> None:
     )
     parser.add_argument("--candidates", default="options", choices=list(CANDIDATE_SETS))
     parser.add_argument(
+        "--reuse",
+        type=Path,
+        nargs="*",
+        default=[],
+        help="summary.json files of earlier searches whose scores are reused (not rescored)",
+    )
+    parser.add_argument(
         "--start",
         default="robust",
         choices=list(STARTS),
@@ -267,7 +326,12 @@ def main() -> None:
         log(f"{detector}: searching on training")
         runner = kb.Runner(args.root, detector, train, args.out / detector / "train")
         make = CANDIDATE_SETS[args.candidates]
-        final, records = search(runner, starts[detector], log, args.rounds, make)
+        cache: dict = {}
+        for path in args.reuse:
+            earlier = json.loads(path.read_text())
+            if detector in earlier:
+                cache |= cache_from_summary(earlier[detector], CANDIDATE_SETS["all"])
+        final, records = search(runner, starts[detector], log, args.rounds, make, cache)
         fused = dataclasses.replace(Tracker3DConfig(), **final, fusion2d=Fusion2DConfig())
         train_2d = runner.score(fused, with_2d=True)[0]["HOTA"]
         log(f"    final: {final}\n    final 2D+3D training HOTA {train_2d:.2f}")

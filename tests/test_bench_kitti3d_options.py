@@ -76,8 +76,10 @@ def test_cascade_candidates_are_valid_single_steps(ko):
     for starts in ko.STARTS.values():
         for start in starts.values():
             config = dataclasses.replace(Tracker3DConfig(), **start)
-            groups = ko.cascade_candidates(config)
-            assert {"gate", "gate growth", "age order", "rematch", "birth"} <= set(groups)
+            groups = ko.CANDIDATE_SETS["cascade+"](config)
+            assert {"gate", "gate growth", "age order", "rematch", "birth", "tentative"} <= set(
+                groups
+            )
             for options in groups.values():
                 for change in options.values():
                     changed = dataclasses.replace(config, **change)
@@ -90,4 +92,27 @@ def test_pointrcnn_gate_steps_are_the_issue_values(ko):
     config = dataclasses.replace(Tracker3DConfig(), **ko.START["pointrcnn"])
     assert sorted(ko.cascade_candidates(config)["gate"]) == ["gate 1.25", "gate 1.75"]
     both = ko.CANDIDATE_SETS["all"](config)
-    assert set(ko.candidates(config)) | set(ko.cascade_candidates(config)) == set(both)
+    groups = ko.candidates(config) | ko.cascade_candidates(config) | ko.life_candidates(config)
+    assert set(groups) == set(both)
+
+
+def test_an_extended_search_reuses_the_scores_of_an_earlier_one(ko, monkeypatch):
+    scored = []
+
+    def fake(runner, config):
+        scored.append(config)
+        hota = 80.0 - 10 * (config.process_size_std - 0.04) ** 2 - config.tentative_max_age
+        return {**{s: hota for s in SEQS}, "COMBINED": hota}
+
+    monkeypatch.setattr(ko.kb, "_per_sequence_hota", fake)
+    start = ko.START["pointrcnn"]
+    final, records = ko.search(FakeRunner(), start, lambda line: None, 2, ko.cascade_candidates)
+    assert final["process_size_std"] == pytest.approx(0.04)
+    first = len(scored)
+    cache = ko.cache_from_summary({"start": start, "rounds": records}, ko.CANDIDATE_SETS["all"])
+    again, _ = ko.search(
+        FakeRunner(), start, lambda line: None, 2, ko.CANDIDATE_SETS["cascade+"], cache
+    )
+    assert again == final
+    # only the life-cycle groups were new: the output box and two tentative ages, per round
+    assert len(scored) - first == 2 * 3
