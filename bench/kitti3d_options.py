@@ -259,11 +259,11 @@ def report_val(
     return rows
 
 
-def training_table(summary: dict) -> list[str]:
-    """Markdown rows of round 1 for every detector in ``summary``: candidate -> combined
-    training HOTA (mean rank among the round's points)."""
-    detectors = [d for d in START if d in summary]
-    firsts = {d: summary[d]["rounds"][0] for d in detectors}
+def training_table(summary: dict, round_: int = 1) -> list[str]:
+    """Markdown rows of round ``round_`` for every detector in ``summary`` that had one:
+    candidate -> combined training HOTA (mean rank among the round's points)."""
+    detectors = [d for d in START if len(summary.get(d, {}).get("rounds", ())) >= round_]
+    firsts = {d: summary[d]["rounds"][round_ - 1] for d in detectors}
     labels = list(dict.fromkeys(label for r in firsts.values() for label in r["table"]))
     lines = ["| candidate | " + " | ".join(detectors) + " |", "|---" * (len(detectors) + 1) + "|"]
     ranks = {d: kb.mean_rank(r["table"], summary["train"]) for d, r in firsts.items()}
@@ -306,11 +306,13 @@ def main() -> None:
         help="current point of round 1: the robust settings or those adopted by round two",
     )
     parser.add_argument(
-        "--table", type=Path, help="only print round 1's training table of this summary.json"
+        "--table", type=Path, help="only print a round's training table of this summary.json"
     )
+    parser.add_argument("--table-round", type=int, default=1, help="the round --table prints")
     args = parser.parse_args()
     if args.table is not None:
-        print("\n".join(training_table(json.loads(args.table.read_text()))))
+        summary = json.loads(args.table.read_text())
+        print("\n".join(training_table(summary, args.table_round)))
         return
     gt = args.root / "gt"
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))

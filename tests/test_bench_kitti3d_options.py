@@ -116,3 +116,12 @@ def test_an_extended_search_reuses_the_scores_of_an_earlier_one(ko, monkeypatch)
     assert again == final
     # only the life-cycle groups were new: the output box and two tentative ages, per round
     assert len(scored) - first == 2 * 3
+
+
+def test_training_table_of_a_later_round_skips_detectors_without_it(ko):
+    one = {"current": {"a": 50, "b": 60, "COMBINED": 55.0}}
+    two = {"current": {"a": 51, "b": 61, "COMBINED": 56.0}}
+    summary = {"train": ["a", "b"], "pointrcnn": {"rounds": [{"table": one}, {"table": two}]}}
+    summary["pvrcnn"] = {"rounds": [{"table": one}]}
+    header = ["| candidate | pointrcnn |", "|---|---|"]
+    assert ko.training_table(summary, 2) == [*header, "| current | 56.00 (1.0) |"]
