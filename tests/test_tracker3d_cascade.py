@@ -42,7 +42,7 @@ def test_gate_reach_grows_with_misses_and_speed_up_to_the_cap():
     capped = gate_reach(config, mean, np.array([0, 40, 0]))
     assert capped[1] == pytest.approx(config.dist_gate_max / 2.0)
     iou = Tracker3DConfig(cost="iou_bev", dist_gate_per_miss=0.5)
-    np.testing.assert_array_equal(gate_reach(iou, mean, np.array([0, 2, 0])), np.ones(3))
+    assert gate_reach(iou, mean, np.array([0, 2, 0])) is None
 
 
 def test_a_coasting_track_reaches_further_with_a_growing_gate():

@@ -2,7 +2,7 @@
 over tracks: per-track distance gates, the order of the first stage by frames since the last
 match, and a velocity prior for new tracks from the previous frame's leftover detections.
 
-Every helper is the identity of the old behaviour at its option's default (gate factor 1, one
+Every helper is the identity of the old behaviour at its option's default (no gate factor, one
 level holding every track, no prior).
 """
 
@@ -18,19 +18,19 @@ from polycepta.tracking3d.cost3d import centre_distance
 VELOCITY = slice(7, 10)
 
 
-def gate_reach(config: Tracker3DConfig, mean: np.ndarray, missed: np.ndarray) -> np.ndarray:
-    """(m,) each track's distance gate as a multiple of ``dist_gate`` (>= 1).
+def gate_reach(config: Tracker3DConfig, mean: np.ndarray, missed: np.ndarray) -> np.ndarray | None:
+    """(m,) each track's distance gate as a multiple of ``dist_gate`` (>= 1); None when
+    every gate is ``dist_gate`` (the options off, or not the "dist" cost).
 
     The gate grows by ``dist_gate_per_miss`` metres per frame the track went unmatched
     (``missed``, (m,)) and by ``dist_gate_per_speed`` times its speed (metres per frame):
     a coasting or fast track's prediction is further off than a fresh, slow one's, so a
     single gate is either too tight for those or too loose for the rest. Capped at
-    ``dist_gate_max``. Only the "dist" cost has metres to grow; other costs get 1.
+    ``dist_gate_max``. Only the "dist" cost has metres to grow.
     """
     c = config
-    ones = np.ones(len(mean))
     if c.cost != "dist" or (c.dist_gate_per_miss == 0 and c.dist_gate_per_speed == 0):
-        return ones
+        return None
     speed = np.linalg.norm(mean[:, VELOCITY], axis=1)
     gate = c.dist_gate + c.dist_gate_per_miss * missed + c.dist_gate_per_speed * speed
     return np.minimum(gate, max(c.dist_gate_max, c.dist_gate)) / c.dist_gate

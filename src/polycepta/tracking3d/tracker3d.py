@@ -87,6 +87,11 @@ def _gated(cost: np.ndarray, beta_k: float) -> np.ndarray:
     return np.where(cost < beta_k, cost / beta_k, FORBIDDEN)
 
 
+def _widened(cost: np.ndarray, reach: np.ndarray | None, rows: np.ndarray) -> np.ndarray:
+    """Cost rows of tracks ``rows`` divided by their gate factor (None: every gate alike)."""
+    return cost if reach is None else cost / reach[rows, None]
+
+
 class Tracker3D:
     """Online 3D tracker (see the module doc).
 
@@ -167,45 +172,55 @@ class Tracker3D:
         """Stage 1: tracks vs the high detections with the fused cost C_fuse, all at once or
         level by level of missed frames (``match_by_age``); ``reach`` (m,) widens each
         track's gate (dividing its cost by it keeps one normalisation for the fusion).
-        -> matches (k, 2) [track row, position in high], unmatched rows, unmatched positions."""
+        -> matched track rows (k,), their positions in high (k,), unmatched rows, unmatched
+        positions (boolean masks, not set operations: this runs every frame)."""
         free = np.arange(len(high))
-        pairs = [np.zeros((0, 2), np.int64)]
+        any_valid = det_valid.any()  # never with NoAppearance: skip the cue lookups
+        tracks, dets = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)]
         for rows in age_levels(missed, self.config.match_by_age):
             if len(free) == 0:
                 break
-            cost_k = self._cost(track_boxes[rows], boxes[high[free]]) / reach[rows, None]
+            cost_k = _widened(self._cost(track_boxes[rows], boxes[high[free]]), reach, rows)
             sim = np.zeros_like(cost_k)
             exists = np.zeros(len(rows), bool)
-            if len(rows) and det_valid[free].any():
+            if len(rows) and any_valid and det_valid[free].any():
                 track_emb, exists = self.appearance.track_appearance(self._id[rows])
                 if exists.any():
                     sim = appearance_similarity(track_emb, det_emb[free])
             motion_valid = np.ones(len(rows), bool)  # a Kalman estimate always exists here
             fused = fuse_costs(cost_k, sim, motion_valid, det_valid[free], exists, self.fusion)
             found, _, _ = linear_assignment(fused, self.config.match_thresh)
-            pairs.append(np.stack([rows[found[:, 0]], free[found[:, 1]]], axis=1))
-            free = np.delete(free, found[:, 1])
-        matches = np.concatenate(pairs)
-        matches = matches[np.argsort(matches[:, 0], kind="stable")]
-        return matches, np.setdiff1d(np.arange(len(self._id)), matches[:, 0]), free
+            tracks.append(rows[found[:, 0]])
+            dets.append(free[found[:, 1]])
+            left = np.ones(len(free), bool)
+            left[found[:, 1]] = False
+            free = free[left]
+        t, d = np.concatenate(tracks), np.concatenate(dets)
+        unmatched = np.ones(len(self._id), bool)
+        unmatched[t] = False
+        return t, d, np.flatnonzero(unmatched), free
 
     def _match_low(self, track_boxes, rows, boxes, low, now, reach):
         """Stage 2: tracks matched last frame but not in stage 1 vs the low detections."""
         rows = rows[self._last[rows] == now - 1]
-        cost = self._cost(track_boxes[rows], boxes[low]) / reach[rows, None]
+        cost = _widened(self._cost(track_boxes[rows], boxes[low]), reach, rows)
         matches, _, _ = linear_assignment(
             _gated(cost, self.config.beta_k), self.config.match_thresh
         )
         return rows[matches[:, 0]], low[matches[:, 1]]
 
-    def _rematch(self, track_boxes, rows, boxes, high, free):
+    def _rematch(self, track_boxes, rows, t2, boxes, high, free):
         """The cascade round for lost tracks (``rematch_dist_gate``): confirmed tracks left
-        by stages 1-2 vs the high detections left, centre distance below the looser gate.
+        by stage 1 (``rows``) and stage 2 (which took ``t2``) vs the high detections left,
+        centre distance below the looser gate.
         -> (matched rows, their positions in high, positions still free)."""
         gate = self.config.rematch_dist_gate
-        rows = rows[self._state[rows] == CONFIRMED]
-        if gate <= 0 or len(rows) == 0 or len(free) == 0:
-            return np.zeros(0, np.int64), np.zeros(0, np.int64), free
+        none = np.zeros(0, np.int64)
+        if gate <= 0 or len(free) == 0:
+            return none, none, free
+        rows = rows[(self._state[rows] == CONFIRMED) & ~np.isin(rows, t2)]
+        if len(rows) == 0:
+            return none, none, free
         cost = _gated(centre_distance(track_boxes[rows], boxes[high[free]]), gate)
         found, _, _ = linear_assignment(cost, self.config.match_thresh)
         return rows[found[:, 0]], free[found[:, 1]], np.delete(free, found[:, 1])
@@ -250,14 +265,14 @@ class Tracker3D:
 
         missed = now - 1 - self._last  # frames each track went unmatched before this one
         reach = gate_reach(cfg, self._mean, missed)
-        m1, u_tracks, u_high = self._match_fused(
+        t1, h1, u_tracks, u_high = self._match_fused(
             track_boxes, boxes, high, det_emb, det_valid, reach, missed
         )
         t2, d2 = self._match_low(track_boxes, u_tracks, boxes, low, now, reach)
-        t3, h3, u_high = self._rematch(track_boxes, np.setdiff1d(u_tracks, t2), boxes, high, u_high)
-        matched = np.concatenate([m1[:, 0], t2, t3])
-        matched_det = np.concatenate([high[m1[:, 1]], d2, high[h3]])
-        first = np.concatenate([m1, np.stack([t3, h3], axis=1)])  # high matches, for the cue
+        t3, h3, u_high = self._rematch(track_boxes, u_tracks, t2, boxes, high, u_high)
+        matched = np.concatenate([t1, t2, t3])
+        matched_det = np.concatenate([high[h1], d2, high[h3]])
+        t_high, h_high = np.concatenate([t1, t3]), np.concatenate([h1, h3])  # for the cue
 
         self._det = np.full(len(self._id), -1, np.int64)
         if len(matched):
@@ -275,9 +290,7 @@ class Tracker3D:
             self._conf[matched] = m * self._conf[matched] + (1 - m) * matched_scores
             self._det[matched] = matched_det
         self._state[self._hits >= cfg.min_hits] = CONFIRMED
-        self.appearance.on_matched(
-            self._id[first[:, 0]], det_emb[first[:, 1]], det_valid[first[:, 1]]
-        )
+        self.appearance.on_matched(self._id[t_high], det_emb[h_high], det_valid[h_high])
         unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
         kept = self._keep_alive(frame, unmatched, now)
 
@@ -291,9 +304,10 @@ class Tracker3D:
         new = u_high[starts[high[u_high]]]
         n_old = len(self._id)
         self._start_tracks(boxes, scores, high[new], now)
-        taken = np.zeros(len(boxes), bool)
-        taken[np.concatenate([matched_det, high[new]])] = True
-        self._leftover = boxes[usable & (scores > cfg.low_score) & ~taken]
+        if cfg.birth_velocity_gate > 0:
+            taken = np.zeros(len(boxes), bool)
+            taken[np.concatenate([matched_det, high[new]])] = True
+            self._leftover = boxes[usable & (scores > cfg.low_score) & ~taken]
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
         kept = np.concatenate([kept, np.full((len(self._id) - n_old, 4), np.nan)])
         return self._output(boxes, kept, now)
