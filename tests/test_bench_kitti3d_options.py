@@ -70,3 +70,58 @@ def test_training_table_shows_hota_and_mean_rank(ko):
     table["x"] = {**dict(a=51, b=59), "COMBINED": 55.5}
     summary = {"train": ["a", "b"], "pvrcnn": {"rounds": [{"table": table}]}}
     assert ko.training_table(summary)[2:] == ["| current | 55.00 (1.5) |", "| x | 55.50 (1.5) |"]
+
+
+def test_cascade_candidates_are_valid_single_steps(ko):
+    for starts in ko.STARTS.values():
+        for start in starts.values():
+            config = dataclasses.replace(Tracker3DConfig(), **start)
+            groups = ko.CANDIDATE_SETS["cascade+"](config)
+            assert {"gate", "gate growth", "age order", "rematch", "birth", "tentative"} <= set(
+                groups
+            )
+            for options in groups.values():
+                for change in options.values():
+                    changed = dataclasses.replace(config, **change)
+                    assert changed != config
+    assert ko.ADOPTED["pvrcnn"]["low_score"] == -0.5
+    assert ko.ADOPTED["pointrcnn"] == ko.START["pointrcnn"]
+
+
+def test_pointrcnn_gate_steps_are_the_issue_values(ko):
+    config = dataclasses.replace(Tracker3DConfig(), **ko.START["pointrcnn"])
+    assert sorted(ko.cascade_candidates(config)["gate"]) == ["gate 1.25", "gate 1.75"]
+    both = ko.CANDIDATE_SETS["all"](config)
+    groups = ko.candidates(config) | ko.cascade_candidates(config) | ko.life_candidates(config)
+    assert set(groups) == set(both)
+
+
+def test_an_extended_search_reuses_the_scores_of_an_earlier_one(ko, monkeypatch):
+    scored = []
+
+    def fake(runner, config):
+        scored.append(config)
+        hota = 80.0 - 10 * (config.process_size_std - 0.04) ** 2 - config.tentative_max_age
+        return {**{s: hota for s in SEQS}, "COMBINED": hota}
+
+    monkeypatch.setattr(ko.kb, "_per_sequence_hota", fake)
+    start = ko.START["pointrcnn"]
+    final, records = ko.search(FakeRunner(), start, lambda line: None, 2, ko.cascade_candidates)
+    assert final["process_size_std"] == pytest.approx(0.04)
+    first = len(scored)
+    cache = ko.cache_from_summary({"start": start, "rounds": records}, ko.CANDIDATE_SETS["all"])
+    again, _ = ko.search(
+        FakeRunner(), start, lambda line: None, 2, ko.CANDIDATE_SETS["cascade+"], cache
+    )
+    assert again == final
+    # only the life-cycle groups were new: the output box and two tentative ages, per round
+    assert len(scored) - first == 2 * 3
+
+
+def test_training_table_of_a_later_round_skips_detectors_without_it(ko):
+    one = {"current": {"a": 50, "b": 60, "COMBINED": 55.0}}
+    two = {"current": {"a": 51, "b": 61, "COMBINED": 56.0}}
+    summary = {"train": ["a", "b"], "pointrcnn": {"rounds": [{"table": one}, {"table": two}]}}
+    summary["pvrcnn"] = {"rounds": [{"table": one}]}
+    header = ["| candidate | pointrcnn |", "|---|---|"]
+    assert ko.training_table(summary, 2) == [*header, "| current | 56.00 (1.0) |"]
