@@ -40,8 +40,11 @@ def test_import_loads_no_torch(module):
 
 
 def test_the_command_line_builds_without_torch():
-    """`polycepta --help` (every subcommand's parser) stays light: about 0.3 s, not 3-5 s."""
-    code = "import sys; from polycepta.cli import build_parser; build_parser(); print('torch' in sys.modules)"
+    """`polycepta --help` (every subcommand's parser) stays light: under a second, not 3-5 s."""
+    code = (
+        "import sys; from polycepta.cli import build_parser; build_parser(); "
+        "print('torch' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
 
