@@ -4,13 +4,14 @@ The cell (:mod:`polycepta.appearance.model`) is written as the paper's equations
 batch sizes its step is bound by operator dispatch and by passes over (n, d_f) tensors, not
 by arithmetic, so the exported step folds what the equations keep apart:
 
-- VRR (paper, Visual Relational Reasoning): F(I) = F(H) F(B_bar) Phi is a circular
-  convolution, I = H (*) (B_bar (*) p) with p = irfft(Phi): one (d_s, d_s) product by the
-  circulant of p, a gather of the shifted rows, one reduction; no spectra at all.
+- VRR (paper, Visual Relational Reasoning): F(I) = F(H) F(B_bar) Phi as three real matrix
+  products (:func:`vrr_spectra`: the real DFT with Phi folded in, and its inverse) and three
+  element-wise operations, instead of four spectra, the complex products and two inverses.
 - Cross Appearance Fusion iFFT(F(B_bar) + F(I) + F(H)) is B_bar + I + H (the transform is
   linear and irfft inverts rfft for real signals).
 - A_bar H = H + delta * (H A^T), A = A_hippo - diag(exp(theta)), with A^T precomputed.
-- The memory update M_t = M + g (X / |X| - M) as (1 - g) M + (g / |X|) X, norms by ReduceL2.
+
+The memory update (ours) is the cell's own :meth:`Polycepta.remember`, already written for it.
 
 Every switch of :class:`PolyceptaConfig` is honoured; parity with the eager cell is tested to
 1e-5 (tests/test_fused_step.py). Dimension names as in the model's glossary.
@@ -53,11 +54,6 @@ class FusedStep(nn.Module):
     def __init__(self, cell: Polycepta):
         super().__init__()
         self.cell = cell.eval()
-        self.d_state = cell.d_state
-        self.use_vrr = cell.use_vrr
-        self.use_update_gate = cell.use_update_gate
-        self.use_memory = cell.use_memory
-        self.vrr_correlation = cell.vrr_correlation
         with torch.no_grad():
             transition_t = (cell.a_hippo - torch.diag(torch.exp(cell.theta))).T.contiguous()
         self.register_buffer("transition_t", transition_t)  # A^T, (d_s, d_s)
@@ -76,7 +72,7 @@ class FusedStep(nn.Module):
         h_re2, h_im2 = (h_prev @ self.to_h).split(k2, dim=-1)  # (n, 2k) each
         bp, bp_rotated = (b_bar @ self.to_b).split(k2, dim=-1)  # (n, 2k) each
         interaction_raw = (h_re2 * bp + h_im2 * bp_rotated) @ self.back  # (n, d_s)
-        h_fused = h_prev @ self.h_reversed if self.vrr_correlation else h_prev
+        h_fused = h_prev @ self.h_reversed if self.cell.vrr_correlation else h_prev
         fused = b_bar + interaction_raw + h_fused
         gate = torch.sigmoid(cell.norm_g(cell.proj_g(fused)))
         latent = torch.tanh(cell.norm_latent(cell.proj_in(cell.norm_i(interaction_raw))))
@@ -87,38 +83,24 @@ class FusedStep(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         cell = self.cell
         h_tilde = h_prev + delta * (h_prev @ self.transition_t)
-        drive = b_bar + self._relational(b_bar, h_prev) if self.use_vrr else b_bar
+        drive = b_bar + self._relational(b_bar, h_prev) if self.cell.use_vrr else b_bar
         psi = torch.tanh(cell.norm_psi(cell.proj_k(drive)))
-        if not self.use_update_gate:
+        if not self.cell.use_update_gate:
             return cell.norm_h(psi + h_tilde), torch.ones_like(psi)
         u = torch.sigmoid(cell.norm_u(cell.proj_u(torch.cat([h_prev, psi], dim=-1))))
         return cell.norm_h(h_tilde + u * (psi - h_tilde)), u
-
-    def _remember(
-        self, x: torch.Tensor, h: torch.Tensor, m_prev: torch.Tensor
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        # Squared norms and the dot product as multiply-and-sum: onnxruntime's ReduceL2 is
-        # slower than both together (bench/bench_states.py).
-        xx = (x * x).sum(-1, keepdim=True)  # (n, 1)
-        mm = (m_prev * m_prev).sum(-1, keepdim=True)  # (n, 1); 0: an empty memory
-        xm = (x * m_prev).sum(-1, keepdim=True)
-        inv_x = torch.rsqrt(xx.clamp_min(1e-24))  # 1 / max(|X|, 1e-12), as F.normalize
-        agreement = xm * inv_x * torch.rsqrt(mm.clamp_min(1e-24))
-        g = torch.sigmoid(self.cell.memory_gate(torch.cat([h, agreement], dim=-1)))
-        g = torch.maximum(g, (mm == 0).to(g.dtype))  # an empty memory takes X whole
-        return (1.0 - g) * m_prev + (g * inv_x) * x, g
 
     def forward(
         self, x: torch.Tensor, state: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         cell = self.cell
-        pre_delta, pre_b, c = cell.proj_dbc(cell.norm_x(x)).split(self.d_state, dim=-1)
+        pre_delta, pre_b, c = cell.proj_dbc(cell.norm_x(x)).split(self.cell.d_state, dim=-1)
         delta = F.softplus(pre_delta)  # (n, d_s)
         b_bar = delta * cell.norm_b(pre_b)
-        h_prev = state[:, : self.d_state] if self.use_memory else state
+        h_prev = state[:, : self.cell.d_state] if self.cell.use_memory else state
         h_new, u = self._update(delta, b_bar, h_prev)
         x_hat = cell.d_skip * x + cell.proj_x(cell.norm_y(c * h_new))  # (n, d_f)
-        if not self.use_memory:
+        if not self.cell.use_memory:
             return x_hat, h_new, u
-        m_new, g = self._remember(x, h_new, state[:, self.d_state :])
+        m_new, g = cell.remember(x, h_new, state[:, self.cell.d_state :])
         return x_hat, torch.cat([h_new, m_new], dim=-1), torch.cat([u, g], dim=-1)

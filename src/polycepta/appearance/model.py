@@ -288,15 +288,19 @@ class Polycepta(nn.Module):
         """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1)).
 
         An empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
-        # Norms and one dot product instead of two normalised copies: the step is
-        # dispatch- and memory-bound at tracking sizes (bench/bench_states.py). 1e-12 is
-        # F.normalize's floor (a literal: TorchScript cannot close over module constants).
-        x_norm = (x * x).sum(-1, keepdim=True).sqrt().clamp_min(1e-12)  # (n, 1)
-        m_norm = (m_prev * m_prev).sum(-1, keepdim=True).sqrt()  # (n, 1); 0: empty
-        agreement = (x * m_prev).sum(-1, keepdim=True) / (x_norm * m_norm.clamp_min(1e-12))
+        # Squared norms and one dot product, multiply-and-sum, instead of normalised copies or
+        # norm operators: the step is dispatch- and memory-bound at tracking sizes, and
+        # onnxruntime's ReduceL2 is slower than both sums together (bench/bench_states.py).
+        # 1e-24 = (1e-12)^2, F.normalize's floor (a literal: TorchScript cannot close over
+        # module constants); the clamp also keeps an empty memory's gradient finite.
+        xx = (x * x).sum(-1, keepdim=True)  # (n, 1)
+        mm = (m_prev * m_prev).sum(-1, keepdim=True)  # (n, 1); 0: an empty memory
+        xm = (x * m_prev).sum(-1, keepdim=True)
+        inv_x = torch.rsqrt(xx.clamp_min(1e-24))  # 1 / max(|X|, 1e-12)
+        agreement = xm * inv_x * torch.rsqrt(mm.clamp_min(1e-24))
         g = torch.sigmoid(self.memory_gate(torch.cat([h, agreement], dim=-1)))  # (n, 1)
-        g = torch.where(m_norm == 0, torch.ones_like(g), g)
-        return m_prev + g * (x / x_norm - m_prev), g
+        g = torch.maximum(g, (mm == 0).to(g.dtype))  # an empty memory takes X whole
+        return (1.0 - g) * m_prev + (g * inv_x) * x, g
 
     def memory_parameters(self) -> list[nn.Parameter]:
         """The memory's gate and readout (empty for the paper's cell): fitted after the cell,

@@ -81,10 +81,11 @@ def cue_argument(spelling: str) -> str:
 
 def add_market_args(p: argparse.ArgumentParser) -> None:
     """Market-1501 tracklets as more training objects (ours, issue 13: train, and
-    bench/make_default_model.py)."""
-    from polycepta.data.market_tracklets import IDENTITY_PARTS, SCENE_RULES, TrackletConfig
+    bench/make_default_model.py): --market DIR, --market-for, and one --market-FIELD option
+    per :class:`~polycepta.data.market_tracklets.TrackletConfig` field."""
+    from polycepta.commands.options import add_config_args
+    from polycepta.data.market_tracklets import TrackletConfig
 
-    d = TrackletConfig()
     g = p.add_argument_group(
         "Market-1501 tracklets (ours): one identity's crops by camera, sequence and frame form "
         "a tracklet; a change of camera is a re-appearance after a long gap"
@@ -103,49 +104,12 @@ def add_market_args(p: argparse.ArgumentParser) -> None:
         help="memory: only the appearance memory's fit learns from them; all: the cell's "
         "training too (default: memory)",
     )
-    g.add_argument(
-        "--market-identities",
-        choices=IDENTITY_PARTS,
-        default=d.identities,
-        help="train: the 651 identities the shipped ReID backbone was trained on; held-out: "
-        f"the 100 it never saw; all (default: {d.identities})",
-    )
-    g.add_argument(
-        "--market-jitter",
-        type=float,
-        default=d.jitter,
-        help="detection-like box noise: centre moved by up to this fraction of the box, sides "
-        f"scaled by 1 +- it, one seeded draw per crop (default: {d.jitter:g})",
-    )
-    g.add_argument(
-        "--market-scenes",
-        choices=SCENE_RULES,
-        default=d.scenes,
-        help="random: identities dealt into scenes at random; similar: each scene a random "
-        f"identity and its look-alikes (hard negatives) (default: {d.scenes})",
-    )
-    numbers = (
-        ("pass_step", "timeline frames between crops of one pass"),
-        ("camera_gap", "timeline frames of a camera change or a new pass"),
-        ("scene_size", "identities per scene, co-present with each other"),
-        ("seed", "seed of the jitter and of dealing identities into scenes"),
-    )
-    for name, words in numbers:
-        default = getattr(d, name)
-        option = "--market-" + name.replace("_", "-")
-        g.add_argument(option, type=int, default=default, help=f"{words} (default: {default})")
+    add_config_args(p, TrackletConfig, title="with --market", prefix="market")
 
 
 def market_config_from(args: argparse.Namespace):
     """The :class:`~polycepta.data.market_tracklets.TrackletConfig` of the --market-* options."""
+    from polycepta.commands.options import config_from_args
     from polycepta.data.market_tracklets import TrackletConfig
 
-    return TrackletConfig(
-        identities=args.market_identities,
-        pass_step=args.market_pass_step,
-        camera_gap=args.market_camera_gap,
-        scene_size=args.market_scene_size,
-        scenes=args.market_scenes,
-        jitter=args.market_jitter,
-        seed=args.market_seed,
-    )
+    return config_from_args(args, TrackletConfig, prefix="market")

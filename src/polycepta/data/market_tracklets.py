@@ -26,6 +26,7 @@ import numpy as np
 from tqdm import tqdm
 
 from polycepta.data.sequences import ObjectSequence
+from polycepta.fields import option_field as _field
 from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, read_reid_folder
 from polycepta.structures import PolyceptaError
 
@@ -65,15 +66,29 @@ class TrackletConfig:
     min_length: identities with fewer crops give no (t, t + k) pair worth keeping.
     """
 
-    identities: str = "train"
-    pass_step: int = 15
-    pass_frames: int = 250
-    camera_gap: int = 30
-    scene_size: int = 16
-    scenes: str = "random"
-    jitter: float = 0.0
-    seed: int = 0
-    min_length: int = 2
+    identities: str = _field(
+        "train",
+        "train: the 651 identities the shipped ReID backbone was trained on; held-out: the "
+        "100 it never saw; all",
+        IDENTITY_PARTS,
+    )
+    pass_step: int = _field(15, "timeline frames between crops of one pass")
+    pass_frames: int = _field(250, "camera frames of a pause that starts a new pass")
+    camera_gap: int = _field(30, "timeline frames of a camera change or a new pass")
+    scene_size: int = _field(16, "identities per scene, co-present with each other")
+    scenes: str = _field(
+        "random",
+        "random: identities dealt into scenes at random; similar: each scene a random "
+        "identity and its look-alikes (hard negatives)",
+        SCENE_RULES,
+    )
+    jitter: float = _field(
+        0.0,
+        "detection-like box noise: centre moved by up to this fraction of the box, sides "
+        "scaled by 1 +- it, one seeded draw per crop",
+    )
+    seed: int = _field(0, "seed of the jitter and of dealing identities into scenes")
+    min_length: int = _field(2, "identities with fewer crops are left out")
 
     def __post_init__(self) -> None:
         if self.identities not in IDENTITY_PARTS:

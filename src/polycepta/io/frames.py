@@ -61,6 +61,12 @@ def auto_decode_reduce(height: int) -> int:
     return 2 if height >= AUTO_REDUCE_MIN_HEIGHT else 1
 
 
+def reduced_size(height: int, width: int, reduce: int) -> tuple[int, int]:
+    """(H, W) of a height x width image decoded ``reduce`` times smaller (rounded up, as
+    :func:`read_image` decodes it)."""
+    return -(-height // reduce), -(-width // reduce)
+
+
 def read_image(path: str | Path, reduce: int = 1) -> np.ndarray:
     """Decode one image file to (H, W, 3) uint8 RGB, ``reduce`` (1, 2 or 4) times smaller on
     each side (H and W rounded up); any problem is an InputError naming it."""

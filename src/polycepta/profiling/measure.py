@@ -32,20 +32,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, load_polycepta
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone
 from polycepta.embedding.cache import EmbeddingTable
-from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, box_pixels, crop_batch
+from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, box_pixels
 from polycepta.embedding.embedder import (
     TorchEmbedder,
     cached_onnx_embedder,
     onnxruntime_available,
 )
-from polycepta.io.frames import auto_decode_reduce
+from polycepta.io.frames import auto_decode_reduce, reduced_size
 from polycepta.profiling.machine import load_average, machine_info, thread_limits
 from polycepta.profiling.pipeline import (
     Frames,
@@ -162,24 +161,13 @@ def _embedders(config: ThroughputConfig, weights: Path | None) -> tuple[dict, st
     return out, backbone_fingerprint(backbone)
 
 
-def _embed(embedder, image: np.ndarray, boxes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """crop_batch + backbone, as the embedders do: -> (n, d_f) float32, valid (n,)."""
-    batch, valid = crop_batch(
-        image, boxes, embedder.crop, channels_last=getattr(embedder, "channels_last", False)
-    )
-    emb = np.zeros((len(valid), embedder.dim), np.float32)
-    if valid.any():
-        emb[valid] = embedder.embed_crops(batch if valid.all() else batch[torch.from_numpy(valid)])
-    return emb, valid
-
-
 def _slug(label: str) -> str:
     return label.replace(" ", "-").replace("_", "-")
 
 
 def _features(frames: Frames, embedders: dict, asked: list[np.ndarray]) -> dict:
-    """Each runtime's crop_batch + backbone on the boxes ``asked`` (per frame, decoded-image
-    pixels), on frames decoded untimed: {runtime label: seconds (F,)}."""
+    """Each runtime's crops + backbone (the embedder's own call) on the boxes ``asked`` (per
+    frame, decoded-image pixels), on frames decoded untimed: {runtime label: seconds (F,)}."""
     image: list[np.ndarray] = []  # the current frame, decoded by ``prepare``
 
     def decode(i: int) -> None:
@@ -189,7 +177,7 @@ def _features(frames: Frames, embedders: dict, asked: list[np.ndarray]) -> dict:
     for label, embedder in embedders.items():
 
         def work(i: int, embedder=embedder) -> None:
-            _embed(embedder, image[0], asked[i])
+            embedder(image[0], asked[i])
 
         seconds[label] = time_frames(len(frames.dets), work, prepare=decode)
     return seconds
@@ -198,10 +186,7 @@ def _features(frames: Frames, embedders: dict, asked: list[np.ndarray]) -> dict:
 def _all_embeddings(frames: Frames, embedder) -> tuple[list[np.ndarray], list[np.ndarray]]:
     """Untimed: every detection's embedding (n, d_f) and validity (n,) per frame, as the
     tracker crops them (decoded-image pixels)."""
-    pairs = [
-        _embed(embedder, frames.image(i), d[:, :4] * frames.scale)
-        for i, d in enumerate(frames.dets)
-    ]
+    pairs = [embedder(frames.image(i), d[:, :4] * frames.scale) for i, d in enumerate(frames.dets)]
     return [p[0] for p in pairs], [p[1] for p in pairs]
 
 
@@ -262,7 +247,8 @@ def measure_throughput(
             frames, config, model, meta, sequence.info.frame_rate
         )
     timed = slice(warmup, None)
-    shape = frames.image(0).shape[:2]
+    info = sequence.info
+    shape = reduced_size(info.height, info.width, frames.reduce)
     crops = int(sum(int(box_pixels(b, shape, config.crop)[1].sum()) for b in asked[timed]))
     n_updates = sum(len(x) for ops in recording.frames[timed] for x in update_ids(ops))
     counted = {"features": (crops, "crops"), "states": (n_updates, "track updates")}

@@ -88,11 +88,11 @@ def _read_frame(info: SequenceInfo, frame: int, reduce: int = 1) -> np.ndarray:
     """The (H, W, 3) uint8 RGB image of a 1-based frame, decoded ``reduce`` times smaller,
     which must have the size seqinfo.ini gives: boxes are clipped to that size, so an image of
     another size is another sequence."""
-    from polycepta.io.frames import read_image
+    from polycepta.io.frames import read_image, reduced_size
 
     path = info.image_path(frame)
     image = read_image(path, reduce)
-    if image.shape[:2] != (-(-info.height // reduce), -(-info.width // reduce)):
+    if image.shape[:2] != reduced_size(info.height, info.width, reduce):
         raise InputError(
             path,
             f"image is {image.shape[1]}x{image.shape[0]}, seqinfo.ini says "

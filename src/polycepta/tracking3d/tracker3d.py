@@ -337,9 +337,7 @@ class Tracker3D:
             boxes[det_idx], self._leftover, self.config.birth_velocity_gate
         )
         mean[prior, VELOCITY] = velocity[prior]
-        cov[np.ix_(prior, np.arange(7, 10), np.arange(7, 10))] = (
-            np.eye(3) * self.config.birth_velocity_std**2
-        )
+        cov[prior, VELOCITY, VELOCITY] = np.eye(3) * self.config.birth_velocity_std**2
         first = now == 1 and self.config.confirm_on_first_frame
         confirmed = self.config.min_hits <= 1 or first
         self._mean = np.concatenate([self._mean, mean])

@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from polycepta.fields import option_field as _field
 from polycepta.structures import PolyceptaError
-from polycepta.train.fields import option_field as _field
 
 SAMPLERS = ("copresent", "lockstep")
 SELECTIONS = ("switches", "margin")

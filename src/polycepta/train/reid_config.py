@@ -5,8 +5,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from polycepta.fields import option_field as _field
 from polycepta.structures import PolyceptaError
-from polycepta.train.fields import option_field as _field
 
 # Held-out validation identities of Market-1501's training split: 100 of its 751, at sorted
 # positions round(7.51 i), i = 0..99 (every 7th or 8th, spread over the whole id range and so
