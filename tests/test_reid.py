@@ -22,14 +22,18 @@ from polycepta.embedding.backbone import (
     save_backbone_file,
 )
 from polycepta.embedding.reid_eval import query_mask, reid_scores
-from polycepta.io.reid_folders import find_reid_split, parse_reid_name, read_reid_folder
+from polycepta.io.reid_folders import (
+    find_reid_split,
+    parse_reid_name,
+    read_reid_folder,
+    validation_identities,
+)
 from polycepta.structures import InputError, PolyceptaError
 from polycepta.train.reid_backbone import batch_hard_triplet
 from polycepta.train.reid_config import AugmentConfig, ReidTrainConfig
 from polycepta.train.reid_data import (
     IdentitySampler,
     augment,
-    validation_identities,
 )
 
 COLOURS = [(220, 30, 30), (30, 200, 40), (40, 60, 230), (230, 220, 40), (200, 40, 210),

@@ -8,9 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.io.reid_folders import find_reid_split, find_train_folder, read_reid_folder
+from polycepta.io.reid_folders import (
+    MARKET_VALIDATION_FRACTION,
+    find_reid_split,
+    find_train_folder,
+    read_reid_folder,
+)
 from polycepta.structures import PolyceptaError
-from polycepta.train.reid_config import MARKET_VALIDATION_FRACTION
 
 # The backbone and scoring modules load torch (seconds): imported where they are used, so
 # that building the command line (`polycepta --help`) does not wait for them.

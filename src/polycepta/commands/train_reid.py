@@ -11,9 +11,13 @@ import numpy as np
 
 from polycepta.commands.options import add_config_args, config_from_args
 from polycepta.io.mot import find_sequences
-from polycepta.io.reid_folders import find_train_folder, read_reid_folder
+from polycepta.io.reid_folders import (
+    MARKET_VALIDATION_FRACTION,
+    find_train_folder,
+    read_reid_folder,
+)
 from polycepta.structures import PolyceptaError
-from polycepta.train.reid_config import MARKET_VALIDATION_FRACTION, ReidTrainConfig
+from polycepta.train.reid_config import ReidTrainConfig
 
 # The training modules load torch (seconds): imported where they are used, so that building
 # the command line (`polycepta --help`) does not wait for them.

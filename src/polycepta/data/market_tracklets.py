@@ -27,7 +27,13 @@ from tqdm import tqdm
 
 from polycepta.data.sequences import ObjectSequence
 from polycepta.fields import option_field as _field
-from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, read_reid_folder
+from polycepta.io.reid_folders import (
+    DISTRACTOR_ID,
+    MARKET_VALIDATION_FRACTION,
+    ReidImages,
+    read_reid_folder,
+    validation_identities,
+)
 from polycepta.structures import PolyceptaError
 
 IDENTITY_PARTS = ("train", "held-out", "all")
@@ -44,7 +50,7 @@ class TrackletConfig:
 
     identities: "train" the 651 identities the shipped ReID backbone was trained on (their
         embeddings are cleaner than an unseen person's), "held-out" the 100 it never saw
-        (``train.reid_data.validation_identities``: honest embeddings, for evaluation),
+        (``io.reid_folders.validation_identities``: honest embeddings, for evaluation),
         "all" both.
     pass_step: timeline frames between consecutive crops of one pass. Market keeps about one
         crop a second of a walk (frame numbers 25-100 apart at 25 fps), so the appearance
@@ -108,9 +114,6 @@ class TrackletConfig:
 def select_identities(images: ReidImages, part: str) -> ReidImages:
     """The images of the identities of ``part`` (:attr:`TrackletConfig.identities`);
     distractors are dropped."""
-    from polycepta.train.reid_config import MARKET_VALIDATION_FRACTION
-    from polycepta.train.reid_data import validation_identities
-
     images = images.subset(images.person > DISTRACTOR_ID)
     if part == "all":
         return images

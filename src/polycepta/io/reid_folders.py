@@ -132,3 +132,20 @@ def find_train_folder(path: str | Path) -> Path:
     if path.is_dir():
         return path
     raise InputError(path, "ReID training folder not found")
+
+
+# Held-out validation identities of Market-1501's training split: 100 of its 751, at sorted
+# positions round(7.51 i), i = 0..99 (every 7th or 8th, spread over the whole id range and so
+# over the collection). docs/reid.md lists them.
+MARKET_VALIDATION_FRACTION = 100 / 751
+
+
+def validation_identities(identities: np.ndarray, fraction: float) -> np.ndarray:
+    """The identities held out for validation: round(fraction * len) of them, at sorted
+    positions round(i * len / count) (for Market-1501's 751 and 100/751: round(7.51 i))."""
+    ids = np.sort(np.asarray(identities))
+    count = max(1, round(len(ids) * fraction)) if fraction > 0 else 0
+    if count == 0:
+        return ids[:0]
+    positions = np.unique(np.round(np.arange(count) * (len(ids) / count)).astype(int))
+    return ids[positions[positions < len(ids)]]

@@ -8,11 +8,6 @@ from dataclasses import dataclass, field
 from polycepta.fields import option_field as _field
 from polycepta.structures import PolyceptaError
 
-# Held-out validation identities of Market-1501's training split: 100 of its 751, at sorted
-# positions round(7.51 i), i = 0..99 (every 7th or 8th, spread over the whole id range and so
-# over the collection). docs/reid.md lists them.
-MARKET_VALIDATION_FRACTION = 100 / 751
-
 
 @dataclass(frozen=True)
 class AugmentConfig:

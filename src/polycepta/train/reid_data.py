@@ -23,19 +23,8 @@ from tqdm import tqdm
 from polycepta.embedding.crops import normalise
 from polycepta.embedding.reid_eval import query_gallery_split
 from polycepta.io.frames import read_image
-from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, ReidSplit
+from polycepta.io.reid_folders import DISTRACTOR_ID, ReidImages, ReidSplit, validation_identities
 from polycepta.train.reid_config import AugmentConfig
-
-
-def validation_identities(identities: np.ndarray, fraction: float) -> np.ndarray:
-    """The identities held out for validation: round(fraction * len) of them, at sorted
-    positions round(i * len / count) (for Market-1501's 751 and 100/751: round(7.51 i))."""
-    ids = np.sort(np.asarray(identities))
-    count = max(1, round(len(ids) * fraction)) if fraction > 0 else 0
-    if count == 0:
-        return ids[:0]
-    positions = np.unique(np.round(np.arange(count) * (len(ids) / count)).astype(int))
-    return ids[positions[positions < len(ids)]]
 
 
 def held_out_split(images: ReidImages, fraction: float) -> tuple[ReidImages, ReidSplit]:
