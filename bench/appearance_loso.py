@@ -1,7 +1,7 @@
 """Leave one sequence out: the shipped recipe retrained without a sequence, scored on all of it.
 
     python bench/appearance_loso.py [--data ../shared/data] [--leave-out NAME ...]
-        [--out runs/loso] [--boxes gt|det] [--cache-dir D]
+        [--out runs/loso] [--boxes gt|det] [--cache-dir D] [--refit-memory]
 
 For each left-out sequence S, the cell is trained with the shipped preset on the halves of
 every other sequence (first halves train, second halves choose the epoch, as
@@ -10,7 +10,8 @@ and the estimates are scored on every frame of S: the memory cell's readout per 
 paper's cell (memory off), the raw embedding, its moving average at 0.9 and at the momentum
 that switches least on the fold's training objects. Switches, similarity and margin at gaps
 1, 15 and 30, per fold and summed. Models go to OUT/S.pt and are reused when present (delete
-them to retrain). Nothing of S is seen by any choice of its fold.
+them to retrain; ``--refit-memory`` keeps their cells and fits the memory again, as the
+package's memory is today). Nothing of S is seen by any choice of its fold.
 """
 
 from __future__ import annotations
@@ -48,9 +49,11 @@ def best_momentum(objects) -> float:
     return min(MOMENTA, key=switches)
 
 
-def train_fold(out: Path, train, validation, metadata: dict) -> Path:
+def train_fold(out: Path, train, validation, metadata: dict, refit_memory: bool) -> Path:
     """The shipped recipe on one fold's objects -> the memory cell's checkpoint."""
     if out.exists():
+        if refit_memory:
+            add_memory_to_checkpoint(out, train, validation, RECIPE.memory)
         return out
     config = RECIPE.train
     torch.manual_seed(config.seed)
@@ -95,6 +98,9 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=Path("runs/loso"))
     parser.add_argument("--boxes", choices=("gt", "det"), default="gt", help="scored boxes")
     parser.add_argument("--cache-dir", type=Path)
+    parser.add_argument(
+        "--refit-memory", action="store_true", help="fit the memory of existing fold models again"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)  # the cell is dispatch-bound: one thread is faster
     embedder = make_embedder("auto", None, threads=2)
@@ -112,7 +118,7 @@ def main() -> None:
         if not held:
             raise SystemExit(f"no objects of {name} under {args.data}")
         metadata = {"left_out": name, "backbone_fingerprint": embedder.fingerprint}
-        path = train_fold(args.out / f"{name}.pt", train, validation, metadata)
+        path = train_fold(args.out / f"{name}.pt", train, validation, metadata, args.refit_memory)
         model, _ = load_polycepta(path)
         momentum = best_momentum(train)
         rows = score_fold(model.eval(), momentum, held)

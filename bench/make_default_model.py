@@ -88,8 +88,10 @@ def model_card(path: Path, seconds: float) -> str:
         'The appearance memory (ours, not the paper\'s; `memory="gated"`) was then fitted over '
         f"the trained cell on the training halves: {memory['steps']} full-batch Adam steps "
         f"(lr {memory['lr']}, temperature {memory['tau']}, gaps {memory['gaps']}), the cell "
-        f"frozen{_market_words(memory)}. Tracking reads it for the frames since a track's last "
-        "match; the paper's cell "
+        f"frozen{_market_words(memory)}; its gate reads each crop's agreement with the memory "
+        "(`memory_gate_inputs`). The rows below are the fitted readout, the memory mixed with "
+        "the estimate by the gap; tracking reads the memory alone by default "
+        "(`--polycepta-read`; docs/results.md). The paper's cell "
         "(the same weights, memory off) is its own row.",
         "",
     ]

@@ -6,7 +6,8 @@ Every sequence with images is cut into its first half (train, where defaults are
 second half (validation, reported only). Detection embeddings are computed once per half
 through the embedding cache, so a sweep only re-runs the tracker. Each grid point is a dict of
 TrackerConfig / FusionConfig fields plus "cue" (none, reid-last, reid-ema, polycepta) and
-optionally "model"; the table prints combined HOTA / IDF1 / IDSW per point over the halves.
+optionally "model" and "polycepta_read"; the table prints combined HOTA / IDF1 / IDSW per
+point over the halves.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import tempfile
 from pathlib import Path
 
 from paths import data_root
+from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
@@ -66,12 +68,14 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     cue = point.pop("cue", "none")
     model = point.pop("model", None)
     reid_model = point.pop("reid_model", None)
+    read = point.pop("polycepta_read", DEFAULT_READ)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
     config = TrackerConfig(**point, fusion=fusion_from_dict(fusion))
     return config, AppearanceOptions(
         cue=cue,  # every spelling AppearanceOptions takes: none, reid-last, reid-ema, ...
         model=Path(model) if model else None,
         reid_model=Path(reid_model) if reid_model else None,
+        polycepta_read=read,
     )
 
 

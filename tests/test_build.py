@@ -95,3 +95,13 @@ def test_factory_wires_the_cue(cue, kind):
     assert tracker.frame_rate == 14.0
     assert 0.3 < tracker.fusion.alpha < 0.7  # between alpha (10 fps) and alpha_high (25 fps)
     assert isinstance(build_tracker(TrackerConfig(), options, 14.0).appearance, kind)
+
+
+@pytest.mark.parametrize("read", ["memory", "readout"])
+def test_factory_hands_the_polycepta_read_to_the_bank(read):
+    options = AppearanceOptions(
+        cue="polycepta", random_backbone=True, backend="torch", threads=1, polycepta_read=read
+    )
+    assert TrackerFactory(TrackerConfig(), options).cue.bank.read == read
+    with pytest.raises(PolyceptaError, match="polycepta_read"):
+        AppearanceOptions(cue="polycepta", polycepta_read="last")

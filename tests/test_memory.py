@@ -91,10 +91,11 @@ def _crossing_objects():
     return objects
 
 
-def test_step_matches_sequence_form_and_resets_clear_the_memory():
-    cell = _cell()
+@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement"])
+def test_step_matches_sequence_form_and_resets_clear_the_memory(gate_inputs):
+    cell = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs=gate_inputs))
     with torch.no_grad():
-        cell.memory_gate.weight.normal_()  # a gate that depends on H and the agreement
+        cell.memory_gate.weight.normal_()  # a gate that depends on its inputs
         cell.proj_x.weight.normal_(std=0.01)
         x = torch.randn(5, 4, 576)
         reset = torch.zeros(5, 4, dtype=torch.bool)
@@ -106,6 +107,42 @@ def test_step_matches_sequence_form_and_resets_clear_the_memory():
             step_hat, state = cell.step(x[t], state)
             torch.testing.assert_close(step_hat, x_hat[t], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(states[3, 1, 24:], F.normalize(x[3, 1], dim=-1))
+
+
+def test_default_gate_reads_the_agreement_alone_and_the_state_gate_reads_h():
+    cell = _cell()
+    assert cell.memory_gate.weight.shape == (1, 1)
+    with torch.no_grad():
+        cell.memory_gate.weight.fill_(2.0)
+        cell.memory_gate.bias.fill_(-1.0)
+        x = torch.tensor([[1.0, 1.0, *[0.0] * 574]])
+        memory = torch.tensor([[1.0, 0.0, *[0.0] * 574]])
+        for h in (torch.zeros(1, 24), torch.ones(1, 24)):  # H has no say
+            _, g = cell.remember(x, h, memory)
+            assert float(g) == pytest.approx(1 / (1 + math.exp(-(2.0 / math.sqrt(2) - 1.0))))
+    with_state = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs="state+agreement"))
+    assert with_state.memory_gate.weight.shape == (1, 25)
+    with torch.no_grad():
+        with_state.memory_gate.weight.zero_()
+        with_state.memory_gate.weight[0, 0] = 1.0  # H's first component
+        with_state.memory_gate.bias.zero_()
+        _, g = with_state.remember(x, torch.full((1, 24), 3.0), memory)
+    assert float(g) == pytest.approx(1 / (1 + math.exp(-3.0)))
+    with pytest.raises(ValueError, match="memory_gate_inputs"):
+        PolyceptaConfig(memory="gated", memory_gate_inputs="state")
+
+
+def test_memory_checkpoints_without_the_gate_inputs_field_read_the_state(tmp_path):
+    from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
+
+    cell = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs="state+agreement"))
+    path = save_checkpoint(tmp_path / "old.pt", cell)
+    payload = torch.load(path, weights_only=True)
+    del payload["config"]["memory_gate_inputs"]  # written before the field existed
+    torch.save(payload, path)
+    loaded, _ = load_polycepta(path)
+    assert loaded.config.memory_gate_inputs == "state+agreement"
+    torch.testing.assert_close(loaded.memory_gate.weight, cell.memory_gate.weight)
 
 
 def test_gate_rises_when_the_crop_agrees_with_the_memory():
@@ -122,8 +159,9 @@ def test_gate_rises_when_the_crop_agrees_with_the_memory():
     assert float(g[0]) == pytest.approx(float(torch.sigmoid(torch.tensor(4.0 - 2.1972))), 1e-3)
 
 
-def test_scripted_and_onnx_steps_agree_with_eager(tmp_path):
-    cell = _cell()
+@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement"])
+def test_scripted_and_onnx_steps_agree_with_eager(tmp_path, gate_inputs):
+    cell = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs=gate_inputs))
     with torch.no_grad():
         cell.memory_gate.weight.normal_()
     x = torch.randn(3, 576)
@@ -160,7 +198,7 @@ def test_bank_reads_the_memory_for_the_gap_and_the_paper_cell_ignores_gaps():
     cell = _cell()
     with torch.no_grad():
         cell.memory_readout.copy_(torch.tensor([1.0, -2.0, 0.3]))
-    bank = AppearanceStateBank(cell, runtime="eager")
+    bank = AppearanceStateBank(cell, runtime="eager", read="readout")
     rng = np.random.default_rng(1)
     bank.add(np.array([4, 5]))
     for _ in range(3):
@@ -181,6 +219,27 @@ def test_bank_reads_the_memory_for_the_gap_and_the_paper_cell_ignores_gaps():
     )
 
 
+def test_bank_gives_the_memory_alone_by_default_for_any_gap():
+    cell = _cell()
+    bank = AppearanceStateBank(cell, runtime="eager")
+    assert bank.read == "memory"
+    rng = np.random.default_rng(2)
+    crops = rng.normal(size=(3, 1, 576)).astype(np.float32)
+    bank.add(np.array([8]))
+    for crop in crops:
+        bank.update(np.array([8]), crop)
+    unit = crops[:, 0] / np.linalg.norm(crops[:, 0], axis=1, keepdims=True)
+    want = 0.9 * (0.9 * unit[0] + 0.1 * unit[1]) + 0.1 * unit[2]  # the initial gate, 0.1
+    for gap in (1, 30):
+        got, has = bank.predict(np.array([8]), np.array([gap]))
+        assert has[0]
+        np.testing.assert_allclose(got[0], want, atol=1e-5)
+    step_hat, _ = bank.predict(np.array([8]))  # no gap: the step's estimate
+    np.testing.assert_allclose(step_hat[0], crops[-1, 0], atol=1e-5)  # identity init
+    with pytest.raises(ValueError, match="read"):
+        AppearanceStateBank(cell, read="latest")
+
+
 def test_with_and_without_memory_keep_the_papers_parameters():
     paper = _cell(PolyceptaConfig(), seed=3)
     cell = with_memory(paper)
@@ -188,6 +247,10 @@ def test_with_and_without_memory_keep_the_papers_parameters():
     back = without_memory(cell)
     for name, value in paper.state_dict().items():
         torch.testing.assert_close(back.state_dict()[name], value)
+    old = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs="state+agreement"))
+    refit = with_memory(without_memory(old))  # a memory fitted again is today's default
+    assert refit.config.memory_gate_inputs == "agreement"
+    assert refit.memory_gate.weight.shape == (1, 1)
     with pytest.raises(ValueError, match="not a paper cell"):  # 16-d state into a 24-d cell
         with_memory(_cell(PolyceptaConfig(d_state=16)), d_state=24)
 

@@ -93,6 +93,9 @@ def config_from_dict(values: dict, path: str | Path = "<checkpoint>") -> Polycep
     unknown = set(values) - known
     if unknown:
         raise CheckpointError(f"{path}: unknown config fields {sorted(unknown)}")
+    if values.get("memory") == "gated" and "memory_gate_inputs" not in values:
+        # Memory cells saved before the gate's inputs were a field read H_t too.
+        values = {**values, "memory_gate_inputs": "state+agreement"}
     return PolyceptaConfig(**values)
 
 

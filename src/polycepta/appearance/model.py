@@ -57,13 +57,18 @@ class PolyceptaConfig:
     dt_max: float = 5e-2
     # "none": the paper's cell. "gated" (ours, not the paper's): a full-width memory M of the
     # object's L2-normalised embeddings, M_t = g X_t + (1 - g) M_{t-1}, with a gate g in (0, 1)
-    # per object learned from H_t and the agreement cos(X_t, M_{t-1}) (a blurred, occluded or
-    # badly boxed crop disagrees with the memory and can be let in less). The step's estimate
+    # per object learned from the agreement cos(X_t, M_{t-1}) (a blurred, occluded or badly
+    # boxed crop disagrees with the memory and can be let in less). The step's estimate
     # stays the paper's (the next frame); an object last seen k frames ago is expected to look
     # like the readout w_k X_hat + (1 - w_k) M (unit vectors, :meth:`Polycepta.read_memory`),
     # w_k = sigmoid(r_0 + r_1 log k + r_2 cos(X_hat, M)): one estimate cannot serve every gap
     # (the last crop is best one frame ahead, the history 15-30 frames ahead; docs/results.md).
     memory: str = "none"
+    # What the memory gate reads: "agreement" (cos(X_t, M_{t-1}) alone) or "state+agreement"
+    # (H_t too). The state-driven gate fits the training sequences better and froze the memory
+    # on footage it was not fitted on (median gate 0.001 on MOT16-09 left out: four times the
+    # raw embedding's switches); docs/results.md, "Leave one sequence out".
+    memory_gate_inputs: str = "agreement"
     # Initial memory gate: 0.1 is the moving average (momentum 0.9) the gate starts from.
     memory_gate_init: float = 0.1
     # Initial readout (r_0, r_1, r_2): w_1 = 0.95, falling with the gap, no agreement term.
@@ -82,6 +87,11 @@ class PolyceptaConfig:
             raise ValueError(f"spectral must be 'fft' or 'dft', got {self.spectral!r}")
         if self.memory not in ("none", "gated"):
             raise ValueError(f"memory must be 'none' or 'gated', got {self.memory!r}")
+        if self.memory_gate_inputs not in ("agreement", "state+agreement"):
+            raise ValueError(
+                "memory_gate_inputs must be 'agreement' or 'state+agreement', "
+                f"got {self.memory_gate_inputs!r}"
+            )
         if not 0.0 < self.memory_gate_init < 1.0:
             raise ValueError(f"memory_gate_init must be in (0, 1), got {self.memory_gate_init}")
         if min(self.d_feature, self.d_state, self.d_latent) <= 0:
@@ -116,6 +126,7 @@ class Polycepta(nn.Module):
     # Switches are TorchScript constants, so a scripted cell compiles only the branches it uses.
     __constants__ = (
         "use_vrr", "use_update_gate", "vrr_correlation", "spectral_fft", "d_state", "use_memory",
+        "gate_from_state",
     )  # fmt: skip
 
     def __init__(self, config: PolyceptaConfig | None = None):
@@ -130,6 +141,7 @@ class Polycepta(nn.Module):
         self.vrr_correlation = config.vrr_correlation
         self.spectral_fft = config.spectral == "fft"
         self.use_memory = config.memory == "gated"
+        self.gate_from_state = config.memory_gate_inputs == "state+agreement"
 
         # Projection and Discretization.
         self.norm_x = nn.LayerNorm(d_f)
@@ -167,11 +179,12 @@ class Polycepta(nn.Module):
         self.d_skip = nn.Parameter(torch.ones(d_f))  # D
         self.proj_x = nn.Linear(d_s, d_f, bias=False)  # W_proj
 
-        # Appearance memory (ours): gate from [H_t, cos(X_t, M_{t-1})]. The paper's cell has no
-        # such tensors (Identity), so its checkpoints and DDP's gradient checks stay as they were.
+        # Appearance memory (ours): gate from cos(X_t, M_{t-1}) (and H_t). The paper's cell has
+        # no such tensors (Identity), so its checkpoints and DDP's gradient checks stay as
+        # they were.
         self.memory_gate: nn.Module = nn.Identity()
         if self.use_memory:
-            self.memory_gate = nn.Linear(d_s + 1, 1)
+            self.memory_gate = nn.Linear(d_s + 1 if self.gate_from_state else 1, 1)
             init = config.memory_gate_init
             with torch.no_grad():
                 self.memory_gate.weight.zero_()
@@ -298,7 +311,8 @@ class Polycepta(nn.Module):
         xm = (x * m_prev).sum(-1, keepdim=True)
         inv_x = torch.rsqrt(xx.clamp_min(1e-24))  # 1 / max(|X|, 1e-12)
         agreement = xm * inv_x * torch.rsqrt(mm.clamp_min(1e-24))
-        g = torch.sigmoid(self.memory_gate(torch.cat([h, agreement], dim=-1)))  # (n, 1)
+        gate_input = torch.cat([h, agreement], dim=-1) if self.gate_from_state else agreement
+        g = torch.sigmoid(self.memory_gate(gate_input))  # (n, 1)
         g = torch.maximum(g, (mm == 0).to(g.dtype))  # an empty memory takes X whole
         return (1.0 - g) * m_prev + (g * inv_x) * x, g
 
@@ -379,8 +393,12 @@ class Polycepta(nn.Module):
 
 
 def without_memory(model: Polycepta) -> Polycepta:
-    """The paper's cell inside a memory cell (the same H, D, W_proj; no memory), in eval mode."""
-    config = PolyceptaConfig(**{**model.config.to_dict(), "memory": "none"})
+    """The paper's cell inside a memory cell (the same H, D, W_proj; no memory), in eval mode.
+    Its memory fields are the defaults, so a memory fitted over it again is today's memory."""
+    defaults = PolyceptaConfig().to_dict()
+    values = {k: defaults[k] if k.startswith("memory") else v
+              for k, v in model.config.to_dict().items()}  # fmt: skip
+    config = PolyceptaConfig(**values)
     paper = Polycepta(config)
     names = set(paper.state_dict())
     paper.load_state_dict({k: v for k, v in model.state_dict().items() if k in names})

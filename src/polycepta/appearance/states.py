@@ -14,6 +14,7 @@ import numpy as np
 import torch
 
 from polycepta.appearance.model import Polycepta
+from polycepta.appearance.reading import DEFAULT_READ, READS
 from polycepta.structures import TrackRows
 
 _INITIAL_CAPACITY = 64
@@ -71,10 +72,15 @@ class AppearanceStateBank:
         model: Polycepta,
         capacity: int = _INITIAL_CAPACITY,
         runtime: str = "auto",
+        read: str = DEFAULT_READ,
     ):
         """runtime of the step: "auto" (onnxruntime when it is installed, else TorchScript),
         "onnx" (about 1 s to export the step when the bank is made), "torchscript" (falls
-        back to eager where scripting fails) or "eager"."""
+        back to eager where scripting fails) or "eager". read: what :meth:`predict` gives
+        a memory cell's tracks for a gap, one of :data:`READS`."""
+        if read not in READS:
+            raise ValueError(f"read must be one of {READS}, got {read!r}")
+        self.read = read
         self.model = model.eval()
         self._step = self._make_step(runtime)
         self._initial_capacity = capacity
@@ -178,11 +184,14 @@ class AppearanceStateBank:
     ) -> tuple[np.ndarray, np.ndarray]:
         """Expected appearances: (x_hat (k, d_f) float32, has_estimate (k,) bool).
 
-        ``gaps`` (k,): frames since each track's last update. The memory cell then reads its
-        memory for that gap (:meth:`Polycepta.read_memory`, ours); without gaps, or for the
-        paper's cell, the estimate is the last step's (the next frame's)."""
+        ``gaps`` (k,): frames since each track's last update. The memory cell then gives its
+        memory M (``read="memory"``) or reads it for that gap (``"readout"``,
+        :meth:`Polycepta.read_memory`; both ours); without gaps, or for the paper's cell, the
+        estimate is the last step's (the next frame's)."""
         rows = self._held_rows(track_ids)
         x_hat = self._estimates[rows]  # (k, d_f), a copy
+        if gaps is not None and self.model.use_memory and self.read == "memory":
+            return self._states[rows, self.model.d_state :], self._has_estimate[rows].copy()
         if gaps is not None and self.model.use_memory:
             memory = torch.from_numpy(self._states[rows, self.model.d_state :])
             gap = torch.as_tensor(np.asarray(gaps, dtype=np.float32).reshape(len(rows)))

@@ -7,6 +7,7 @@ import contextlib
 import sys
 from pathlib import Path
 
+from polycepta.appearance.reading import DEFAULT_READ, READS
 from polycepta.commands.common import (
     add_backbone_args,
     check_output_file,
@@ -41,6 +42,15 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         "--model",
         type=Path,
         help="Polycepta checkpoint (default: the model shipped with the package)",
+    )
+    p.add_argument(
+        "--polycepta-read",
+        choices=READS,
+        default=DEFAULT_READ,
+        help="--cue polycepta with a memory cell: what a track expects after a gap (default "
+        f"{DEFAULT_READ}: its appearance memory alone; readout: the memory mixed with the "
+        "last estimate by the gap, as fitted for appearance-only association; the memory "
+        "tracked better on the training halves)",
     )
     p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
     p.add_argument(
@@ -186,6 +196,7 @@ def appearance_options_from(args: argparse.Namespace):
         model=args.model,
         reid_mode=args.reid_mode,
         reid_model=args.reid_model,
+        polycepta_read=args.polycepta_read,
         reid_onnx=args.reid_onnx,
         weights=args.weights,
         backend=args.backend,

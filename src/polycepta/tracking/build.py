@@ -15,6 +15,7 @@ import torch
 
 from polycepta.appearance.checkpoint import load_polycepta_with_backbone, load_reid
 from polycepta.appearance.model import Polycepta
+from polycepta.appearance.reading import DEFAULT_READ, READS
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone, load_trained_blocks
 from polycepta.embedding.cache import EmbeddingTable
@@ -37,6 +38,8 @@ class AppearanceOptions:
         (the appearance state; the model shipped with the package unless ``model`` names
         one) or "none" (motion only). The default is the cue that measured best on the
         training halves with the shipped backbone (docs/results.md).
+    polycepta_read: what a track of a memory cell expects after a gap (``memory`` or
+        ``readout``; :data:`polycepta.appearance.states.READS`).
     """
 
     cue: str = "reid"
@@ -49,12 +52,17 @@ class AppearanceOptions:
     crop: CropConfig | None = None  # None: the backbone's input size
     threads: int | None = 2
     random_backbone: bool = False  # tests: a randomly initialised backbone
+    polycepta_read: str = DEFAULT_READ
 
     def __post_init__(self) -> None:
         cue, mode = parse_cue(self.cue)
         object.__setattr__(self, "cue", cue)
         if mode is not None:
             object.__setattr__(self, "reid_mode", mode)
+        if self.polycepta_read not in READS:
+            raise PolyceptaError(
+                f"polycepta_read must be one of {READS}, got {self.polycepta_read!r}"
+            )
         if self.reid_onnx is not None and self.cue != "reid":
             raise PolyceptaError("an ONNX ReID model (--reid-onnx) is an embedder for --cue reid")
 
@@ -199,7 +207,8 @@ def _make_cue(
             embedder = HeadEmbedder(embedder, head)
         return make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim)
     check_model_backbone(checkpoint.meta, embedder.fingerprint, options.random_backbone)
-    return make_cue("polycepta", embedder, bank=AppearanceStateBank(checkpoint.model))
+    bank = AppearanceStateBank(checkpoint.model, read=options.polycepta_read)
+    return make_cue("polycepta", embedder, bank=bank)
 
 
 def build_embedder(options: AppearanceOptions) -> Embedder:
