@@ -409,6 +409,22 @@ def test_polycepta_cue_follows_the_track_life_cycle():
     assert len(bank) == 0
 
 
+@pytest.mark.parametrize(("max_overlap", "updates"), [(None, 4), (0.4, 4), (0.3, 1)])
+def test_overlapped_crops_do_not_teach_the_appearance(max_overlap, updates):
+    """Boxes 20 wide, 10 px apart: IoU 1/3, so a cut at 0.4 still learns, one at 0.3 does
+    not (each track learns only its first crop, as a new track)."""
+    bank = FakeBank()
+    cue = PolyceptaCue(SwapEmbedder(), bank)
+    config = TrackerConfig(
+        min_crop_width=1, min_crop_height=1, embed_when_clear=True, learn_max_overlap=max_overlap
+    )
+    tracker = Tracker(config, appearance=cue)
+    image = np.zeros((4, 4, 3), np.uint8)
+    for _ in range(4):
+        tracker.update(dets(box(100), box(110)), image)
+    assert bank.updates == {1: updates, 2: updates}
+
+
 def test_make_cue_names_and_requirements():
     assert isinstance(make_cue("none"), NoAppearance)
     assert isinstance(make_cue("reid", embedder=SwapEmbedder()), ReidCue)

@@ -162,6 +162,12 @@ class TrackerConfig:
             the track's appearance keeps its last crop. It embeds 0.38-0.85 of the crops on the
             shared sequences (MOT16-04: 51.8 -> 61.1 frames/s) with scores within 0.2 HOTA
             (docs/results.md).
+        learn_max_overlap: a matched crop teaches the track's appearance (the EMA, or the
+            state and memory) only if its box overlaps no other detection of the frame above
+            this IoU: an overlapped crop shows part of someone else. None: every valid crop
+            teaches. The crop is used for matching either way. Off by default: on the
+            training halves 0.1 gained 0.3 HOTA with 13 fewer switches (reid), on the held-out
+            halves it lost 0.7 HOTA with 6 more (docs/results.md).
     """
 
     high_thresh: float = 0.5
@@ -188,8 +194,11 @@ class TrackerConfig:
     clear_iou: float = 0.5
     apart_iou: float = 0.1
     refresh_frames: int = 10
+    learn_max_overlap: float | None = None
 
     def __post_init__(self) -> None:
+        if self.learn_max_overlap is not None and not 0.0 <= self.learn_max_overlap <= 1.0:
+            raise PolyceptaError(f"learn_max_overlap: in [0, 1], not {self.learn_max_overlap}")
         if not 0.0 <= self.apart_iou < self.clear_iou <= 1.0:
             raise PolyceptaError(
                 f"need 0 <= apart_iou < clear_iou <= 1, got {self.apart_iou}, {self.clear_iou}"

@@ -309,8 +309,18 @@ class Tracker:
     def _update_appearances(self, ctx: _FrameContext, tracks, positions) -> None:
         """The cue learns the crops of the high-score matches (track rows, positions in high)."""
         valid = ctx.det_valid[positions]
+        if self.config.learn_max_overlap is not None and len(positions):
+            valid = valid & ~self._overlapped(ctx, positions, self.config.learn_max_overlap)
         self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid)
         self._seen[tracks[valid]] = ctx.now
+
+    @staticmethod
+    def _overlapped(ctx: _FrameContext, positions: np.ndarray, max_iou: float) -> np.ndarray:
+        """(k,) bool: which high detections (positions in high) overlap another detection of
+        the frame at IoU > max_iou."""
+        iou = iou_matrix(ctx.boxes[ctx.high[positions]], ctx.boxes)  # (k, all)
+        iou[np.arange(len(positions)), ctx.high[positions]] = 0.0  # not with itself
+        return (iou > max_iou).any(axis=1)
 
     def _start_from(self, ctx: _FrameContext, unmatched, removed: np.ndarray) -> np.ndarray:
         """Stage 4: new tracks from the unmatched high-score detections (positions in high)
