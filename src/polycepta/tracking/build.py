@@ -39,7 +39,7 @@ class AppearanceOptions:
         one) or "none" (motion only). The default is the cue that measured best on the
         training halves with the shipped backbone (docs/results.md).
     polycepta_read: what a track of a memory cell expects after a gap (``memory`` or
-        ``readout``; :data:`polycepta.appearance.states.READS`).
+        ``readout``; :data:`polycepta.appearance.reading.READS`).
     """
 
     cue: str = "reid"
