@@ -307,3 +307,20 @@ def test_cli_writes_json_and_markdown(sequence_dir, tmp_path, capsys):
 def test_cli_rejects_other_cues(sequence_dir, capsys):
     assert main(["bench", str(sequence_dir), "--cue", "none", "--random-backbone"]) == 2
     assert "Polycepta" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("read", ["memory", "readout"])
+def test_cli_hands_the_polycepta_read_to_the_measured_trackers(sequence_dir, monkeypatch, read):
+    seen = {}
+
+    def fake_measure(sequence, config):
+        seen["read"] = config.polycepta_read
+        never_called = object()  # the tracker is only built, never run
+        tracker = tp._tracker(config, Polycepta(), embedder=never_called, frame_rate=30.0)
+        seen["bank"] = tracker.appearance.bank.read
+        raise PolyceptaError("stop after the configuration")
+
+    monkeypatch.setattr(tp, "measure_throughput", fake_measure)
+    argv = ["bench", str(sequence_dir), "--random-backbone", "--polycepta-read", read]
+    assert main(argv) == 2
+    assert seen == {"read": read, "bank": read}

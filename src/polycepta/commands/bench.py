@@ -85,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
         model=args.model,
         tracker=tracker_config_from(args),
         decode_reduce=None if args.decode_reduce == "auto" else int(args.decode_reduce),
+        polycepta_read=args.polycepta_read,
     )
     sequence = load_sequence(folder, with_gt=False, score_rule=score_rule_from(args))
     report = measure_throughput(sequence, config)

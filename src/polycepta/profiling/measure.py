@@ -35,6 +35,7 @@ import numpy as np
 
 from polycepta.appearance.checkpoint import DEFAULT_MODEL, load_polycepta
 from polycepta.appearance.model import Polycepta
+from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone
 from polycepta.embedding.cache import EmbeddingTable
@@ -85,6 +86,8 @@ class ThroughputConfig:
         decode_reduce: decode frames this many times smaller on each side (1, 2 or 4); None:
             the tracker's default for the sequence (:func:`polycepta.io.frames.
             auto_decode_reduce`).
+        polycepta_read: what a memory cell's tracks expect after a gap, as
+            ``track --polycepta-read`` (:data:`polycepta.appearance.reading.READS`).
     """
 
     max_frames: int | None = None
@@ -98,6 +101,7 @@ class ThroughputConfig:
     crop: CropConfig = DEFAULT_CROP
     onnx_cache_dir: Path | None = None
     decode_reduce: int | None = None
+    polycepta_read: str = DEFAULT_READ
 
     def __post_init__(self) -> None:
         if self.backend not in BACKENDS:
@@ -317,7 +321,7 @@ def _time_stages(
     seconds |= {f"features/{_slug(label)}": t for label, t in features.items()}
 
     embeddings, valids = _all_embeddings(frames, next(reversed(embedders.values())))
-    recording = RecordingBank(AppearanceStateBank(model))
+    recording = RecordingBank(AppearanceStateBank(model, read=config.polycepta_read))
     precomputed = PrecomputedEmbedder(
         _embedding_table(frames, embeddings, valids), config.crop, fingerprint
     )
@@ -336,5 +340,6 @@ def _time_stages(
 
 def _tracker(config: ThroughputConfig, model: Polycepta, embedder, frame_rate: float) -> Tracker:
     """A fresh Polycepta-cue tracker on ``embedder`` with a fresh state bank."""
-    cue = make_cue("polycepta", embedder, bank=AppearanceStateBank(model))
+    bank = AppearanceStateBank(model, read=config.polycepta_read)
+    cue = make_cue("polycepta", embedder, bank=bank)
     return Tracker(config.tracker, cue, frame_rate=frame_rate)
