@@ -48,6 +48,23 @@ def _row(name: str, v: dict) -> str:
     )
 
 
+def _gate_words(path: Path) -> str:
+    """The fitted memory gate at agreement 0 and 1, in words (empty for a state-read gate)."""
+    from polycepta.appearance.checkpoint import load_polycepta
+
+    model, _ = load_polycepta(path)
+    if model.gate_from_state:
+        return ""
+    with torch.no_grad():
+        low, high = torch.sigmoid(model.memory_gate(torch.tensor([[0.0], [1.0]]))).flatten()
+    return (
+        f" The fitted gate lets a crop in with weight {low:.3f} at agreement 0 and {high:.3f} "
+        "at agreement 1: reading the memory alone, a track keeps close to a moving average at "
+        f'momentum {1 - (low + high) / 2:.2f} (docs/results.md, "What the memory is in '
+        'tracking").'
+    )
+
+
 def model_card(path: Path, seconds: float) -> str:
     meta = read_checkpoint(path)["metadata"]
     lines = [
@@ -92,7 +109,7 @@ def model_card(path: Path, seconds: float) -> str:
         "(`memory_gate_inputs`). The rows below are the fitted readout, the memory mixed with "
         "the estimate by the gap; tracking reads the memory alone by default "
         "(`--polycepta-read`; docs/results.md). The paper's cell "
-        "(the same weights, memory off) is its own row.",
+        f"(the same weights, memory off) is its own row.{_gate_words(path)}",
         "",
     ]
     for gap in (f"gap{g}" for g in GAPS):

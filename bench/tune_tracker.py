@@ -6,8 +6,8 @@ Every sequence with images is cut into its first half (train, where defaults are
 second half (validation, reported only). Detection embeddings are computed once per half
 through the embedding cache, so a sweep only re-runs the tracker. Each grid point is a dict of
 TrackerConfig / FusionConfig fields plus "cue" (none, reid-last, reid-ema, polycepta) and
-optionally "model" and "polycepta_read"; the table prints combined HOTA / IDF1 / IDSW per
-point over the halves.
+optionally "model", "polycepta_read" and "reid_momentum"; the table prints combined HOTA /
+IDF1 / IDSW per point over the halves.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from polycepta.tracking.build import (
 from polycepta.tracking.config import (
     RETIRED_FUSION_FIELDS,
     FusionConfig,
+    ReidConfig,
     TrackerConfig,
     fusion_from_dict,
 )
@@ -69,6 +70,7 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     model = point.pop("model", None)
     reid_model = point.pop("reid_model", None)
     read = point.pop("polycepta_read", DEFAULT_READ)
+    momentum = point.pop("reid_momentum", ReidConfig.momentum)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
     config = TrackerConfig(**point, fusion=fusion_from_dict(fusion))
     return config, AppearanceOptions(
@@ -76,6 +78,7 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
         model=Path(model) if model else None,
         reid_model=Path(reid_model) if reid_model else None,
         polycepta_read=read,
+        reid_momentum=momentum,
     )
 
 

@@ -105,3 +105,18 @@ def test_factory_hands_the_polycepta_read_to_the_bank(read):
     assert TrackerFactory(TrackerConfig(), options).cue.bank.read == read
     with pytest.raises(PolyceptaError, match="polycepta_read"):
         AppearanceOptions(cue="polycepta", polycepta_read="last")
+
+
+def test_the_reid_momentum_reaches_the_cue_from_options_and_the_command_line():
+    from polycepta.cli import build_parser
+    from polycepta.commands.track import appearance_options_from
+
+    options = AppearanceOptions(
+        random_backbone=True, backend="torch", threads=1, reid_momentum=0.95
+    )
+    assert TrackerFactory(TrackerConfig(), options).cue.config.momentum == 0.95
+    assert AppearanceOptions().reid_momentum == 0.9  # BoT-SORT's, ReidConfig's default
+    with pytest.raises(PolyceptaError, match="momentum"):
+        AppearanceOptions(reid_momentum=1.0)
+    args = build_parser().parse_args(["track", "SEQ", "--reid-momentum", "0.8"])
+    assert appearance_options_from(args).reid_momentum == 0.8

@@ -15,7 +15,7 @@ from polycepta.commands.common import (
     cue_argument,
 )
 from polycepta.structures import InputError, PolyceptaError
-from polycepta.tracking.config import CUE_SPELLINGS
+from polycepta.tracking.config import CUE_SPELLINGS, ReidConfig
 
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 
@@ -37,6 +37,13 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         choices=("ema", "last"),
         default="ema",
         help="reid cue: moving average of a track's embeddings (default ema), or its last one",
+    )
+    p.add_argument(
+        "--reid-momentum",
+        type=float,
+        default=ReidConfig.momentum,
+        help="reid cue, ema mode: weight of the old feature, f <- m f + (1 - m) new "
+        f"(default {ReidConfig.momentum:g}, BoT-SORT's; in [0, 1))",
     )
     p.add_argument(
         "--model",
@@ -195,6 +202,7 @@ def appearance_options_from(args: argparse.Namespace):
         cue=args.cue,
         model=args.model,
         reid_mode=args.reid_mode,
+        reid_momentum=args.reid_momentum,
         reid_model=args.reid_model,
         polycepta_read=args.polycepta_read,
         reid_onnx=args.reid_onnx,

@@ -40,6 +40,8 @@ class AppearanceOptions:
         training halves with the shipped backbone (docs/results.md).
     polycepta_read: what a track of a memory cell expects after a gap (``memory`` or
         ``readout``; :data:`polycepta.appearance.reading.READS`).
+    reid_momentum: weight of the old feature in the reid cue's moving average
+        (:class:`~polycepta.tracking.config.ReidConfig`).
     """
 
     cue: str = "reid"
@@ -53,8 +55,10 @@ class AppearanceOptions:
     threads: int | None = 2
     random_backbone: bool = False  # tests: a randomly initialised backbone
     polycepta_read: str = DEFAULT_READ
+    reid_momentum: float = ReidConfig.momentum
 
     def __post_init__(self) -> None:
+        ReidConfig(mode=self.reid_mode, momentum=self.reid_momentum)  # refuses bad values
         cue, mode = parse_cue(self.cue)
         object.__setattr__(self, "cue", cue)
         if mode is not None:
@@ -205,7 +209,8 @@ def _make_cue(
         if options.reid_model is not None:
             head, _ = load_reid(options.reid_model)
             embedder = HeadEmbedder(embedder, head)
-        return make_cue("reid", embedder, reid=ReidConfig(mode=options.reid_mode), dim=embedder.dim)
+        reid = ReidConfig(mode=options.reid_mode, momentum=options.reid_momentum)
+        return make_cue("reid", embedder, reid=reid, dim=embedder.dim)
     check_model_backbone(checkpoint.meta, embedder.fingerprint, options.random_backbone)
     bank = AppearanceStateBank(checkpoint.model, read=options.polycepta_read)
     return make_cue("polycepta", embedder, bank=bank)
