@@ -1,7 +1,7 @@
 """State-evolution steps per second of the Polycepta cell: eager, TorchScript and onnxruntime
 side by side, for the paper's cell and the cell with the gated memory.
 
-    python bench/bench_states.py [--threads 1] [--seconds 0.5]
+    python bench/bench_states.py [--threads 1] [--seconds 0.5] [--profile N]
 
 One "step" advances n objects by one frame: (x (n, 576), h (n, w)) -> (x_hat, h, gate), as the
 state bank runs it (w = 24, or 600 with the memory). Two onnxruntime graphs: the cell's
@@ -10,16 +10,22 @@ runs (polycepta.appearance.fused: same numbers, fewer operators). "floor" is one
 (n, 576) x (576, 72) product, the step's input projection alone: no form of the step can beat
 it, and it says how fast this machine is (the same code ran 2.5x faster on another day).
 Variants run round-robin per size, so a busy machine slows them alike; the ratios are the
-figures to compare.
+figures to compare. ``--profile N`` instead prints where the fused step's time goes at n = N:
+onnxruntime's own profiler, kernel time per operator type (the profiler slows every kernel,
+so read the shares).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import dataclasses
 import io
+import json
+import tempfile
 import time
 import warnings
+from pathlib import Path
 
 import torch
 from torch import nn
@@ -82,12 +88,61 @@ def floor_step():
     return _session(nn.Linear(576, 72), 24, inputs=("x",))
 
 
+def operator_profile(model: Polycepta, n: int, runs: int = 300) -> tuple[float, dict]:
+    """The fused step at n objects under onnxruntime's profiler: (mean microseconds per run,
+    {operator type: (microseconds per run, nodes)}), operators by time, largest first."""
+    import onnxruntime as ort
+
+    from polycepta.appearance.export import _write_onnx_step
+
+    buffer = io.BytesIO()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        _write_onnx_step(model, buffer, with_gate=True)
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = options.inter_op_num_threads = 1
+    options.enable_profiling = True
+    with tempfile.TemporaryDirectory() as tmp:
+        options.profile_file_prefix = str(Path(tmp) / "step")
+        session = ort.InferenceSession(buffer.getvalue(), options, ["CPUExecutionProvider"])
+        feeds = {"x": torch.randn(n, 576).numpy(), "h": torch.zeros(n, model.config.state_width)}
+        feeds["h"] = feeds["h"].numpy()
+        for _ in range(runs):
+            session.run(None, feeds)
+        events = json.loads(Path(session.end_profiling()).read_text())
+    total = [e["dur"] for e in events if e.get("name") == "model_run"]
+    spent, nodes = collections.defaultdict(float), collections.Counter()
+    for e in events:
+        if e.get("cat") == "Node" and e["name"].endswith("_kernel_time"):
+            spent[e["args"]["op_name"]] += e["dur"]
+            nodes[e["args"]["op_name"]] += 1
+    table = {op: (spent[op] / len(total), nodes[op] // len(total)) for op in spent}
+    ordered = dict(sorted(table.items(), key=lambda item: -item[1][0]))
+    return sum(total) / len(total), ordered
+
+
+def print_profile(n: int) -> None:
+    print(f"fused step at n = {n}, onnxruntime profiler (1 thread)")
+    print("| cell | operator | nodes | us per step | share of kernel time |")
+    print("|---|---|---|---|---|")
+    for memory in ("none", "gated"):
+        run_us, table = operator_profile(Polycepta(PolyceptaConfig(memory=memory)).eval(), n)
+        kernels = sum(us for us, _ in table.values())
+        for op, (us, count) in table.items():
+            print(f"| {memory} | {op} | {count} | {us:.1f} | {us / kernels:.0%} |")
+        print(f"| {memory} | all kernels / whole run | | {kernels:.0f} / {run_us:.0f} | |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seconds", type=float, default=0.5)
+    parser.add_argument("--profile", type=int, metavar="N", help="per-operator profile at n = N")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    if args.profile:
+        print_profile(args.profile)
+        return
     print(f"threads={args.threads}  torch {torch.__version__}")
     print(
         "| cell | n | eager | TorchScript | ort equations | ort fused (bank) | fused / equations "
