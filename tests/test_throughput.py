@@ -324,3 +324,15 @@ def test_cli_hands_the_polycepta_read_to_the_measured_trackers(sequence_dir, mon
     argv = ["bench", str(sequence_dir), "--random-backbone", "--polycepta-read", read]
     assert main(argv) == 2
     assert seen == {"read": read, "bank": read}
+
+
+def test_the_bench_crops_as_track_does_unless_told():
+    """The shipped backbone was trained on 128 x 64 crops: bench times those, as track runs."""
+    from polycepta.tracking.build import AppearanceOptions, build_embedder
+
+    assert tp.ThroughputConfig().crop is None
+    _, resolved = tp.backbone_and_crop(tp.ThroughputConfig())
+    track_embedder = build_embedder(AppearanceOptions(backend="torch", threads=1))
+    assert resolved.crop == track_embedder.crop == CropConfig(128, 64)
+    _, given = tp.backbone_and_crop(tp.ThroughputConfig(crop=SMALL_CROP, random_backbone=True))
+    assert given.crop == SMALL_CROP

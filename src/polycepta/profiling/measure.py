@@ -28,6 +28,7 @@ do not take turns). The first ``warmup_frames`` frames of every pass are run but
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -39,10 +40,11 @@ from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.embedding.backbone import backbone_fingerprint, load_backbone
 from polycepta.embedding.cache import EmbeddingTable
-from polycepta.embedding.crops import DEFAULT_CROP, CropConfig, box_pixels
+from polycepta.embedding.crops import CropConfig, box_pixels
 from polycepta.embedding.embedder import (
     TorchEmbedder,
     cached_onnx_embedder,
+    crop_for,
     onnxruntime_available,
 )
 from polycepta.io.frames import auto_decode_reduce, reduced_size
@@ -81,7 +83,8 @@ class ThroughputConfig:
         model: Polycepta checkpoint; None: the shipped default model, or an untrained
             (identity-initialised) ``Polycepta()`` when the package ships none.
         tracker: tracker settings of the association and full-system stages.
-        crop: crop size of the backbone input.
+        crop: crop size of the backbone input; None: the size the backbone's weights were
+            trained for, as ``track`` crops (128 x 64 for the shipped backbone).
         onnx_cache_dir: where the ONNX export of the backbone is kept (None: the user cache).
         decode_reduce: decode frames this many times smaller on each side (1, 2 or 4); None:
             the tracker's default for the sequence (:func:`polycepta.io.frames.
@@ -98,7 +101,7 @@ class ThroughputConfig:
     random_backbone: bool = False
     model: Path | None = None
     tracker: TrackerConfig = field(default_factory=TrackerConfig)
-    crop: CropConfig = DEFAULT_CROP
+    crop: CropConfig | None = None
     onnx_cache_dir: Path | None = None
     decode_reduce: int | None = None
     polycepta_read: str = DEFAULT_READ
@@ -149,9 +152,8 @@ def _prepare_frames(sequence: Sequence, config: ThroughputConfig) -> Frames:
     return Frames(numbers, dets, [info.image_path(f) for f in numbers], reduce)
 
 
-def _embedders(config: ThroughputConfig, weights: Path | None) -> tuple[dict, str]:
+def _embedders(config: ThroughputConfig, backbone) -> tuple[dict, str]:
     """{label: embedder} of the measured runtimes, and the backbone fingerprint."""
-    backbone = load_backbone(weights, random_init=config.random_backbone)
     out = {}
     if config.backend in ("auto", "torch"):
         out["torch eager"] = TorchEmbedder(backbone, config.crop, channels_last=False)
@@ -245,10 +247,11 @@ def measure_throughput(
             f"{len(frames.numbers)} frames leave none to time after {warmup} warm-up frames"
         )
     model, model_description, meta = resolve_model(config.model)
+    backbone, config = backbone_and_crop(config)
     load_before = load_average()
     with thread_limits(config.threads):
         seconds, asked, recording = _time_stages(
-            frames, config, model, meta, sequence.info.frame_rate
+            frames, config, model, meta, backbone, sequence.info.frame_rate
         )
     timed = slice(warmup, None)
     info = sequence.info
@@ -287,6 +290,14 @@ def measure_throughput(
     )
 
 
+def backbone_and_crop(config: ThroughputConfig) -> tuple[object, ThroughputConfig]:
+    """The measured backbone, and ``config`` with its crop resolved as ``track`` resolves it
+    (None: the size the backbone's weights were trained for)."""
+    weights = None if config.random_backbone else config.weights
+    backbone = load_backbone(weights, random_init=config.random_backbone)
+    return backbone, dataclasses.replace(config, crop=config.crop or crop_for(backbone))
+
+
 def _weights_description(config: ThroughputConfig) -> str:
     if config.random_backbone:
         return "random initialisation"
@@ -294,13 +305,17 @@ def _weights_description(config: ThroughputConfig) -> str:
 
 
 def _time_stages(
-    frames: Frames, config: ThroughputConfig, model: Polycepta, meta: dict, frame_rate: float
+    frames: Frames,
+    config: ThroughputConfig,
+    model: Polycepta,
+    meta: dict,
+    backbone,
+    frame_rate: float,
 ) -> tuple[dict[str, np.ndarray], list[np.ndarray], RecordingBank]:
     """Every stage's pass: -> ({stage key: seconds (F,)}, the boxes the first full system's
     tracker embedded (k, 4) per frame, the recorded state-bank operations of the association
     pass)."""
-    weights = None if config.random_backbone else config.weights
-    embedders, fingerprint = _embedders(config, weights)
+    embedders, fingerprint = _embedders(config, backbone)
     check_model_backbone(meta, fingerprint, config.random_backbone)
     seconds = {"decode": time_frames(len(frames.dets), frames.image)}
     full_runtimes = [rt for rt in ("onnxruntime", "torch channels_last") if rt in embedders]
