@@ -28,7 +28,7 @@ from polycepta.io import (
     write_gt,
     write_results,
 )
-from polycepta.structures import BoxTable, InputError, SequenceInfo
+from polycepta.structures import BoxTable, InputError, PolyceptaError, SequenceInfo
 
 SEQINFO = """[Sequence]
 name=TEST-01
@@ -299,6 +299,39 @@ def test_auto_score_rule():
     assert auto_score_rule(np.array([-0.4, 0.3, 2.0])) == ScoreRule(None, "logistic")
     assert auto_score_rule(np.array([0.2, 1.5])) == ScoreRule(None, "logistic")
     assert ScoreRule.auto(np.array([0.5])) == ScoreRule(None, "identity")
+
+
+def test_auto_score_rule_with_a_cut_chooses_the_mapping_from_the_rows_kept():
+    # Kept: 0.5, 20, 30; two of three saturate the plain logistic: the median 20 maps to 0.9.
+    rule = auto_score_rule(np.array([-1.0, 0.5, 20.0, 30.0]), min_score=0.0)
+    assert (rule.min_score, rule.transform) == (0.0, "logistic")
+    assert rule.scale == pytest.approx(20.0 / math.log(9.0))
+    # Scores already in [0, 1] once the cut is made stay as they are.
+    assert auto_score_rule(np.array([-3.0, 0.2, 0.9]), min_score=0.0) == ScoreRule(0.0, "identity")
+
+
+def test_command_line_score_rules():
+    from polycepta.cli import build_parser
+    from polycepta.commands.track import score_rule_from
+    from polycepta.io.scores import resolve_score_rule
+
+    margins = np.array([-1.0, 0.5, 20.0, 30.0])
+
+    def rule(*options):
+        args = build_parser().parse_args(["track", "SEQ", *options])
+        return resolve_score_rule(score_rule_from(args), margins)
+
+    assert rule() == auto_score_rule(np.array([-1.0, 0.5, 20.0, 30.0]))
+    assert rule("--min-score", "0") == auto_score_rule(np.array([0.5, 20.0, 30.0]), 0.0)
+    assert rule("--min-score", "0").transform == "logistic"  # not "identity": auto still maps
+    assert rule("--score-map", "logistic", "--score-scale", "4") == ScoreRule(None, "logistic", 4)
+    assert rule("--score-map", "identity", "--min-score", "0.3") == ScoreRule(0.3, "identity")
+    with pytest.raises(PolyceptaError, match="--score-scale is for --score-map logistic"):
+        rule("--score-scale", "4")
+    with pytest.raises(PolyceptaError, match="score scale must be > 0"):
+        rule("--score-map", "logistic", "--score-scale", "0")
+    with pytest.raises(ValueError, match="'auto', a ScoreRule or a function"):
+        resolve_score_rule("logistic", np.zeros(1))
 
 
 def test_apply_score_rule_cut_then_logistic():

@@ -76,7 +76,8 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--min-score",
         type=float,
-        help="drop detections whose raw score is below this (default: auto rule)",
+        help="drop detections whose raw score is below this, then map the rest by --score-map "
+        "(default: keep every row)",
     )
     p.add_argument(
         "--score-map",
@@ -90,7 +91,6 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--score-scale",
         type=float,
-        default=1.0,
         help="with --score-map logistic: the logistic takes score / scale (default 1)",
     )
     p.add_argument(
@@ -212,22 +212,32 @@ def appearance_options_from(args: argparse.Namespace):
 
 
 def score_rule_from(args: argparse.Namespace):
-    from polycepta.io.scores import ScoreRule
+    """The --min-score / --score-map / --score-scale rule: "auto", a function of a file's raw
+    scores (auto with a cut) or a ScoreRule (:func:`polycepta.io.scores.resolve_score_rule`)."""
+    import functools
 
-    if args.score_map == "auto" and args.min_score is None:
-        return "auto"
-    transform = "identity" if args.score_map == "auto" else args.score_map
-    return ScoreRule(min_score=args.min_score, transform=transform, scale=args.score_scale)
+    from polycepta.io.scores import ScoreRule, auto_score_rule
+
+    if args.score_scale is not None and args.score_map != "logistic":
+        raise PolyceptaError("--score-scale is for --score-map logistic")
+    if args.score_map == "auto":
+        if args.min_score is None:
+            return "auto"
+        return functools.partial(auto_score_rule, min_score=args.min_score)
+    scale = 1.0 if args.score_scale is None else args.score_scale
+    try:
+        return ScoreRule(min_score=args.min_score, transform=args.score_map, scale=scale)
+    except ValueError as exc:  # a scale <= 0
+        raise PolyceptaError(f"--score-scale: {exc}") from None
 
 
 def _read_det_file(args, info):
     """The --det file, scores mapped by the --min-score / --score-map rule."""
     from polycepta.io.mot import read_detections
-    from polycepta.io.scores import apply_score_rule, auto_score_rule
+    from polycepta.io.scores import apply_score_rule, resolve_score_rule
 
     det = read_detections(args.det, info)
-    rule = score_rule_from(args)
-    rule = auto_score_rule(det.score) if rule == "auto" else rule
+    rule = resolve_score_rule(score_rule_from(args), det.score)
     return apply_score_rule(det, rule), rule.describe()
 
 

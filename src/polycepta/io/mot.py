@@ -29,6 +29,7 @@ never clipped: they are scored as written.
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Literal
@@ -45,7 +46,12 @@ from polycepta.io.rows import (
     parse_rows,
     read_text,
 )
-from polycepta.io.scores import ScoreRule, apply_score_rule, auto_score_rule
+from polycepta.io.scores import (
+    ScoreRule,
+    apply_score_rule,
+    auto_score_rule,
+    resolve_score_rule,
+)
 from polycepta.io.seqinfo import SEQINFO_KEYS, read_seqinfo, write_seqinfo
 from polycepta.structures import BoxTable, InputError, Sequence, SequenceInfo
 
@@ -348,7 +354,7 @@ def load_sequence(
     folder: str | Path,
     with_gt: bool = True,
     with_det: bool = True,
-    score_rule: ScoreRule | Literal["auto"] | None = "auto",
+    score_rule: ScoreRule | Literal["auto"] | Callable[[np.ndarray], ScoreRule] | None = "auto",
     image_dir: str | Path | None = None,
 ) -> Sequence:
     """A MOTChallenge sequence folder: ``seqinfo.ini``, ``img1/``, ``gt/gt.txt``, ``det/det.txt``.
@@ -356,7 +362,8 @@ def load_sequence(
     Args:
         with_gt, with_det: read ``gt/gt.txt`` / ``det/det.txt``; the file must then exist.
         score_rule: for detections: "auto" (:func:`auto_score_rule` on the raw scores read),
-            a ScoreRule, or None for raw scores.
+            a ScoreRule, a function of the raw scores giving one, or None for raw scores
+            (:func:`polycepta.io.scores.resolve_score_rule`).
         image_dir: use this image folder instead of the one seqinfo.ini names (e.g. the MOT16-09
             frames for MOT15 ADL-Rundle-6). Without it, a missing image folder gives
             ``info.image_dir = None``: annotations still load, frames cannot be read.
@@ -377,7 +384,7 @@ def load_sequence(
     det, described = None, ""
     if with_det:
         det = read_detections(folder / "det" / "det.txt", info)
-        rule = auto_score_rule(det.score) if score_rule == "auto" else score_rule
+        rule = resolve_score_rule(score_rule, det.score)
         if rule is not None:
             det = apply_score_rule(det, rule)
             described = rule.describe()

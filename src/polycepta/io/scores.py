@@ -4,6 +4,7 @@ detections file's scores (:func:`auto_score_rule`)."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Literal
 
@@ -60,8 +61,9 @@ class ScoreRule:
         return f"{cut}; {mapping}"
 
 
-def auto_score_rule(scores: np.ndarray) -> ScoreRule:
-    """The rule for a detection file's raw scores (N,).
+def auto_score_rule(scores: np.ndarray, min_score: float | None = None) -> ScoreRule:
+    """The rule for a detection file's raw scores (N,); with ``min_score``, the rule cuts there
+    and its mapping is chosen from the rows it keeps.
 
     Scores already in [0, 1] (e.g. Faster R-CNN) are kept as they are. Otherwise they are raw
     detector margins (DPM, ACF): every row is kept and squashed with the logistic, which
@@ -78,6 +80,8 @@ def auto_score_rule(scores: np.ndarray) -> ScoreRule:
     sends their median to 0.9, so that the score stages still separate weak from strong rows.
     """
     scores = np.asarray(scores, dtype=np.float64)
+    if min_score is not None:
+        return replace(auto_score_rule(scores[scores >= min_score]), min_score=min_score)
     if scores.size == 0:
         return ScoreRule()
     if set(np.unique(scores).tolist()) <= {0.0, 1.0}:
@@ -89,6 +93,22 @@ def auto_score_rule(scores: np.ndarray) -> ScoreRule:
         scale = float(np.median(scores)) / _MEDIAN_TARGET_LOGIT
         return ScoreRule(min_score=None, transform="logistic", scale=max(scale, 1.0))
     return ScoreRule(min_score=None, transform="logistic")
+
+
+def resolve_score_rule(
+    rule: ScoreRule | Literal["auto"] | Callable[[np.ndarray], ScoreRule] | None,
+    scores: np.ndarray,
+) -> ScoreRule | None:
+    """The rule to apply to a file whose raw scores are ``scores``: "auto" is
+    :func:`auto_score_rule` on them, a function of the scores is called on them (e.g.
+    ``functools.partial(auto_score_rule, min_score=0)``), a ScoreRule or None is returned."""
+    if isinstance(rule, str):
+        if rule != "auto":
+            raise ValueError(f"score rule must be 'auto', a ScoreRule or a function: {rule!r}")
+        return auto_score_rule(scores)
+    if callable(rule):
+        return rule(scores)
+    return rule
 
 
 def apply_score_rule(table: BoxTable, rule: ScoreRule) -> BoxTable:
