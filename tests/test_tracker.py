@@ -630,3 +630,46 @@ def test_precomputed_embeddings_skip_the_clear_crops_as_the_live_pipeline_does()
     for live, cached in zip(outputs["live"], outputs["cache"], strict=True):
         np.testing.assert_array_equal(live, cached)
     np.testing.assert_array_equal(memories["live"], memories["cache"])
+
+
+def test_the_cue_is_told_the_age_of_each_appearance_not_the_frames_since_a_match():
+    """A readout by gap expects the estimate made at the last crop: matches that teach no crop
+    (clear pairs skipped) leave the estimate as old as it was."""
+
+    class GapBank(FakeBank):
+        def predict(self, track_ids, gaps=None):
+            self.gaps.append(np.asarray(gaps).tolist())
+            return super().predict(track_ids, gaps)
+
+    bank = GapBank()
+    bank.gaps = []
+    config = TrackerConfig(refresh_frames=5)
+    tracker = Tracker(config, appearance=make_cue("polycepta", embedder=SwapEmbedder(), bank=bank))
+    image = np.zeros((480, 640, 3), np.uint8)
+    for t in range(12):  # two people far apart: every pair is clear but at the refreshes
+        tracker.update(dets(box(100 + 2 * t), box(400 - 2 * t)), image)
+    # Crops at frame 1 (new tracks), then only at the refreshes 6 and 11: five frames old.
+    assert bank.gaps == [[5, 5], [5, 5]]
+
+
+def test_a_track_started_without_a_usable_crop_is_embedded_at_its_next_match():
+    class FirstCropUnusable(SwapEmbedder):
+        """Counts the crops asked for; the very first one is not usable (e.g. blurred)."""
+
+        def __init__(self):
+            self.calls = []
+
+        def __call__(self, image, boxes):
+            emb, valid = super().__call__(image, boxes)
+            valid[:] = bool(self.calls)
+            self.calls.append(len(boxes))
+            return emb, valid
+
+    embedder = FirstCropUnusable()
+    tracker = Tracker(TrackerConfig(refresh_frames=5), appearance=make_cue("reid", embedder))
+    image = np.zeros((480, 640, 3), np.uint8)
+    for t in range(4):  # one person walking slowly: clear by motion from frame 2 on
+        tracker.update(dets(box(100 + t)), image)
+    # Frame 1 starts the track without an appearance, so frame 2 is embedded although clear;
+    # frames 3 and 4 are skipped (the appearance is one and two frames old).
+    assert embedder.calls == [1, 1]

@@ -49,8 +49,8 @@ class AppearanceCue(Protocol):
 
     def track_appearance(self, track_ids: np.ndarray, gaps: np.ndarray | None = None):
         """-> expected track embeddings (m, d) float32, exists (m,) bool; ``gaps`` (m,):
-        frames since each track was last matched (a cue may expect a different appearance
-        after a long absence)."""
+        frames since a crop last taught each track's appearance, the age of its estimate (a
+        cue may expect a different appearance after a long absence)."""
 
     def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
     def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...

@@ -48,6 +48,7 @@ COL_SCORE = 5
 COL_CLASS = 6  # only in (k, 8) output
 
 _VELOCITY_H = 7  # index of the height velocity in the Kalman state
+_NEVER_SEEN = np.iinfo(np.int64).min // 2  # _seen of a track no crop has taught yet
 
 
 @dataclass(frozen=True)
@@ -150,7 +151,7 @@ class Tracker:
         sim = None
         track_exists = np.zeros(len(pool), dtype=bool)
         if len(pool) and det_valid.any():
-            gaps = now - self._last[pool]  # frames since each track's last match
+            gaps = now - self._seen[pool]  # the age of each track's appearance
             track_emb, track_exists = self.appearance.track_appearance(self._id[pool], gaps)
             if cfg.appearance_lost_only:
                 track_exists = track_exists & (self._state[pool] == LOST)
@@ -329,6 +330,7 @@ class Tracker:
         n_old = len(self._id)
         self._start_tracks(ctx.boxes, ctx.scores, ctx.cls, ctx.high[new_pos], ctx.now)
         self.appearance.on_new(self._id[n_old:], ctx.det_emb[new_pos], ctx.det_valid[new_pos])
+        self._seen[n_old:][~ctx.det_valid[new_pos]] = _NEVER_SEEN  # no crop yet: stale
         return np.concatenate([removed, np.zeros(len(new_pos), dtype=bool)])
 
     def _start_tracks(self, boxes, scores, cls, det_idx: np.ndarray, now: int) -> None:
