@@ -102,3 +102,27 @@ def test_appearance_cues_need_no_weights_file(tmp_path, cue, monkeypatch, synthe
     argv = ["track", str(synthetic_sequence), "--cue", cue, "--out", str(out), "--quiet"]
     assert main(argv) == 0
     assert (out / f"{synthetic_sequence.name}.txt").stat().st_size > 0
+
+
+def test_diagnostics_of_a_dataset_are_one_csv_per_sequence(tmp_path, capsys):
+    import numpy as np
+
+    from polycepta.data.synthetic import SyntheticConfig
+
+    root = tmp_path / "data"
+    for name in ("A", "B"):
+        write_sequence(root, SyntheticConfig(name=name, n_frames=8, width=320, height=240))
+    out, diag = tmp_path / "res", tmp_path / "diag"
+    assert main(["track", str(root), "--cue", "none", "--out", str(out),
+                 "--diagnostics", str(diag), "--quiet"]) == 0  # fmt: skip
+    for name in ("A", "B"):
+        rows = np.genfromtxt(diag / f"{name}.csv", delimiter=",", names=True)
+        results = read_results(out / f"{name}.txt")
+        assert len(rows) > 0 and rows["frame"].max() <= 8
+        # every match of frames after the first is a result row of that sequence's tracks
+        assert set(rows["track_id"].astype(int)) <= set(results.track_id.tolist())
+    capsys.readouterr()
+    one_file = ["track", str(root), "--cue", "none", "--out", str(tmp_path / "r2"),
+                "--diagnostics", str(tmp_path / "d.csv"), "--quiet"]  # fmt: skip
+    assert main(one_file) == 2
+    assert "give a folder" in capsys.readouterr().err

@@ -156,7 +156,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--diagnostics",
         type=Path,
         help="CSV of every match: motion cost, appearance similarity, fused cost, "
-        "mean update gate U",
+        "mean update gate U (for a dataset: a folder, one SEQUENCE.csv per sequence)",
     )
     add_common_tracking_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -300,8 +300,13 @@ def run(args: argparse.Namespace) -> int:
     single_file = args.out.suffix == ".txt"
     if single_file and len(jobs) > 1:
         raise PolyceptaError(f"--out {args.out} is a file, but there are {len(jobs)} sequences")
-    diagnostics = MatchDiagnostics() if args.diagnostics else None
+    if args.diagnostics is not None and args.diagnostics.suffix and len(jobs) > 1:
+        raise PolyceptaError(
+            f"--diagnostics {args.diagnostics} is a file, but there are {len(jobs)} sequences: "
+            "give a folder (one SEQUENCE.csv per sequence)"
+        )
     for seq, frame_source in jobs:
+        diagnostics = MatchDiagnostics() if args.diagnostics else None
         tracker = factory.tracker(seq.info.frame_rate)
         results = track_sequence(
             seq,
@@ -325,10 +330,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"  {fusion_line(tracker)}")
         if args.render is not None:
             _render(args, seq, frame_source, results, name, len(jobs))
-    if diagnostics is not None:
-        with _writing(args.diagnostics):
-            write_diagnostics_csv(args.diagnostics, diagnostics)
-        print(f"diagnostics: {len(diagnostics)} matches -> {args.diagnostics}")
+        if diagnostics is not None:
+            path = args.diagnostics
+            path = path if path.suffix else path / f"{name}.csv"
+            with _writing(path):
+                path.parent.mkdir(parents=True, exist_ok=True)
+                write_diagnostics_csv(path, diagnostics)
+            print(f"  diagnostics: {len(diagnostics)} matches -> {path}")
     return 0
 
 
