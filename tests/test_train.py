@@ -199,3 +199,30 @@ def test_ddp_with_two_processes_equals_one(tmp_path, sampler):
     b = torch.load(multi / "final.pt")
     for name in a:
         torch.testing.assert_close(a[name], b[name], atol=2e-5, rtol=1e-4, msg=name)
+
+
+def test_reid_head_without_validation_keeps_its_last_epoch_and_honours_symmetric(
+    tmp_path, monkeypatch, capsys
+):
+    import polycepta.train.reid as reid_training
+    from polycepta.appearance.checkpoint import read_checkpoint
+    from polycepta.appearance.reid import ReidHead
+    from polycepta.cli import main
+
+    seen = []
+    loss = reid_training.contrastive_loss
+
+    def recording_loss(*args, symmetric=False):
+        seen.append(symmetric)
+        return loss(*args, symmetric=symmetric)
+
+    monkeypatch.setattr(reid_training, "contrastive_loss", recording_loss)
+    config = TrainConfig(epochs=2, batch_size=8, symmetric_loss=True)
+    out = tmp_path / "reid.pt"
+    history = reid_training.train_reid(
+        ReidHead(), fake_objects(8, 10), [], config, out, progress=False
+    )
+    assert [e.epoch for e in history] == [0, 1, 2] and seen and all(seen)
+    assert read_checkpoint(out)["metadata"]["best_epoch"] == 2  # nothing to select by: the last
+    assert main(["train", str(tmp_path), "--model", "reid", "--resume", "--quiet"]) == 2
+    assert "--resume continues a Polycepta run" in capsys.readouterr().err

@@ -36,7 +36,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "--model",
         choices=("polycepta", "reid"),
         default="polycepta",
-        help="polycepta (default) or the frame-wise ReID baseline",
+        help="polycepta (default) or the frame-wise ReID baseline (a head trained with L_f, "
+        "symmetric if asked, on the same pairs; the recurrent cell's window, tau_h, L_orth, "
+        "state erasure and prediction loss do not apply to it)",
     )
     p.add_argument(
         "--split",
@@ -180,6 +182,8 @@ def _checked_settings(args: argparse.Namespace):
         raise PolyceptaError(
             "--finetune-backbone trains Polycepta's backbone; not with --model reid"
         )
+    if args.resume and args.model == "reid":
+        raise PolyceptaError("--resume continues a Polycepta run; the ReID head starts afresh")
     if args.finetune_blocks is not None and not args.finetune_backbone:
         raise PolyceptaError("--finetune-blocks needs --finetune-backbone")
     if args.market is not None and args.finetune_backbone:

@@ -24,6 +24,8 @@ from polycepta.train.sampler import make_sampler
 def reid_validation(
     model: ReidHead, objects: list[ObjectSequence], gaps: tuple[int, ...], select_by: str
 ) -> tuple[dict, float]:
+    if not objects:  # no validation split: nothing to select by
+        return {}, 0.0
     with torch.no_grad():
         emb = model.eval()(torch.from_numpy(raw_estimates(objects))).numpy()
     report = quality_report(objects, emb, gaps, targets=emb)
@@ -73,6 +75,7 @@ def train_reid(
                 model(torch.from_numpy(batch.x)),
                 model(torch.from_numpy(batch.target)),
                 config.tau_f,
+                symmetric=config.symmetric_loss,
             )
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
@@ -86,7 +89,7 @@ def train_reid(
                 epoch, steps, total / max(steps, 1), 0.0, time.perf_counter() - started, val, score
             )
         )
-        if score > best:
+        if score > best or not val_objects:  # without validation the last epoch is kept
             best = score
             save_best(epoch, val)
     out.with_suffix(".log.jsonl").write_text(
