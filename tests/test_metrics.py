@@ -471,6 +471,19 @@ def test_malformed_kitti_result_names_file_and_line(tmp_path):
         evaluate([label], {"t": bad.parent}, kitti=True)
 
 
+def test_inverted_kitti_boxes_name_file_and_line(tmp_path):
+    label = write_kitti(tmp_path)
+    bad = tmp_path / "bad" / "0000.txt"
+    bad.parent.mkdir()
+    bad.write_text(kitti_row(0, 0, "Car", CAR1) + kitti_row(1, 0, "Car", (50, 50, 10, 10)))
+    with pytest.raises(InputError, match=r"bad/0000\.txt:2: box needs right > left"):
+        evaluate([label], {"t": bad.parent}, kitti=True)
+    label.write_text(label.read_text() + kitti_row(2, 5, "Car", (80, 90, 80, 120)))  # empty
+    lines = len(label.read_text().splitlines())
+    with pytest.raises(InputError, match=rf"0000\.txt:{lines}: box needs right > left"):
+        evaluate([label], {"t": bad.parent}, kitti=True)
+
+
 # --- discovery and naming -----------------------------------------------------------------------
 
 

@@ -20,6 +20,7 @@ from polycepta.eval.results import (
     EvalResult,
     GtSequence,
 )
+from polycepta.io.kitti import checked_boxes
 from polycepta.io.mot import read_gt, read_results
 from polycepta.io.rows import check_integer, check_unique_ids, first_bad_row, parse_rows, read_text
 from polycepta.structures import BoxTable, PolyceptaError
@@ -116,6 +117,7 @@ def _kitti_lines(path: Path, length: int | None) -> tuple[list[str], int]:
     )
     frame = check_integer(path, rows, 0, "frame")
     ids = check_integer(path, rows, 1, "id")
+    checked_boxes(path, rows)
     last = np.iinfo(np.int64).max if length is None else length - 1
     first_bad_row(
         path,

@@ -125,7 +125,7 @@ def parse_kitti_labels(
     check_frame_range(path, rows.lines, frame, info.length if info is not None else None)
     track_id = _track_ids(path, rows, frame, dont_care)
     occluded, visibility = _visibility(path, rows, dont_care)
-    box = _boxes(path, rows)
+    box = checked_boxes(path, rows)
     if rows.n_columns == max(LABEL_COLUMNS):
         score = rows.values[:, -1]
     else:
@@ -177,7 +177,9 @@ def _visibility(path: Path, rows, dont_care: np.ndarray) -> tuple[np.ndarray, np
     return occluded, np.where(dont_care, 1.0, np.asarray(KITTI_OCCLUSION_VISIBILITY)[level])
 
 
-def _boxes(path: Path, rows) -> np.ndarray:
+def checked_boxes(path: Path, rows) -> np.ndarray:
+    """(n, 4) left, top, right, bottom of KITTI tracking rows (columns 7-10), each checked to
+    have right > left and bottom > top (the error names the file and line)."""
     box = rows.values[:, 6:10]
     first_bad_row(
         path,
