@@ -11,9 +11,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "export",
         help="export the Polycepta step to TorchScript or ONNX",
         description=(
-            "Export the step (x (n, 576), h (n, 24)) -> (x_hat (n, 576), h (n, 24)) of a trained "
-            "Polycepta model. The appearance state is an explicit input and output, so the "
-            "caller (a C++ tracker, say) keeps one state row per track."
+            "Export the step (x (n, 576), h (n, w)) -> (x_hat (n, 576), h (n, w)) of a trained "
+            "Polycepta model: w = 24 for the paper's cell, 600 with the appearance memory "
+            "(the shipped model: its state row is [H_t, M_t]; the width is printed). The "
+            "appearance state is an explicit input and output, so the caller (a C++ tracker, "
+            "say) keeps one state row per track, zeros for a new track."
         ),
     )
     p.add_argument("--model", type=Path, help="checkpoint to export (default: the shipped model)")
@@ -51,5 +53,6 @@ def run(args: argparse.Namespace) -> int:
             with torch.no_grad():
                 diff = (loaded(x, h)[0] - model.step(x, h)[0]).abs().max().item()
             print(f"TorchScript vs eager: max abs difference {diff:.2e}")
-    print(f"wrote {out}")
+    width = model.config.state_width
+    print(f"wrote {out}: x (n, {model.config.d_feature}), h (n, {width}) -> x_hat, h")
     return 0
