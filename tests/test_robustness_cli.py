@@ -388,6 +388,11 @@ def test_unwritable_outputs_and_bad_tracker_config(synthetic_sequence, tmp_path,
         ('{"fusion": {"alpha": 2}}', "alpha must be in [0, 1]"),
         ('{"fusion": {"center": 0.5}}', "measured and removed"),
         ('{"high_thresh": 0.1, "low_thresh": 0.5}', "must not exceed"),
+        ('{"buffer_seconds": 1e400}', "buffer_seconds: a finite number, got inf"),
+        ('{"fuse_score": "no"}', "fuse_score: true or false, got 'no'"),
+        ('{"min_hits": 2.5}', "min_hits: a whole number"),
+        ('{"max_age": null, "fusion": {"alpha": "0.3"}}', "fusion alpha: a finite number"),
+        ('{"fusion": {"frame_rates": [10]}}', "frame_rates: two numbers"),
         ("{", "not a JSON object"),
     ):
         config = tmp_path / "tracker.json"

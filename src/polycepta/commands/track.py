@@ -168,6 +168,7 @@ def tracker_config_from(args: argparse.Namespace):
     import dataclasses
     import json
 
+    from polycepta.fields import checked_json_values
     from polycepta.structures import InputError, PolyceptaError
     from polycepta.tracking.config import TrackerConfig, fusion_from_dict
 
@@ -190,7 +191,7 @@ def tracker_config_from(args: argparse.Namespace):
     try:
         if "fusion" in values:
             values["fusion"] = fusion_from_dict(values["fusion"])
-        return TrackerConfig(**values)
+        return TrackerConfig(**checked_json_values(TrackerConfig, values))
     except (TypeError, ValueError, PolyceptaError) as exc:  # unknown fusion field, wrong type
         raise InputError(args.tracker_config, f"bad TrackerConfig value: {exc}") from None
 

@@ -14,6 +14,7 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 
+from polycepta.fields import checked_json_values
 from polycepta.structures import PolyceptaError
 
 # ``buffer_seconds * frame_rate`` is rounded to this many decimals before ``ceil`` so that
@@ -107,7 +108,10 @@ def fusion_from_dict(values: dict) -> FusionConfig:
                 f"fusion {name} = {value!r} is no longer supported: the option was measured and "
                 f"removed (docs/experiments.md); leave it out or set it to {neutral}"
             )
-    return FusionConfig(**values)
+    try:
+        return FusionConfig(**checked_json_values(FusionConfig, values))
+    except ValueError as exc:
+        raise PolyceptaError(f"fusion {exc}") from None
 
 
 @dataclass(frozen=True)
@@ -211,8 +215,10 @@ class TrackerConfig:
             raise PolyceptaError(f"min_hits must be >= 1, got {self.min_hits}")
         if self.max_age is not None and self.max_age < 0:
             raise PolyceptaError(f"max_age must be >= 0, got {self.max_age}")
-        if self.buffer_seconds < 0:
-            raise PolyceptaError(f"buffer_seconds must be >= 0, got {self.buffer_seconds}")
+        if not 0 <= self.buffer_seconds < math.inf:
+            raise PolyceptaError(
+                f"buffer_seconds must be finite and >= 0, got {self.buffer_seconds}"
+            )
         if self.output_box not in OUTPUT_BOXES:
             raise PolyceptaError(
                 f"output_box must be one of {', '.join(OUTPUT_BOXES)}, got {self.output_box!r}"
