@@ -254,6 +254,7 @@ def test_step_pairs_carry_the_real_states():
     from polycepta.appearance.states import AppearanceStateBank
 
     rng = np.random.default_rng(0)
+    torch.manual_seed(0)  # the cell's initial weights: not whatever earlier tests left
     model = Polycepta().eval()
     recording = RecordingBank(AppearanceStateBank(model))
     ids = np.array([3, 5, 8])
@@ -271,7 +272,10 @@ def test_step_pairs_carry_the_real_states():
         ((x, h),) = pairs
         with torch.inference_mode():
             _, h_new = model.step(x, h)
-        np.testing.assert_allclose(h_new.numpy(), replay.states(ids), rtol=1e-5, atol=1e-6)
+        # The bank runs the fused onnxruntime step: the same numbers up to float rounding,
+        # which three steps grow to about 1e-5 for some initial weights (a wrong pair of
+        # states would differ by the states' own size).
+        np.testing.assert_allclose(h_new.numpy(), replay.states(ids), rtol=1e-4, atol=1e-5)
     np.testing.assert_array_equal(replay.states(ids), recording.bank.states(ids))
 
 
@@ -304,9 +308,17 @@ def test_cli_writes_json_and_markdown(sequence_dir, tmp_path, capsys):
     assert "124.78" in out_md.read_text()
 
 
-def test_cli_rejects_other_cues(sequence_dir, capsys):
-    assert main(["bench", str(sequence_dir), "--cue", "none", "--random-backbone"]) == 2
-    assert "Polycepta" in capsys.readouterr().err
+def test_cli_measures_only_the_polycepta_cue(sequence_dir, capsys):
+    """bench has no cue to choose, nor the reid cue's options (they would be ignored)."""
+    with pytest.raises(SystemExit) as exited:
+        main(["bench", str(sequence_dir), "--cue", "none", "--random-backbone"])
+    assert exited.value.code == 2
+    assert "unrecognized arguments: --cue none" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["bench", "--help"])
+    listed = capsys.readouterr().out
+    assert "--polycepta-read" in listed
+    assert not any(option in listed for option in ("--cue {", "--reid-mode", "--reid-onnx"))
 
 
 @pytest.mark.parametrize("read", ["memory", "readout"])

@@ -61,19 +61,15 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="random backbone weights instead of a file (same cost; for a try without weights)",
     )
-    add_common_tracking_args(p)
-    p.set_defaults(run=run, cue="polycepta")  # the pipeline bench measures is Polycepta's
+    add_common_tracking_args(p, cues=False)
+    p.set_defaults(run=run)  # the pipeline bench measures is Polycepta's: no --cue
 
 
 def run(args: argparse.Namespace) -> int:
     from polycepta.io.mot import load_sequence
     from polycepta.profiling.measure import ThroughputConfig, measure_throughput
     from polycepta.profiling.report import format_table, write_json, write_markdown
-    from polycepta.structures import PolyceptaError
-    from polycepta.tracking.config import parse_cue
 
-    if parse_cue(args.cue)[0] != "polycepta":
-        raise PolyceptaError(f"bench measures the Polycepta pipeline; --cue {args.cue} is not one")
     folder = args.sequence or _default_sequence()
     config = ThroughputConfig(
         max_frames=args.frames,

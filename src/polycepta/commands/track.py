@@ -20,8 +20,8 @@ from polycepta.tracking.config import CUE_SPELLINGS, ReidConfig
 VIDEO_SUFFIXES = (".mp4", ".avi", ".mov", ".mkv", ".webm")
 
 
-def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
-    """Options shared by `track`, `demo` and `bench`."""
+def _add_cue_args(p: argparse.ArgumentParser) -> None:
+    """The cue to fuse with motion and the reid cue's options."""
     p.add_argument(
         "--cue",
         type=cue_argument,
@@ -45,6 +45,21 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         help="reid cue, ema mode: weight of the old feature, f <- m f + (1 - m) new "
         f"(default {ReidConfig.momentum:g}, BoT-SORT's; in [0, 1))",
     )
+    p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
+    p.add_argument(
+        "--reid-onnx",
+        type=Path,
+        help="an ONNX person-ReID model for --cue reid instead of the backbone (input "
+        "(n, 3, H, W) ImageNet-normalised RGB, size read from the model; batch-1 exports "
+        "run one crop per call)",
+    )
+
+
+def add_common_tracking_args(p: argparse.ArgumentParser, cues: bool = True) -> None:
+    """Options shared by `track` and `bench` (``cues`` False: without the choice of cue and
+    the reid cue's options, for a command that runs only the Polycepta cue)."""
+    if cues:
+        _add_cue_args(p)
     p.add_argument(
         "--model",
         type=Path,
@@ -58,14 +73,6 @@ def add_common_tracking_args(p: argparse.ArgumentParser) -> None:
         f"{DEFAULT_READ}: its appearance memory alone; readout: the memory mixed with the "
         "last estimate by the gap, as fitted for appearance-only association; the memory "
         "tracked better on the training halves)",
-    )
-    p.add_argument("--reid-model", type=Path, help="trained ReID head for --cue reid")
-    p.add_argument(
-        "--reid-onnx",
-        type=Path,
-        help="an ONNX person-ReID model for --cue reid instead of the backbone (input "
-        "(n, 3, H, W) ImageNet-normalised RGB, size read from the model; batch-1 exports "
-        "run one crop per call)",
     )
     add_backbone_args(p)
     p.add_argument(
