@@ -673,3 +673,18 @@ def test_a_track_started_without_a_usable_crop_is_embedded_at_its_next_match():
     # Frame 1 starts the track without an appearance, so frame 2 is embedded although clear;
     # frames 3 and 4 are skipped (the appearance is one and two frames old).
     assert embedder.calls == [1, 1]
+
+
+def test_the_association_says_which_matches_taught_the_appearance():
+    """With learn_max_overlap, an overlapped crop matches but does not teach: the record (and
+    so --diagnostics) must not report it as an update."""
+    config = TrackerConfig(embed_when_clear=True, learn_max_overlap=0.2, min_crop_width=1)
+    tracker = Tracker(config, appearance=make_cue("reid", embedder=SwapEmbedder()))
+    image = np.zeros((480, 640, 3), np.uint8)
+    for t in range(3):  # two people side by side, overlapping (IoU 0.33): neither teaches
+        tracker.update(dets(box(100 + t), box(110 + t)), image)
+    assert tracker.last_association.appearance_updated.tolist() == [False, False]
+    tracker = Tracker(config, appearance=make_cue("reid", embedder=SwapEmbedder()))
+    for t in range(3):  # far apart: both teach
+        tracker.update(dets(box(100 + t), box(300 + t)), image)
+    assert tracker.last_association.appearance_updated.tolist() == [True, True]

@@ -247,7 +247,11 @@ class Tracker:
         pos3 = high_left[pos3]  # positions in `high`
         matched_det = np.concatenate([high[pos1], low[pos2], high[pos3]])
         self._apply_matches(ctx, (t1, t2, t3), matched_det, now_lost)
-        self._update_appearances(ctx, np.concatenate([t1, t3]), np.concatenate([pos1, pos3]))
+        taught = self._update_appearances(
+            ctx, np.concatenate([t1, t3]), np.concatenate([pos1, pos3])
+        )
+        # The records say which matches taught the appearance (overlapped crops may not).
+        rec1, rec3 = (*rec1[:-1], taught[: len(t1)]), (*rec3[:-1], taught[len(t1) :])
         removed = np.zeros(len(self._id), dtype=bool)
         removed[unconfirmed_missed] = True
         removed = self._start_from(ctx, high_left[u_left], removed)
@@ -307,13 +311,15 @@ class Tracker:
         self._state[t3[self._hits[t3] >= self.config.min_hits]] = TRACKED
         self._state[now_lost] = LOST
 
-    def _update_appearances(self, ctx: _FrameContext, tracks, positions) -> None:
-        """The cue learns the crops of the high-score matches (track rows, positions in high)."""
+    def _update_appearances(self, ctx: _FrameContext, tracks, positions) -> np.ndarray:
+        """The cue learns the crops of the high-score matches (track rows, positions in high);
+        returns which crops taught it (k,) bool."""
         valid = ctx.det_valid[positions]
         if self.config.learn_max_overlap is not None and len(positions):
             valid = valid & ~self._overlapped(ctx, positions, self.config.learn_max_overlap)
         self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid)
         self._seen[tracks[valid]] = ctx.now
+        return valid
 
     @staticmethod
     def _overlapped(ctx: _FrameContext, positions: np.ndarray, max_iou: float) -> np.ndarray:
