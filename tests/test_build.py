@@ -120,3 +120,14 @@ def test_the_reid_momentum_reaches_the_cue_from_options_and_the_command_line():
         AppearanceOptions(reid_momentum=1.0)
     args = build_parser().parse_args(["track", "SEQ", "--reid-momentum", "0.8"])
     assert appearance_options_from(args).reid_momentum == 0.8
+
+
+def test_a_reid_head_trained_on_other_backbone_weights_is_refused(tmp_path):
+    from polycepta.appearance.checkpoint import save_checkpoint
+    from polycepta.appearance.reid import ReidHead
+
+    head = save_checkpoint(tmp_path / "head.pt", ReidHead(), kind="reid",
+                           backbone_fingerprint="b" * 64)  # fmt: skip
+    options = AppearanceOptions(reid_model=head, backend="torch", threads=1)
+    with pytest.raises(PolyceptaError, match=r"the ReID head .*head\.pt was trained on backbone"):
+        TrackerFactory(TrackerConfig(), options)

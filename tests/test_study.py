@@ -15,6 +15,8 @@ import torch
 
 from helpers.objects import fake_objects
 from polycepta.appearance.checkpoint import save_checkpoint
+from polycepta.appearance.model import Polycepta
+from polycepta.appearance.reid import ReidHead
 from polycepta.cli import main
 from polycepta.data.quality import GapQuality, gap_quality, raw_estimates
 from polycepta.data.sequences import ObjectSequence
@@ -44,7 +46,7 @@ from polycepta.study.report import (
     format_table,
     write_reports,
 )
-from polycepta.study.rows import ROWS, select_rows
+from polycepta.study.rows import ROW_BY_KEY, ROWS, select_rows
 from polycepta.study.table import StudyConfig, Trainers, run_study
 from polycepta.train.loop import EpochLog, TrainConfig
 
@@ -430,3 +432,30 @@ def test_study_command_refuses_an_unsupported_cross_category(synthetic_sequence,
     assert code == 2
     assert "cannot support --cross-category 1 3" in err and "1 (pedestrian)" in err
     assert not (tmp_path / "s").exists()  # refused before any training
+
+
+def test_rows_are_checked_against_and_stamped_with_the_embeddings_backbone(tmp_path):
+    from polycepta.study.table import load_row_model, train_row
+
+    full, reid = ROW_BY_KEY["full"], ROW_BY_KEY["reid"]
+    other = tmp_path / "other.pt"
+    save_checkpoint(other, Polycepta(), backbone_fingerprint="b" * 64)
+    with pytest.raises(PolyceptaError, match="trained on backbone weights bbbbbbbbbbbb"):
+        load_row_model(full, other, fingerprint="a" * 64)
+    _, info = load_row_model(full, other, fingerprint="b" * 64)
+    assert info.source.startswith("loaded")
+    head = tmp_path / "head.pt"
+    save_checkpoint(head, ReidHead(), kind="reid", backbone_fingerprint="b" * 64)
+    with pytest.raises(PolyceptaError, match="ReID"):
+        load_row_model(reid, head, fingerprint="a" * 64)
+
+    class StampRecorder(RecordingTrainer):
+        def __call__(self, model, train, validation, config, out, metadata=None, progress=True):
+            self.metadata = metadata
+            return super().__call__(model, train, validation, config, out, metadata, progress)
+
+    recorder = StampRecorder("polycepta")
+    config = StudyConfig(train=TrainConfig(epochs=1), backbone_fingerprint="a" * 64)
+    objects = fake_objects(4, 12)
+    train_row(full, objects, objects, config, tmp_path / "f.pt", Trainers(recorder, recorder))
+    assert recorder.metadata["backbone_fingerprint"] == "a" * 64

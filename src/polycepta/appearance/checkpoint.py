@@ -145,3 +145,17 @@ def load_reid(path: str | Path):
     payload = read_checkpoint(path, kind="reid")
     model = ReidHead(ReidHeadConfig(**payload["config"]))
     return _with_parameters(model, payload, path), payload.get("metadata", {})
+
+
+def check_model_backbone(
+    meta: dict, fingerprint: str, random_backbone: bool = False, what: str = "the Polycepta model"
+) -> None:
+    """A model must run on the embeddings it was trained on: its metadata's backbone
+    (fine-tuned, else base) fingerprint against the embedder's (a checkpoint without one, as
+    from before fingerprints were recorded, passes)."""
+    expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
+    if expected and expected != fingerprint and not random_backbone:
+        raise PolyceptaError(
+            f"{what} was trained on backbone weights {expected[:12]}, but the "
+            f"embedder uses {fingerprint[:12]}: pass the matching --weights"
+        )

@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-from polycepta.appearance.checkpoint import DEFAULT_MODEL, load_polycepta
+from polycepta.appearance.checkpoint import DEFAULT_MODEL, check_model_backbone, load_polycepta
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.appearance.states import AppearanceStateBank
@@ -59,7 +59,7 @@ from polycepta.profiling.report import STAGES, StageRate, ThroughputReport
 from polycepta.profiling.states import RecordingBank, evolve_states, update_ids
 from polycepta.profiling.timing import time_frames
 from polycepta.structures import PolyceptaError, Sequence
-from polycepta.tracking.build import PrecomputedEmbedder, check_model_backbone
+from polycepta.tracking.build import PrecomputedEmbedder
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cues import make_cue
 from polycepta.tracking.tracker import Tracker

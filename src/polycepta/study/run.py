@@ -4,7 +4,7 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import torch
@@ -71,6 +71,9 @@ def run_study_request(
     """Run the study as requested; the cross-category support is checked before any training."""
     say = log or (lambda _message: None)
     trainers = trainers or Trainers()
+    # Rows loaded or trained here are checked against / stamped with the embeddings' backbone.
+    study = replace(request.study, backbone_fingerprint=embedder.fingerprint)
+    request = replace(request, study=study)
     paths = list(request.data)
     counts = None
     if request.cross is not None:

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.appearance.checkpoint import load_polycepta, load_reid
+from polycepta.appearance.checkpoint import check_model_backbone, load_polycepta, load_reid
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.reid import ReidHead
 from polycepta.data.quality import (
@@ -71,6 +71,9 @@ class StudyConfig:
     curve_gap, curve_bin, curve_min_pairs: the lifetime figure's gap, bin width in frames, and
         the fewest pairs a bin needs to be drawn (percentiles of a handful of pairs are noise).
     similarity_at: the shared frame of the "at frame" co-present similarity (paper: 10th).
+    backbone_fingerprint: the backbone of the objects' embeddings (set from the embedder by
+        :func:`polycepta.study.run.run_study_request`): loaded rows must have been trained on
+        it, trained rows record it, as tracking requires. None: no check.
     """
 
     gaps: tuple[int, ...] = (1, 15, 30)
@@ -82,6 +85,7 @@ class StudyConfig:
     curve_bin: int = 5
     curve_min_pairs: int = 5
     similarity_at: int = 10
+    backbone_fingerprint: str | None = None
 
     def __post_init__(self) -> None:
         if not self.gaps or min(self.gaps) < 1:
@@ -239,6 +243,8 @@ def train_row(
     trainers = trainers or Trainers()
     train_config = replace(config.train, **spec.train_changes)
     metadata = {"study_row": spec.key, "train_objects": len(train)}
+    if config.backbone_fingerprint is not None:
+        metadata["backbone_fingerprint"] = config.backbone_fingerprint
     torch.manual_seed(train_config.seed)  # the same initial parameters for every row
     started = time.perf_counter()
     if spec.kind == POLYCEPTA:
@@ -264,9 +270,14 @@ def train_row(
     return model.eval(), info
 
 
-def load_row_model(spec: RowSpec, path: Path) -> tuple[torch.nn.Module, TrainInfo]:
-    """A row's model from a checkpoint (``--model`` / ``--reid``)."""
+def load_row_model(
+    spec: RowSpec, path: Path, fingerprint: str | None = None
+) -> tuple[torch.nn.Module, TrainInfo]:
+    """A row's model from a checkpoint (``--model`` / ``--reid``), refused when it was trained
+    on another backbone than ``fingerprint`` (the study's embeddings)."""
     model, saved = load_polycepta(path) if spec.kind == POLYCEPTA else load_reid(path)
+    if fingerprint is not None:
+        check_model_backbone(saved, fingerprint, what=f"{spec.label} ({path})")
     best = saved.get("best_epoch")
     epochs = (saved.get("train_config") or {}).get("epochs")
     return model, TrainInfo(f"loaded {path}", best, best, epochs, 0.0, str(path))
@@ -299,7 +310,7 @@ def run_study(
     for number, spec in enumerate(specs, 1):
         model, info = None, None
         if spec.key in preloaded:
-            model, info = load_row_model(spec, preloaded[spec.key])
+            model, info = load_row_model(spec, preloaded[spec.key], config.backbone_fingerprint)
             say(f"[{number}/{len(specs)}] {spec.label}: loaded {preloaded[spec.key]}")
         elif spec.trained:
             say(f"[{number}/{len(specs)}] {spec.label}: training {config.train.epochs} epochs")

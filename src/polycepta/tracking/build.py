@@ -13,7 +13,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.appearance.checkpoint import load_polycepta_with_backbone, load_reid
+from polycepta.appearance.checkpoint import (
+    check_model_backbone,
+    load_polycepta_with_backbone,
+    load_reid,
+)
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.reading import DEFAULT_READ, READS
 from polycepta.appearance.states import AppearanceStateBank
@@ -124,17 +128,6 @@ class _Checkpoint:
         return cls(model, meta, backbone_state, str(path or "the default model"))
 
 
-def check_model_backbone(meta: dict, fingerprint: str, random_backbone: bool = False) -> None:
-    """The Polycepta model must run on the embeddings it was trained on: its metadata's
-    backbone (fine-tuned, else base) fingerprint against the embedder's."""
-    expected = meta.get("finetuned_fingerprint") or meta.get("backbone_fingerprint")
-    if expected and expected != fingerprint and not random_backbone:
-        raise PolyceptaError(
-            f"the Polycepta model was trained on backbone weights {expected[:12]}, but the "
-            f"embedder uses {fingerprint[:12]}: pass the matching --weights"
-        )
-
-
 class TrackerFactory:
     """Everything the appearance options ask for, loaded once; then a tracker per sequence.
 
@@ -207,7 +200,9 @@ def _make_cue(
         return make_cue("none")
     if options.cue == "reid":
         if options.reid_model is not None:
-            head, _ = load_reid(options.reid_model)
+            head, meta = load_reid(options.reid_model)
+            what = f"the ReID head {options.reid_model}"
+            check_model_backbone(meta, embedder.fingerprint, options.random_backbone, what)
             embedder = HeadEmbedder(embedder, head)
         reid = ReidConfig(mode=options.reid_mode, momentum=options.reid_momentum)
         return make_cue("reid", embedder, reid=reid, dim=embedder.dim)
