@@ -105,6 +105,18 @@ def test_option_validation():
     ):
         with pytest.raises(PolyceptaError):
             Tracker3DConfig(**bad)
+    nan = float("nan")
+    for bad, message in (
+        ({"high_score": nan, "new_track_score": nan}, "high_score, new_track_score: not a number"),
+        ({"max_age_per_hit": nan}, "max_age_per_hit: not a number"),
+        ({"init_position_std": -1.0}, "init_position_std: standard deviations must be"),
+        ({"process_yaw_std": float("inf")}, "process_yaw_std: standard deviations must be"),
+    ):
+        with pytest.raises(PolyceptaError, match=message):
+            Tracker3DConfig(**bad)
+    with pytest.raises(PolyceptaError, match="fusion2d match_iou: not a number"):
+        Fusion2DConfig(match_iou=nan)
+    Tracker3DConfig(coast_min_confidence=float("-inf"))  # -inf is "no threshold", allowed
 
 
 @pytest.mark.parametrize("cls", [Tracker3DConfig, Fusion2DConfig])

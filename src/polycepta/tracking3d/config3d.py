@@ -8,7 +8,8 @@ Defaults were chosen on the ten KITTI training sequences outside the val split (
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
 
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.config import FusionConfig
@@ -48,6 +49,11 @@ class Fusion2DConfig:
     keep_alive: bool = True
     keep_alive_iou: float = 0.5
     output_kept: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("match_iou", "min_score_2d", "keep_alive_iou"):
+            if math.isnan(getattr(self, name)):
+                raise PolyceptaError(f"fusion2d {name}: not a number (NaN)")
 
 
 @dataclass(frozen=True)
@@ -176,6 +182,13 @@ class Tracker3DConfig:
     fusion2d: Fusion2DConfig = field(default_factory=Fusion2DConfig)
 
     def __post_init__(self) -> None:
+        numbers = {f.name: getattr(self, f.name) for f in fields(self)}
+        nan = [name for name, v in numbers.items() if isinstance(v, float) and math.isnan(v)]
+        if nan:
+            raise PolyceptaError(f"{', '.join(nan)}: not a number (NaN)")
+        bad_std = [n for n, v in numbers.items() if n.endswith("_std") and not 0 < v < math.inf]
+        if bad_std:
+            raise PolyceptaError(f"{', '.join(bad_std)}: standard deviations must be finite, > 0")
         if self.cost not in COST_NAMES:
             raise PolyceptaError(f"cost must be one of {', '.join(COST_NAMES)}: {self.cost!r}")
         if self.output_box not in OUTPUT_BOXES_3D:
