@@ -209,6 +209,11 @@ def test_track3d_command_writes_kitti_results(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["track3d", str(root), "--det3d", str(root / "det"), "--cost", "giou"])
     assert main(["track3d", str(root), "--det3d", str(root / "nowhere")]) == 2
+    capsys.readouterr()
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    assert main(["track3d", str(root), "--det3d", str(root / "det"), "--out", str(a_file)]) == 2
+    assert "is a file; name a folder" in capsys.readouterr().err  # before any tracking
 
 
 def test_end_to_end_on_a_kitti_val_sequence(shared_data, tmp_path):

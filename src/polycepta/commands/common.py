@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 from pathlib import Path
 
 
@@ -113,3 +114,15 @@ def market_config_from(args: argparse.Namespace):
     from polycepta.data.market_tracklets import TrackletConfig
 
     return config_from_args(args, TrackletConfig, prefix="market")
+
+
+@contextlib.contextmanager
+def writing(path: Path):
+    """Turn an OSError while writing ``path`` (its folder is a file, no permission, disk
+    full) into a one-line error."""
+    from polycepta.structures import PolyceptaError
+
+    try:
+        yield
+    except OSError as exc:
+        raise PolyceptaError(f"cannot write {path}: {exc.strerror or exc}") from None

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import sys
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from polycepta.commands.common import (
     check_output_file,
     check_output_folder,
     cue_argument,
+    writing,
 )
 from polycepta.structures import InputError, PolyceptaError
 from polycepta.tracking.config import CUE_SPELLINGS, ReidConfig
@@ -283,18 +283,6 @@ def _detect(args, video):
     return detect_frames(video, detector)
 
 
-@contextlib.contextmanager
-def _writing(path: Path):
-    """Turn an OSError while writing ``path`` (its folder is a file, no permission, disk
-    full) into a one-line error."""
-    from polycepta.structures import PolyceptaError
-
-    try:
-        yield
-    except OSError as exc:
-        raise PolyceptaError(f"cannot write {path}: {exc.strerror or exc}") from None
-
-
 def run(args: argparse.Namespace) -> int:
     from polycepta.io.mot import write_results
     from polycepta.tracking.build import TrackerFactory
@@ -327,7 +315,7 @@ def run(args: argparse.Namespace) -> int:
         # Named after the folder, as TrackEval (and `polycepta eval`) look results up.
         name = seq.root.name if frame_source is None else seq.info.name
         out = args.out if single_file else args.out / f"{name}.txt"
-        with _writing(out):
+        with writing(out):
             out.parent.mkdir(parents=True, exist_ok=True)
             write_results(out, results)
         print(
@@ -341,7 +329,7 @@ def run(args: argparse.Namespace) -> int:
         if diagnostics is not None:
             path = args.diagnostics
             path = path if path.suffix else path / f"{name}.csv"
-            with _writing(path):
+            with writing(path):
                 path.parent.mkdir(parents=True, exist_ok=True)
                 write_diagnostics_csv(path, diagnostics)
             print(f"  diagnostics: {len(diagnostics)} matches -> {path}")
@@ -410,7 +398,7 @@ def _render(args, seq, frame_source, results, name: str, n_jobs: int) -> None:
     source = frame_source if frame_source is not None else seq.info
     if frame_source is None and seq.info.image_dir is None:
         raise InputError(seq.root, "no image folder (imDir of seqinfo.ini) to render")
-    with _writing(target):
+    with writing(target):
         render_sequence(
             results,
             source,

@@ -10,7 +10,12 @@ import inspect
 import re
 from pathlib import Path
 
-from polycepta.commands.common import add_backbone_args, cue_argument
+from polycepta.commands.common import (
+    add_backbone_args,
+    check_output_folder,
+    cue_argument,
+    writing,
+)
 from polycepta.tracking.config import CUE_SPELLINGS
 
 SPLITS = ("val", "training")
@@ -181,6 +186,7 @@ def run(args: argparse.Namespace) -> int:
     config = config_from(args)
     if not args.det3d.is_dir():
         raise InputError(args.det3d, "3D detection folder not found")
+    check_output_folder(args.out)
     tracker = Tracker3D(config, build_cue(args))
     seconds, frames = 0.0, 0
     for name in read_seqmap(seqmap_path(args.root, args.split)):
@@ -188,7 +194,8 @@ def run(args: argparse.Namespace) -> int:
         lines, spent, n = run_sequence(seq, tracker)
         seconds, frames = seconds + spent, frames + n
         out = args.out / "data" / f"{name}.txt"
-        write_lines(out, lines)
+        with writing(out):
+            write_lines(out, lines)
         if not args.quiet:
             ids = len({line.split()[1] for line in lines})
             print(f"{name}: {n} frames, {len(lines)} boxes, {ids} tracks -> {out}")
