@@ -253,3 +253,21 @@ def test_eval_scores_track3d_results_with_a_seqmap(tmp_path, capsys):
     assert scores["results"]["data"]["COMBINED"]["HOTA"] == pytest.approx(100.0)
     assert main(args) == 2  # without the seqmap, 0001 has no result file
     assert main([*args[:2], str(out / "data"), "--seqmap", str(seqmap)]) == 2  # KITTI only
+
+
+def test_detections_beyond_the_ego_poses_name_their_line(tmp_path):
+    from polycepta.structures import InputError
+
+    root = write_kitti_root(tmp_path / "kitti")
+    det = root / "det" / "0000.txt"
+    lines = det.read_text().splitlines()
+    lines[4] = lines[4].replace("2 Car", "9 Car", 1)  # frame 9 of 4 posed frames
+    det.write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match=r"0000\.txt:5: frame 9 is beyond the 4 ego poses"):
+        load_sequence3d(root, root / "det", "0000")
+    det2d = tmp_path / "det2d"
+    det2d.mkdir()
+    (det2d / "0000.txt").write_text("0,10,10,50,50,0.9\n7,10,10,50,50,0.9\n")
+    write_kitti_root(tmp_path / "kitti2")
+    with pytest.raises(InputError, match=r"det2d/0000\.txt:2: frame 7 is beyond the 4 ego"):
+        load_sequence3d(tmp_path / "kitti2", tmp_path / "kitti2" / "det", "0000", det2d)

@@ -88,15 +88,26 @@ class Calibration:
     Tr_velo_to_cam: np.ndarray
 
 
-def _check_nonnegative_frames(path: Path, rows, frame: np.ndarray) -> None:
+def _check_frames(path: Path, rows, frame: np.ndarray, length: int | None) -> None:
+    """Frames must be >= 0 and, with ``length`` (the sequence's ego poses), below it."""
     first_bad_row(path, rows.lines, frame < 0, lambda i: f"frame must be >= 0, got {frame[i]}")
+    if length is not None:
+        first_bad_row(
+            path,
+            rows.lines,
+            frame >= length,
+            lambda i: f"frame {frame[i]} is beyond the {length} ego poses (frames 0..{length - 1})",
+        )
 
 
-def read_detections_3d(path: str | Path, types: tuple[str, ...] | None = ("Car",)) -> Detections3D:
+def read_detections_3d(
+    path: str | Path, types: tuple[str, ...] | None = ("Car",), length: int | None = None
+) -> Detections3D:
     """Read a 3D detection file (17 fields, see module doc), sorted by frame (stable).
 
-    types: object types to keep (None keeps all). Sizes must be positive; a negative size or
-    any non-number is an InputError at its line.
+    types: object types to keep (None keeps all). length: the sequence's frame count (its ego
+    poses), None: unchecked. Sizes must be positive; a negative size, a frame outside the
+    sequence or any non-number is an InputError at its line.
     """
     path = Path(path)
     rows = parse_rows(
@@ -111,7 +122,7 @@ def read_detections_3d(path: str | Path, types: tuple[str, ...] | None = ("Car",
             np.zeros(0, str),
         )
     frame = check_integer(path, rows, 0, "frame")
-    _check_nonnegative_frames(path, rows, frame)
+    _check_frames(path, rows, frame, length)
     v = rows.values
     hwl = v[:, 9:12]
     first_bad_row(
@@ -192,15 +203,18 @@ def read_poses(path: str | Path) -> np.ndarray:
     return poses
 
 
-def read_detections_2d(path: str | Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def read_detections_2d(
+    path: str | Path, length: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """RRC 2D detections -> frame (n,) int64 0-based, boxes (n, 4) x1y1x2y2, score (n,),
-    sorted by frame (stable). Boxes need x2 > x1 and y2 > y1."""
+    sorted by frame (stable). Boxes need x2 > x1 and y2 > y1; with ``length``, frames below
+    it."""
     path = Path(path)
     rows = parse_rows(path, read_text(path), (DET2D_COLUMNS,), delimiter=",")
     if len(rows) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 4)), np.zeros(0)
     frame = check_integer(path, rows, 0, "frame")
-    _check_nonnegative_frames(path, rows, frame)
+    _check_frames(path, rows, frame, length)
     box = rows.values[:, 1:5]
     first_bad_row(
         path,

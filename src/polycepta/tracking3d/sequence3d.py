@@ -26,7 +26,6 @@ from polycepta.io.kitti3d import (
     read_detections_3d,
     read_poses,
 )
-from polycepta.structures import InputError
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.cost import iou_matrix
 from polycepta.tracking3d.boxes import FrameView, observation_angle, project_to_image
@@ -63,13 +62,6 @@ class Sequence3D:
         return self.image_dir / f"{frame:06d}.png"
 
 
-def _check_frames(path: Path, frames: np.ndarray, length: int) -> None:
-    if len(frames) and frames.max() >= length:
-        raise InputError(
-            path, f"frame {frames.max()} is beyond the {length} ego poses (frames 0..{length - 1})"
-        )
-
-
 def load_sequence3d(
     root: str | Path,
     det3d: str | Path,
@@ -81,15 +73,13 @@ def load_sequence3d(
     root = Path(root)
     poses = read_poses(root / "pose" / f"{name}.txt")
     det_path = Path(det3d) / f"{name}.txt"
-    det = read_detections_3d(det_path)
-    _check_frames(det_path, det.frame, len(poses))
+    det = read_detections_3d(det_path, length=len(poses))
     seq = Sequence3D(
         name, det, read_calibration(root / "calib" / f"{name}.txt"), poses, kitti_image_size(name)
     )
     if det2d is not None:
         path2d = Path(det2d) / f"{name}.txt"
-        seq.det2d = read_detections_2d(path2d)
-        _check_frames(path2d, seq.det2d[0], len(poses))
+        seq.det2d = read_detections_2d(path2d, length=len(poses))
     if images is not None:
         from polycepta.io.frames import read_image
 
