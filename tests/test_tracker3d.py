@@ -191,6 +191,9 @@ def test_appearance_path_with_images(tmp_path):
     motion_only, _, _ = run_sequence(plain, Tracker3D(Tracker3DConfig(), NoAppearance()))
     assert lines == motion_only
     assert {line.split()[1] for line in lines} == {"1", "2"}
+    # Prepared frames name their images; each is decoded only when its frame is tracked.
+    prepared, _ = prepare_frames(seq, Tracker3DConfig(), load_images=True)
+    assert all(f.image is None and f.image_path.is_file() for f in prepared)
 
 
 def test_track3d_command_writes_kitti_results(tmp_path, capsys):

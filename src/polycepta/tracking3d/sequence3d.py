@@ -11,6 +11,7 @@ so that :func:`track_frames` times the tracker alone.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -102,9 +103,9 @@ def _fuse_2d(box2d, valid, det2d_boxes, config: Tracker3DConfig):
 
 def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool = False):
     """Frame3D inputs of every frame (tracking-frame boxes, projections, 2D fusion) and the
-    FrameView of each; images are read only when ``load_images``."""
-    from polycepta.io.frames import read_image
-
+    FrameView of each. With ``load_images`` a frame with detections carries its image's path
+    (``Frame3D.image_path``); :func:`track_frames` decodes it when the frame is tracked, so a
+    sequence's images are never all held at once (about 1.4 MB each at 1242 x 375)."""
     frames, views = [], []
     for f in range(seq.length):
         pose = seq.poses[f] if config.ego_motion else np.eye(4)
@@ -120,7 +121,7 @@ def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool =
                 box2d, valid, seq.det2d[1][lo:hi][keep], config
             )
         if load_images and seq.image_dir is not None and len(rows):
-            frame.image = read_image(seq.image_path(f))
+            frame.image_path = seq.image_path(f)
         frames.append(frame)
         views.append(view)
     return frames, views
@@ -128,13 +129,18 @@ def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool =
 
 def track_frames(tracker: Tracker3D, frames: list[Frame3D]):
     """Run a freshly reset tracker over prepared frames -> (outputs per frame, seconds spent
-    in ``tracker.update``)."""
+    in ``tracker.update``; decoding a frame's image is not counted)."""
+    from polycepta.io.frames import read_image
+
     tracker.reset()
-    outputs = []
-    start = time.perf_counter()
+    outputs, seconds = [], 0.0
     for frame in frames:
+        if frame.image_path is not None:
+            frame = dataclasses.replace(frame, image=read_image(frame.image_path))
+        start = time.perf_counter()
         outputs.append(tracker.update(frame))
-    return outputs, time.perf_counter() - start
+        seconds += time.perf_counter() - start
+    return outputs, seconds
 
 
 def result_lines(seq: Sequence3D, outputs, views: list[FrameView]) -> list[str]:

@@ -23,6 +23,7 @@ trajectory cost alone.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -52,6 +53,7 @@ class Frame3D:
         confirmed: (n,) bool, a 2D detection confirms the 3D one (second setting), or None.
         free_2d: (k, 4) 2D detections that confirm no 3D detection, or None.
         image: (H, W, 3) uint8 RGB, only when the appearance cue needs pixels.
+        image_path: where that image is, for a frame prepared before it is decoded.
     """
 
     boxes: np.ndarray
@@ -62,6 +64,7 @@ class Frame3D:
     confirmed: np.ndarray | None = None
     free_2d: np.ndarray | None = None
     image: np.ndarray | None = None
+    image_path: Path | None = None
 
 
 @dataclass
