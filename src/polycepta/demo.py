@@ -170,7 +170,7 @@ def _evaluate_cues(config: DemoConfig, test_folder: Path, result_dirs: dict):
     _plot(result, config.out / "metrics.png")
     if config.progress:
         _log(table)
-    for line in cue_table(result) + reading_guide(config.render):
+    for line in cue_table(result) + reading_guide(config.render, synthetic=config.data is None):
         _log(line)
     return result
 
@@ -212,25 +212,33 @@ def cue_table(result) -> list[str]:
     return lines
 
 
-def reading_guide(render: bool) -> list[str]:
-    """What the viewer sees in the demo's outputs."""
-    lines = [
-        "",
-        "The scene: pairs of people in different clothes walk towards each other; where they",
-        "meet, the far one is hidden and detections are lost for a frame or two, and half of",
-        "the pairs turn back. Motion alone predicts a pass and gives each track to whoever",
-        "walks on in its direction: for a pair that turned back that swaps the two identities.",
-        "An appearance cue sees the clothes and keeps many of these identities (not all; it",
-        "also at times hands the id of someone who just left to a newcomer close by).",
+def reading_guide(render: bool, synthetic: bool = True) -> list[str]:
+    """What the viewer sees in the demo's outputs (``synthetic``: the generated crossings;
+    else a real sequence from ``--data``, rendered whole)."""
+    lines = [""]
+    if synthetic:
+        lines += [
+            "The scene: pairs of people in different clothes walk towards each other; where they",
+            "meet, the far one is hidden and detections are lost for a frame or two, and half of",
+            "the pairs turn back. Motion alone predicts a pass and gives each track to whoever",
+            "walks on in its direction: for a pair that turned back that swaps the two identities.",
+            "An appearance cue sees the clothes and keeps many of these identities (not all; it",
+            "also at times hands the id of someone who just left to a newcomer close by).",
+        ]
+    lines += [
         "metrics.png: the scores of each cue as bars (HOTA and IDF1 higher is better, identity",
         "switches lower).",
     ]
     if render:
+        shown = (
+            f"frames {RENDER_FRAMES[0]}-{RENDER_FRAMES[1]} (five crossings)"
+            if synthetic
+            else "the whole held-out part of the sequence"
+        )
         lines += [
-            f"tracks.gif: frames {RENDER_FRAMES[0]}-{RENDER_FRAMES[1]} (five crossings), motion "
-            "only on the left, the",
-            "default reid cue on the right; a box's colour and number are its track id: where a",
-            "colour jumps from one person to the other after a crossing, the tracker swapped them.",
+            f"tracks.gif: {shown}, motion only on the left, the default reid cue on the right;",
+            "a box's colour and number are its track id: where a colour jumps from one person to",
+            "another, the tracker swapped them.",
         ]
     return lines
 
