@@ -212,3 +212,27 @@ def test_backbone_training_is_refused_under_torchrun(training_data, tmp_path, mo
             progress=False,
             backbone=backbone,
         )
+
+
+def test_a_backbone_with_a_neck_trains_on_the_features_tracking_embeds():
+    """The shipped ReID backbone ends in a BNNeck: the trained blocks must feed it, as the
+    embedder does, and the neck stays as shipped (not trained, not in the checkpoint)."""
+    from polycepta.embedding.backbone import Backbone
+    from polycepta.embedding.crops import normalise
+
+    torch.manual_seed(0)
+    backbone = Backbone(last_stride=1, neck=True, input_size=(64, 32)).eval()
+    with torch.no_grad():  # a neck that is not the identity
+        backbone.neck.running_mean.uniform_(-1, 1)
+        backbone.neck.running_var.uniform_(0.5, 2)
+        backbone.neck.weight.uniform_(0.5, 2)
+    crops = np.random.default_rng(0).integers(0, 255, (3, 64, 32, 3), dtype=np.uint8)
+    with torch.no_grad():
+        expected = backbone(normalise(crops)).numpy()
+    for blocks in (None, 2):
+        model = TrainableBackbone(backbone, blocks=blocks)
+        np.testing.assert_allclose(model.embed(model.inputs(crops)), expected, atol=1e-4)
+    model.train()
+    model(model.inputs(crops)).sum().backward()
+    assert all(p.grad is None for p in backbone.neck.parameters())
+    assert not any(name.startswith("neck.") for name in model.trained_names())

@@ -107,6 +107,9 @@ class TrainableBackbone(nn.Module):
         self.first_trained = total - self.blocks
         for index, module in enumerate(backbone.features):
             module.requires_grad_(index >= self.first_trained)
+        # The BNNeck (the shipped ReID backbone's; Identity otherwise) stays as shipped, as
+        # its BatchNorm statistics do: the cell learns on the features tracking embeds.
+        backbone.neck.requires_grad_(False)
         self.train(False)
 
     def train(self, mode: bool = True) -> TrainableBackbone:
@@ -151,7 +154,7 @@ class TrainableBackbone(nn.Module):
         else:
             z = torch.from_numpy(np.ascontiguousarray(inputs))  # (k, c, h', w')
         z = self.backbone.features[self.first_trained :](z)
-        return torch.flatten(F.adaptive_avg_pool2d(z, 1), 1)  # (k, 576)
+        return self.backbone.neck(torch.flatten(F.adaptive_avg_pool2d(z, 1), 1))  # (k, 576)
 
     def embed(self, inputs: np.ndarray) -> np.ndarray:
         """Embeddings of many rows of :meth:`inputs` in eval mode, (E, 576) float32."""
