@@ -158,6 +158,26 @@ def test_resume_after_interruption_equals_uninterrupted(tmp_path):
         torch.testing.assert_close(pa, pb)
 
 
+def test_resume_refuses_other_settings(tmp_path):
+    """The optimizer's saved learning rate would win over a new --lr, and the checkpoint would
+    record settings it was not trained with: resuming takes the same settings, more epochs."""
+    from polycepta.appearance.checkpoint import CheckpointError
+
+    _train(tmp_path, "part.pt", epochs=1)
+
+    def resume(**changes):
+        config = TrainConfig(**{"epochs": 2, "batch_size": 8, **changes})
+        model = Polycepta(PolyceptaConfig(identity_init=False))
+        objects, val = fake_objects(16, 20), fake_objects(8, 20, seed=9)
+        return train_polycepta(
+            model, objects, val, config, tmp_path / "part.pt", resume=True, progress=False
+        )
+
+    with pytest.raises(CheckpointError, match=r"other settings \(lr 0\.001 -> 0\.5, sampler"):
+        resume(lr=0.5, sampler="lockstep")
+    assert [e.epoch for e in resume()] == [0, 1, 2]  # the same settings, one epoch more
+
+
 def test_truncated_checkpoint_is_reported(tmp_path):
     _train(tmp_path, "m.pt", epochs=1)
     data = (tmp_path / "m.pt").read_bytes()

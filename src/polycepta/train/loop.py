@@ -183,7 +183,7 @@ def _train(
     ddp_model = world.wrap(model)
     run = _Run(LossBalancer(), torch.zeros(len(sampler), model.config.state_width))
     if resume and last_path.is_file():
-        _resume(run, last_path, log_path, model, optimizer, backbone, world)
+        _resume(run, last_path, log_path, model, optimizer, backbone, world, config)
     baselines = baseline_validation(val_objects, config.validation_gaps) if val_objects else {}
     if run.start_epoch == 1:
         _epoch_zero(run, model, val_objects, config, out, metadata, baselines, backbone, world)
@@ -212,7 +212,7 @@ def _train(
                 save_best(out, model, config, metadata, run.history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
-            save_resume_state(last_path, run, epoch, model, optimizer, backbone)
+            save_resume_state(last_path, run, epoch, model, optimizer, backbone, config)
             plot_losses(out.with_suffix(".loss.png"), run.step_losses, run.history)
     return run.history
 
@@ -230,8 +230,8 @@ def _make_optimizer(model, config, backbone):
     return optimizer, [p for group in groups for p in group["params"]]
 
 
-def _resume(run: _Run, last_path, log_path, model, optimizer, backbone, world) -> None:
-    saved = read_resume_state(last_path, model, optimizer, run.states.shape, backbone)
+def _resume(run: _Run, last_path, log_path, model, optimizer, backbone, world, config) -> None:
+    saved = read_resume_state(last_path, model, optimizer, run.states.shape, backbone, config)
     run.balancer = LossBalancer(**saved["balancer"])
     run.states = saved["states"]
     run.history = [EpochLog(**e) for e in saved["history"]]

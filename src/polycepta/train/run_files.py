@@ -29,9 +29,10 @@ class EpochLog:
     backbone_raw: dict = field(default_factory=dict)
 
 
-def save_resume_state(last_path, run, epoch, model, optimizer, backbone) -> None:
+def save_resume_state(last_path, run, epoch, model, optimizer, backbone, config) -> None:
     atomic_torch_save(
         {
+            "config": dataclasses.asdict(config),
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
             "balancer": dataclasses.asdict(run.balancer),
@@ -60,11 +61,33 @@ _RESUME_KEYS = (
 )
 
 
+def _check_same_settings(path: Path, saved: dict | None, config) -> None:
+    """A run resumes with the settings it was started with (more epochs allowed): the
+    optimizer's saved learning rate would silently win, and the checkpoint would record the
+    new settings. Resume files written before settings were saved pass."""
+    if saved is None:
+        return
+    now = dataclasses.asdict(config)
+    changed = sorted(k for k in now if k != "epochs" and k in saved and saved[k] != now[k])
+    if changed:
+        was = ", ".join(f"{k} {saved[k]!r} -> {now[k]!r}" for k in changed)
+        raise CheckpointError(
+            f"{path}: started with other settings ({was}); resume with the same ones, or "
+            "delete it to train from the start"
+        )
+
+
 def read_resume_state(
-    path: Path, model: Polycepta, optimizer, states_shape, backbone: BackboneTraining | None
+    path: Path,
+    model: Polycepta,
+    optimizer,
+    states_shape,
+    backbone: BackboneTraining | None,
+    config=None,
 ) -> dict:
     """Load ``OUT.last.pt`` into ``model`` and ``optimizer`` and return its other contents;
-    a damaged file, or one saved for another model or other data, is a CheckpointError."""
+    a damaged file, or one saved for another model, other data or (with ``config``, the
+    TrainConfig resumed with) other settings, is a CheckpointError."""
     try:
         saved = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as exc:  # torch raises several types for damaged zip archives and pickles
@@ -86,6 +109,8 @@ def read_resume_state(
         raise CheckpointError(
             f"{path}: saved {trained} --finetune-backbone; resume with the same setting"
         )
+    if config is not None:
+        _check_same_settings(path, saved.get("config"), config)
     try:
         model.load_state_dict(saved["model"])
         if backbone is not None:
