@@ -246,3 +246,33 @@ def test_reid_head_without_validation_keeps_its_last_epoch_and_honours_symmetric
     assert read_checkpoint(out)["metadata"]["best_epoch"] == 2  # nothing to select by: the last
     assert main(["train", str(tmp_path), "--model", "reid", "--resume", "--quiet"]) == 2
     assert "--resume continues a Polycepta run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("validation", ["none", "alone"])
+def test_without_a_usable_validation_score_the_last_epoch_is_kept(tmp_path, validation):
+    """No split (score 0 every epoch) or validation objects never co-present (NaN score):
+    nothing to select by, so the checkpoint is the last epoch and says so."""
+    from polycepta.data.sequences import ObjectSequence
+
+    val = []
+    if validation == "alone":  # one object per scene: no pair to score
+        val = [ObjectSequence(f"alone{i}", 1, o.frames, o.embeddings)
+               for i, o in enumerate(fake_objects(3, 20, seed=9))]  # fmt: skip
+    torch.manual_seed(0)
+    model = Polycepta(PolyceptaConfig(identity_init=False))
+    config = TrainConfig(epochs=2, batch_size=8)
+    out = tmp_path / "m.pt"
+    train_polycepta(model, fake_objects(16, 20), val, config, out, progress=False)
+    saved, meta = load_polycepta(out)
+    assert meta["best_epoch"] == 2
+    for name, value in model.state_dict().items():
+        torch.testing.assert_close(saved.state_dict()[name], value)
+
+
+def test_settings_that_leave_nothing_to_validate_or_contrast_are_refused():
+    from polycepta.structures import PolyceptaError
+
+    with pytest.raises(PolyceptaError, match="validation_gaps: one or more gaps"):
+        TrainConfig(validation_gaps=())
+    with pytest.raises(PolyceptaError, match="batch_size must be >= 2"):
+        TrainConfig(batch_size=1)

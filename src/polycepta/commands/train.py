@@ -162,11 +162,17 @@ def run(args: argparse.Namespace) -> int:
         _fit_memory(args.out, data, memory, progress)
     elif data.market and args.market_for == "memory":
         print("note: --market without a memory fit: the tracklets were not used")
-    best = max(history, key=lambda e: e.score)
-    print(
-        f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; "
-        f"best epoch {best.epoch} (validation score {best.score:.4f}); wrote {args.out}"
+    from polycepta.appearance.checkpoint import read_checkpoint
+
+    kept = read_checkpoint(args.out)["metadata"]["best_epoch"]  # what the trainer kept
+    best = next(e for e in history if e.epoch == kept)
+    chosen = (
+        f"best epoch {best.epoch} (validation score {best.score:.4f})"
+        if data.validation
+        else f"no validation split: the last epoch, {best.epoch}, kept"
     )
+    print(f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; {chosen}; "
+          f"wrote {args.out}")  # fmt: skip
     _print_report("estimates", best.validation)
     if best.backbone_raw:
         _print_report("trained backbone's frame-t embedding", best.backbone_raw)

@@ -72,6 +72,14 @@ class TrainConfig:
             raise PolyceptaError(f"prediction_weight must be >= 0, got {self.prediction_weight}")
         if self.epochs < 0 or self.window < 1 or self.max_gap < 1:
             raise PolyceptaError("epochs >= 0, window >= 1 and max_gap >= 1 are required")
+        if not self.validation_gaps or min(self.validation_gaps) < 1:
+            raise PolyceptaError(
+                f"validation_gaps: one or more gaps >= 1, got {list(self.validation_gaps)}"
+            )
+        if self.batch_size < 2:
+            raise PolyceptaError(
+                f"batch_size must be >= 2 (contrastive pairs), got {self.batch_size}"
+            )
 
 
 @dataclass(frozen=True)

@@ -207,8 +207,10 @@ def _train(
         )
         run.history.append(entry)
         if world.is_main:
-            if score > run.best_score or not val_objects:
-                run.best_score = score
+            # Without a usable validation score (no split, or no co-present pair to score)
+            # there is nothing to select by: the last epoch is kept.
+            if not val_objects or math.isnan(score) or score > run.best_score:
+                run.best_score = score if not math.isnan(score) else run.best_score
                 save_best(out, model, config, metadata, run.history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")
@@ -249,7 +251,7 @@ def _epoch_zero(run: _Run, model, val_objects, config, out, metadata, baselines,
     # Epoch 0 is the untrained, identity-initialised cell: X_hat = X_t, the raw embedding.
     val, score, backbone_raw = _validation(model, val_objects, config, backbone)
     run.history.append(EpochLog(0, 0, float("nan"), float("nan"), 0.0, val, score, backbone_raw))
-    run.best_score = score
+    run.best_score = -math.inf if math.isnan(score) else score
     if world.is_main:
         save_best(out, model, config, metadata, run.history, baselines, backbone)
         out.with_suffix(".log.jsonl").write_text(

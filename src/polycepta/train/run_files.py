@@ -123,7 +123,8 @@ def read_resume_state(
 
 
 def save_best(out, model, config, metadata, history, baselines, backbone) -> None:
-    best = max(history, key=lambda e: e.score)
+    """Write ``model`` as the run's kept epoch, the last entry of ``history``."""
+    best = history[-1]
     extra = {}
     if backbone is not None:
         extra = {
