@@ -276,3 +276,20 @@ def test_settings_that_leave_nothing_to_validate_or_contrast_are_refused():
         TrainConfig(validation_gaps=())
     with pytest.raises(PolyceptaError, match="batch_size must be >= 2"):
         TrainConfig(batch_size=1)
+
+
+def test_data_parallel_training_uses_gloo_even_where_a_gpu_is_visible(monkeypatch):
+    """The state table and batches are CPU tensors: NCCL would refuse them."""
+    import torch.distributed as dist
+
+    from polycepta.train.distributed import World
+
+    backends = []
+    monkeypatch.setenv("WORLD_SIZE", "2")
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(dist, "is_initialized", lambda: False)
+    monkeypatch.setattr(dist, "init_process_group", lambda backend: backends.append(backend))
+    monkeypatch.setattr(dist, "get_rank", lambda: 1)
+    monkeypatch.setattr(dist, "get_world_size", lambda: 2)
+    assert World.current() == World(rank=1, size=2)
+    assert backends == ["gloo"]

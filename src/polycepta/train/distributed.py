@@ -1,5 +1,7 @@
-"""Data-parallel training with PyTorch DDP (gloo on CPU, NCCL on GPU) that gives the model a
-single process would give, up to floating-point noise.
+"""Data-parallel training with PyTorch DDP over gloo that gives the model a single process
+would give, up to floating-point noise. Training runs on the CPU (the cell's step is a few
+small operators, and the state table and batches are CPU tensors), so the process group is
+gloo on every machine: NCCL would refuse the CPU tensors on a host with a GPU.
 
 Every rank walks the same batches (same seed). Each global batch is split into contiguous
 chunks, one per rank; estimates, states and targets are all-gathered (with gradients), so every
@@ -37,7 +39,7 @@ class World:
         if "WORLD_SIZE" not in os.environ or int(os.environ["WORLD_SIZE"]) <= 1:
             return cls()
         if not dist.is_initialized():
-            dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+            dist.init_process_group("gloo")
         return cls(rank=dist.get_rank(), size=dist.get_world_size())
 
     def wrap(self, model: torch.nn.Module) -> torch.nn.Module:
