@@ -366,3 +366,25 @@ def test_train_reid_is_reproducible_and_resumes_exactly(tmp_path, imagenet_like,
     for name, tensor in straight.items():
         torch.testing.assert_close(again[name], tensor, rtol=0, atol=0)
         torch.testing.assert_close(resumed.state_dict()[name], tensor, rtol=0, atol=0)
+
+
+def test_train_reid_resume_files_that_do_not_fit_are_one_line_errors(tmp_path):
+    import dataclasses
+
+    from polycepta.train.reid_backbone import _restore, _resume_path
+    from polycepta.train.reid_config import ReidTrainConfig
+
+    config = ReidTrainConfig()
+    out = tmp_path / "b.pt"
+    _resume_path(out).write_bytes(b"PK\x03\x04 not a whole archive")
+    network = torch.nn.Linear(4, 3)
+    optimizer = torch.optim.SGD(network.parameters(), lr=0.1)
+    with pytest.raises(PolyceptaError, match="truncated or corrupt"):
+        _restore(out, network, optimizer, config)
+    other = torch.nn.Linear(4, 6)  # a classifier over another number of identities
+    state = {"network": other.state_dict(), "config": dataclasses.asdict(config),
+             "optimizer": torch.optim.SGD(other.parameters(), lr=0.1).state_dict(),
+             "history": []}  # fmt: skip
+    torch.save(state, _resume_path(out))
+    with pytest.raises(PolyceptaError, match="saved for other training data"):
+        _restore(out, network, optimizer, config)

@@ -232,9 +232,16 @@ def _restore(out: Path, network, optimizer, config: ReidTrainConfig) -> tuple[in
     path = _resume_path(out)
     if not path.is_file():
         return 0, []  # nothing to resume: a fresh start, as the user asked for the same run
-    state = torch.load(path, map_location="cpu", weights_only=False)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+        saved_config = state["config"]
+    except Exception as exc:  # torch raises several types for damaged archives and pickles
+        raise PolyceptaError(
+            f"{path}: resume file is truncated or corrupt ({type(exc).__name__}); delete it "
+            "to train from the start"
+        ) from None
     # Through JSON, so that tuples and lists of the same values compare equal.
-    saved = json.loads(json.dumps(state["config"]))
+    saved = json.loads(json.dumps(saved_config))
     wanted = json.loads(json.dumps(dataclasses.asdict(config)))
     if saved != wanted:
         differ = sorted(k for k in wanted if wanted[k] != saved.get(k))
@@ -242,8 +249,15 @@ def _restore(out: Path, network, optimizer, config: ReidTrainConfig) -> tuple[in
             f"{path}: was trained with other settings ({', '.join(differ)}); "
             "resume with the same options or choose another --out"
         )
-    network.load_state_dict(state["network"])
-    optimizer.load_state_dict(state["optimizer"])
+    try:
+        network.load_state_dict(state["network"])
+        optimizer.load_state_dict(state["optimizer"])
+    except (RuntimeError, ValueError, KeyError) as exc:  # e.g. another number of identities
+        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise PolyceptaError(
+            f"{path}: saved for other training data ({first[:120]}); resume on the same "
+            "identities or choose another --out"
+        ) from None
     history = state["history"]
     return (history[-1]["epoch"] if history else 0), history
 
