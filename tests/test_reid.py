@@ -95,6 +95,13 @@ def test_scores_match_a_hand_computed_ranking():
     assert scores.mean_ap == pytest.approx(0.5)
     with pytest.raises(PolyceptaError, match="no query has a match"):
         reid_scores(query, np.array([9]), np.array([1]), gallery, np.ones(5, int), np.ones(5, int))
+    # A distractor (identity 0) query matches no one, not the gallery's other distractors.
+    two = np.concatenate([query, query])
+    both = reid_scores(
+        two, np.array([1, 0]), np.array([1, 1]),
+        gallery, np.array([1, 0, 1, 3, 0]), np.array([1, 2, 2, 2, 3]),
+    )  # fmt: skip
+    assert both.queries == 1 and both.mean_ap == pytest.approx(1 / 2)  # p1 at rank 2 only
 
 
 def test_validation_identities_are_fixed_and_spread():

@@ -68,7 +68,8 @@ def reid_scores(
             i = start + row
             person, camera = gallery_person[ranking], gallery_camera[ranking]
             removed = (person == query_person[i]) & (camera == query_camera[i])
-            match = (person == query_person[i])[~removed]
+            # Identity 0 is a distractor, no one: a distractor query has no true match.
+            match = ((person == query_person[i]) & (person != 0))[~removed]
             if not match.any():
                 continue
             first = int(np.argmax(match))
