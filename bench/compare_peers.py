@@ -1,9 +1,10 @@
 """Our defaults on the sequences of ``shared/benchmarks/peers.md``, beside the best peers.
 
-    python bench/compare_peers.py [--data ../shared/data] [--weights FILE] [--cues polycepta none]
+    python bench/compare_peers.py [--data DIR] [--weights FILE] [--cues reid polycepta none]
 
-Runs `polycepta track` with its defaults (public detections, the shipped model) on each
-sequence of the peers table, scores it with TrackEval exactly as the peers were scored
+Runs `polycepta track` with its defaults (public detections, the shipped person-ReID backbone
+and model; each cue of ``--cues``, the default cue ``reid`` first) on each sequence of the
+peers table, scores it with TrackEval exactly as the peers were scored
 (MotChallenge2DBox, pedestrian class; MOT17 protocol for MOT16-09, MOT15 for PETS09-S2L1), and
 prints our rows beside the peer with the best HOTA, the best IDF1 and the fewest ID switches.
 """
@@ -15,7 +16,7 @@ import re
 import tempfile
 from pathlib import Path
 
-from paths import data_root, shared_root, weights_file
+from paths import data_root, shared_root
 from polycepta.cli import main as cli
 from polycepta.eval.metrics import evaluate
 
@@ -56,9 +57,11 @@ def main() -> None:
     parser.add_argument(
         "--weights",
         type=Path,
-        default=weights_file(),
+        help="backbone weights (default: the shipped person-ReID backbone, as `track`)",
     )
-    parser.add_argument("--cues", nargs="+", default=["polycepta", "none"])
+    parser.add_argument(
+        "--cues", nargs="+", default=["reid", "polycepta", "none"], help="default: %(default)s"
+    )
     parser.add_argument(
         "--model", type=Path, help="Polycepta model for the polycepta cue (default: shipped)"
     )
@@ -78,8 +81,7 @@ def main() -> None:
                         str(seq),
                         "--cue",
                         cue,
-                        "--weights",
-                        str(args.weights),
+                        *(["--weights", str(args.weights)] if args.weights else []),
                         "--out",
                         str(out),
                         "--quiet",

@@ -119,7 +119,7 @@ def detections_as_objects(
     """
     from scipy.optimize import linear_sum_assignment
 
-    from polycepta.tracking.cost import iou_matrix
+    from polycepta.boxes import iou_matrix
 
     det_rows, gt_rows = [], []
     usable = det.valid

@@ -99,7 +99,7 @@ def decode(output: np.ndarray, config: YoloConfig) -> tuple[np.ndarray, np.ndarr
 
 def nms(boxes: np.ndarray, scores: np.ndarray, classes: np.ndarray, iou: float) -> np.ndarray:
     """Indices of the boxes kept by greedy per-class NMS, best score first."""
-    from polycepta.tracking.cost import iou_matrix
+    from polycepta.boxes import iou_matrix
 
     order = np.argsort(-scores, kind="stable")
     overlap = iou_matrix(boxes, boxes)

@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from polycepta.boxes import iou_matrix
 from polycepta.io.kitti3d import (
     Calibration,
     Detections3D,
@@ -28,7 +29,6 @@ from polycepta.io.kitti3d import (
     read_poses,
 )
 from polycepta.tracking.assignment import linear_assignment
-from polycepta.tracking.cost import iou_matrix
 from polycepta.tracking3d.boxes import FrameView, observation_angle, project_to_image
 from polycepta.tracking3d.config3d import Tracker3DConfig
 from polycepta.tracking3d.tracker3d import Frame3D, Tracker3D

@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from polycepta.boxes import iou_matrix
 from polycepta.tracking.assignment import linear_assignment
-from polycepta.tracking.cost import FORBIDDEN, appearance_similarity, fuse_costs, iou_matrix
+from polycepta.tracking.cost import FORBIDDEN, appearance_similarity, fuse_costs
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking3d.association3d import VELOCITY, age_levels, birth_velocity, gate_reach
 from polycepta.tracking3d.boxes import BOX_DIM, FrameView
