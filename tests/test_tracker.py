@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from polycepta.structures import BoxTable, PolyceptaError, Sequence, SequenceInfo
+from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence, SequenceInfo
 from polycepta.tracking.config import FusionConfig, ReidConfig, TrackerConfig
 from polycepta.tracking.cues import NoAppearance, PolyceptaCue, ReidCue, make_cue
 from polycepta.tracking.sequence import (
@@ -688,3 +688,24 @@ def test_the_association_says_which_matches_taught_the_appearance():
     for t in range(3):  # far apart: both teach
         tracker.update(dets(box(100 + t), box(300 + t)), image)
     assert tracker.last_association.appearance_updated.tolist() == [True, True]
+
+
+def test_a_video_that_stops_decoding_before_its_detections_is_an_error():
+    sequence = _tiny_sequence()  # detections in frames 1-6
+    image = np.zeros((480, 640, 3), np.uint8)
+    truncated = [(f, image) for f in range(1, 5)]  # the video decodes frames 1-4 only
+    cue = make_cue("reid", embedder=SwapEmbedder())
+    with pytest.raises(InputError, match=r"frames ran out after frame 4, but 4 detections go on"):
+        track_sequence(sequence, Tracker(appearance=cue), progress=False, frame_source=truncated)
+
+
+def test_motion_only_decodes_no_frame_of_a_video():
+    def never_decoded():
+        raise AssertionError("a motion-only run decoded a frame")
+        yield  # a generator
+
+    sequence = _tiny_sequence()
+    table = track_sequence(sequence, Tracker(), progress=False, frame_source=never_decoded())
+    plain = track_sequence(sequence, Tracker(), progress=False)
+    np.testing.assert_array_equal(table.box, plain.box)
+    assert table.frame.max() == 6

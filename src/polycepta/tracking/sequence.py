@@ -149,24 +149,11 @@ def track_sequence(
             sequence.root,
             "no image folder (imDir of seqinfo.ini), and the appearance cue needs the frames",
         )
-    if frame_source is not None:
-        pairs = iter(frame_source)
-    else:
-        numbers = range(1, info.length + 1) if frames is None else frames
-        pairs = ((f, None) for f in numbers)
-        if needs_image:
-            # Decode the next frames in a background thread while this one is tracked (JPEG
-            # decoding releases the GIL): MOT16-09 1.8x faster (bench/bench_read_ahead.py).
-            from polycepta.io.frames import read_ahead
-
-            def load(frame: int) -> np.ndarray | None:
-                has_rows = len(det.rows_at(frame))
-                return _read_frame(info, frame, decode_reduce) if has_rows else None
-
-            pairs = read_ahead(numbers, load)
+    pairs = _frame_pairs(sequence, frames, frame_source, needs_image, decode_reduce)
     scale = 1.0 if frame_source is not None else 1.0 / decode_reduce
     history = TrackHistory()
     total = info.length if frames is None else None
+    last = 0
     for frame, image in tqdm(
         pairs, desc=info.name, unit="frame", disable=not progress, total=total
     ):
@@ -178,7 +165,46 @@ def track_sequence(
             assoc = tracker.last_association
             diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))
         history.add(frame, out)
+        last = frame
+    if frame_source is not None and needs_image:
+        where = getattr(frame_source, "path", None) or sequence.root or sequence.info.name
+        _check_decoded_to_the_end(sequence, last, where)
     return history.table()
+
+
+def _frame_pairs(sequence: Sequence, frames, frame_source, needs_image: bool, reduce: int):
+    """(frame, image or None) of every frame to track. A frame source is decoded only when
+    the cue needs pixels (a motion-only run of a video decodes nothing); else the frame
+    numbers, images read ahead from the image folder when the cue needs them."""
+    info, det = sequence.info, sequence.det
+    if frame_source is not None and needs_image:
+        return iter(frame_source)
+    if frames is None:  # a video's frame count may fall short of its detections: track all
+        frames = range(1, max(info.length, int(det.frame.max()) if len(det) else 0) + 1)
+    if not needs_image:
+        return ((f, None) for f in frames)
+    # Decode the next frames in a background thread while this one is tracked (JPEG
+    # decoding releases the GIL): MOT16-09 1.8x faster (bench/bench_read_ahead.py).
+    from polycepta.io.frames import read_ahead
+
+    def load(frame: int) -> np.ndarray | None:
+        has_rows = len(det.rows_at(frame))
+        return _read_frame(info, frame, reduce) if has_rows else None
+
+    return read_ahead(frames, load)
+
+
+def _check_decoded_to_the_end(sequence: Sequence, last: int, where) -> None:
+    """A video that stops decoding before its last detections (truncated or damaged) would
+    leave them untracked without a word: an InputError naming ``where`` (the video)."""
+    beyond = sequence.det.frame > last
+    if beyond.any():
+        raise InputError(
+            where,
+            f"the video's frames ran out after frame {last}, but {int(beyond.sum())} "
+            f"detections go on to frame {int(sequence.det.frame.max())} (a truncated or "
+            "damaged file?)",
+        )
 
 
 class TrackHistory:
