@@ -306,7 +306,7 @@ def _damage_image(path: Path, how: str) -> None:
 
 
 IMAGE_CASES = {
-    "missing": "image not found",
+    "missing": "1 of those images are missing (first: 000004.jpg)",
     "truncated JPEG": "truncated JPEG",
     "not an image": "not a readable image",
     "empty file": "empty image file",
@@ -324,7 +324,9 @@ def test_damaged_image_with_an_appearance_cue(
     _damage_image(image, case)
     out = tmp_path / "r.txt"
     code, _, err = run_cli(["track", seq, "--cue", "reid", "--out", out, "--quiet"], capsys)
-    assert_one_line_error(code, err, image, None, IMAGE_CASES[case])
+    # A missing image is found before any tracking, by the folder check against seqinfo.ini.
+    where = image.parent if case == "missing" else image
+    assert_one_line_error(code, err, where, None, IMAGE_CASES[case])
     # Without an appearance cue the images are never read.
     code, _, err = run_cli(track_none(seq, out), capsys)
     assert code == 0 and err == ""
@@ -659,3 +661,20 @@ def _check_reader(reader, path: Path, damage) -> None:
         reference = reader(path, H_INFO)
         for name in ("frame", "track_id", "box", "score", "cls", "visibility"):
             np.testing.assert_array_equal(getattr(table, name), getattr(reference, name))
+
+
+def test_an_image_folder_numbered_from_zero_is_refused_before_tracking(
+    synthetic_sequence, tmp_path, capsys, random_backbone
+):
+    """Frame f would get the image of frame f + 1: refused up front, not found mid-run."""
+    seq = _copy_sequence(synthetic_sequence, tmp_path / "SYN-TEST")
+    images = sorted((seq / "img1").glob("*.jpg"))
+    for image in images:  # 000001.jpg ... -> 000000.jpg ...
+        image.rename(image.with_name(f"{int(image.stem) - 1:06d}.jpg.tmp"))
+    for image in sorted((seq / "img1").glob("*.tmp")):
+        image.rename(image.with_suffix(""))
+    last = f"{len(images):06d}.jpg"
+    out = tmp_path / "r.txt"
+    code, _, err = run_cli(["track", seq, "--cue", "reid", "--out", out, "--quiet"], capsys)
+    assert_one_line_error(code, err, seq / "img1", None, f"missing (first: {last})")
+    assert not out.exists()

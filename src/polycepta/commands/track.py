@@ -362,6 +362,7 @@ def _check_outputs(args: argparse.Namespace) -> None:
 
 def _load_jobs(args: argparse.Namespace, options) -> list[tuple]:
     """(sequence, frame source or None) per sequence to track, detections loaded."""
+    from polycepta.io.frames import check_images
     from polycepta.io.mot import find_sequences, load_sequence
 
     if args.source.is_file() and args.source.suffix.lower() in VIDEO_SUFFIXES:
@@ -382,6 +383,11 @@ def _load_jobs(args: argparse.Namespace, options) -> list[tuple]:
             raise InputError(
                 folder, "no image folder: the appearance cue needs frames (or use --cue none)"
             )
+        if seq.info.image_dir is not None and (options.cue != "none" or args.render):
+            # Before any tracking: a folder numbered otherwise than seqinfo.ini (0-based, a
+            # gap) would give crops of the wrong frames or fail mid-run. A seqLength cut
+            # short of the folder is allowed.
+            check_images(seq.info, allow_extra=True)
         if len(seq.det) == 0:
             print(f"warning: {seq.info.name}: the detections file has no rows", file=sys.stderr)
         jobs.append((seq, None))
