@@ -156,6 +156,7 @@ def test_seqinfo_reads_values(tmp_path):
         (("imWidth=100", "imWidth=12.5"), 6, "imWidth must be an integer"),
         (("frameRate=30", "frameRate=nan"), 4, "frameRate must be a number"),
         (("frameRate=30", "frameRate=0"), 4, "frameRate must be > 0"),
+        (("frameRate=30", "frameRate=1e999"), 4, "frameRate must be a finite number"),
         (("imExt=.jpg", "imExt=.jpg\nimExt=.png"), 9, "given twice"),
         (("name=TEST-01", "name TEST-01"), 2, "expected key=value"),
         (("[Sequence]\n", "garbage\n[Sequence]\n"), 1, "expected a [Sequence] header"),
@@ -625,3 +626,10 @@ def test_track_prints_the_score_rule_it_used(tmp_path, synthetic_sequence, capsy
         == 0
     )
     assert "detection scores: no score cut; scores unchanged" in capsys.readouterr().out
+
+
+def test_integers_past_float_precision_are_refused(tmp_path):
+    # 2**53 + 1 parses to 2**53, so a frame or id from 2**53 on may be misread.
+    path = write(tmp_path, "1,9007199254740993,10,20,30,40,1,1,1\n")
+    with pytest.raises(InputError, match="id must be an integer"):
+        read_gt(path)

@@ -219,7 +219,8 @@ def check_integer(path: str | Path, rows: Rows, column: int, name: str) -> np.nd
     first_bad_row(
         path,
         rows.lines,
-        (values != np.round(values)) | (np.abs(values) > _LARGEST_EXACT_INTEGER),
+        # 2**53 + 1 parses to 2**53: from 2**53 on an integer may be another one.
+        (values != np.round(values)) | (np.abs(values) >= _LARGEST_EXACT_INTEGER),
         lambda i: f"{name} must be an integer, got {values[i]:g}",
     )
     return values.astype(np.int64)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
@@ -90,6 +91,8 @@ def _number(path: Path, values, key: str, kind: type, minimum: float) -> int | f
         expected = "an integer" if kind is int else "a number"
         raise InputError(path, f"{key} must be {expected}, got {text!r}", line)
     value = kind(text)
+    if not math.isfinite(value):  # 1e999 matches the number pattern and overflows
+        raise InputError(path, f"{key} must be a finite number, got {text!r}", line)
     if value < minimum:
         raise InputError(path, f"{key} must be >= {minimum}, got {text!r}", line)
     return value
