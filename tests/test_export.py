@@ -64,3 +64,35 @@ def test_export_command_reports_a_missing_model(tmp_path, capsys):
 
     assert main(["export", "--model", str(tmp_path / "none.pt")]) == 2
     assert "checkpoint not found" in capsys.readouterr().err
+
+
+def test_the_exported_step_is_cached_and_a_stale_cache_is_exported_again(tmp_path, monkeypatch):
+    pytest.importorskip("onnxruntime")
+    import io
+
+    import polycepta.appearance.export as export
+
+    original = export._write_onnx_step
+    exports = []
+
+    def counting(*args, **kwargs):
+        exports.append(1)
+        return original(*args, **kwargs)
+
+    monkeypatch.setattr(export, "_write_onnx_step", counting)
+    torch.manual_seed(0)
+    model = Polycepta(PolyceptaConfig(memory="gated")).eval()
+    export.onnx_step_session(model, cache_dir=tmp_path)
+    (cached,) = tmp_path.glob("polycepta_step_*.onnx")
+    again = export.onnx_step_session(model, cache_dir=tmp_path)
+    assert exports == [1]  # the second session came from the cache
+    assert export._step_parity(again, model) < 1e-5
+    # A graph that no longer gives this model's numbers (other weights under its name).
+    buffer = io.BytesIO()
+    original(Polycepta(PolyceptaConfig(memory="gated", identity_init=False)).eval(), buffer, True)
+    cached.write_bytes(buffer.getvalue())
+    fresh = export.onnx_step_session(model, cache_dir=tmp_path)
+    assert exports == [1, 1] and export._step_parity(fresh, model) < 1e-5
+    cached.write_bytes(b"not onnx")  # damaged: exported again too
+    export.onnx_step_session(model, cache_dir=tmp_path)
+    assert exports == [1, 1, 1]

@@ -4,6 +4,7 @@ in a C++ tracker), and to ONNX with the appearance state as an explicit input an
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import numpy as np
@@ -64,17 +65,64 @@ def _write_onnx_step(model: Polycepta, target, with_gate: bool) -> None:
     )
 
 
-def onnx_step_session(model: Polycepta, threads: int = 1):
+def onnx_step_session(model: Polycepta, threads: int = 1, cache_dir: Path | None = None):
     """An onnxruntime session of ``step_with_gate`` (inputs x, h; outputs x_hat, h_new, gate).
 
     The step is a few dozen small operators: onnxruntime dispatches them with less overhead
-    than TorchScript at tracking batch sizes (bench/bench_states.py).
+    than TorchScript at tracking batch sizes (bench/bench_states.py). The export (about 1-2 s)
+    is kept in the cache (``cache_dir``, default the user cache's ``onnx/``) under the model's
+    weights and settings; a cached graph is used only if it still gives the fused step's
+    numbers (a changed exporter or step code re-exports).
     """
     import io
 
+    path = _step_cache_path(model, cache_dir)
+    if path.is_file():
+        try:
+            session = onnx_session(path.read_bytes(), threads)
+            if _step_parity(session, model) <= _CACHE_TOLERANCE:
+                return session
+        except Exception:  # a damaged or foreign file: export again over it
+            pass
     buffer = io.BytesIO()
     _write_onnx_step(model, buffer, with_gate=True)
+    with contextlib.suppress(OSError):  # a read-only cache only costs the next run's export
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path) as tmp:
+            Path(tmp).write_bytes(buffer.getvalue())
     return onnx_session(buffer.getvalue(), threads)
+
+
+# The exported step against the fused torch step on random inputs (float rounding: ~1e-6).
+_CACHE_TOLERANCE = 1e-4
+
+
+def _step_cache_path(model: Polycepta, cache_dir: Path | None) -> Path:
+    """The cached export of ``model``'s step: named by its weights, settings, torch, opset."""
+    import hashlib
+    import json
+
+    from polycepta.embedding.backbone import backbone_fingerprint
+    from polycepta.embedding.weights import user_cache_dir
+
+    key = hashlib.sha256(
+        json.dumps(
+            [backbone_fingerprint(model), model.config.to_dict(), torch.__version__, ONNX_OPSET],
+            default=str,
+        ).encode()
+    ).hexdigest()[:16]
+    return (cache_dir or user_cache_dir() / "onnx") / f"polycepta_step_{key}.onnx"
+
+
+def _step_parity(session, model: Polycepta, n: int = 5) -> float:
+    """Max absolute difference of a session's (x_hat, h_new, gate) from the fused step's."""
+    gen = torch.Generator().manual_seed(0)
+    x = torch.randn(n, model.config.d_feature, generator=gen)
+    h = torch.randn(n, model.config.state_width, generator=gen)
+    with torch.no_grad():
+        want = FusedStep(model.eval())(x, h)
+    got = session.run(None, {"x": x.numpy(), "h": h.numpy()})
+    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
 
 
 def script_step(model: Polycepta) -> torch.jit.ScriptModule:

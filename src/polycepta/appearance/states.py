@@ -75,7 +75,8 @@ class AppearanceStateBank:
         read: str = DEFAULT_READ,
     ):
         """runtime of the step: "auto" (onnxruntime when it is installed, else TorchScript),
-        "onnx" (about 1 s to export the step when the bank is made), "torchscript" (falls
+        "onnx" (the step exported once per model into the user cache, 1-2 s; then read back in
+        about 20 ms), "torchscript" (falls
         back to eager where scripting fails) or "eager". read: what :meth:`predict` gives
         a memory cell's tracks for a gap, one of :data:`READS`."""
         if read not in READS:
