@@ -75,10 +75,10 @@ class AppearanceStateBank:
         read: str = DEFAULT_READ,
     ):
         """runtime of the step: "auto" (onnxruntime when it is installed, else TorchScript),
-        "onnx" (the step exported once per model into the user cache, 1-2 s; then read back in
-        about 20 ms), "torchscript" (falls
-        back to eager where scripting fails) or "eager". read: what :meth:`predict` gives
-        a memory cell's tracks for a gap, one of :data:`READS`."""
+        "onnx" (the step exported once per model into the user cache, 1-2 s, then read back
+        in about 20 ms), "torchscript" (falls back to eager where scripting fails) or
+        "eager". read: what :meth:`predict` gives a memory cell's tracks for a gap, one of
+        :data:`READS`."""
         if read not in READS:
             raise ValueError(f"read must be one of {READS}, got {read!r}")
         self.read = read
