@@ -273,3 +273,20 @@ def test_real_mot16_09_first_frames(tmp_path):
     np.testing.assert_allclose(cached.gt.embedding[rows], direct, atol=1e-5, rtol=0)
     np.testing.assert_array_equal(cached.gt.valid[rows], valid)
     assert cached.det is not None and cached.det.valid.mean() > 0.5
+
+
+def test_a_misnumbered_image_folder_is_refused_before_anything_is_cached(tmp_path):
+    from polycepta.data.synthetic import SyntheticConfig, write_sequence
+    from polycepta.embedding.cache import build_cache
+    from polycepta.embedding.embedder import make_embedder
+    from polycepta.io.mot import load_sequence
+    from polycepta.structures import InputError
+
+    folder = write_sequence(tmp_path / "data", SyntheticConfig(name="S", n_frames=5))
+    for image in sorted((folder / "img1").glob("*.jpg")):  # 1-based -> 0-based
+        image.rename(image.with_name(f"{int(image.stem) - 1:06d}.jpg"))
+    sequence = load_sequence(folder, with_gt=True)
+    embedder = make_embedder("torch", random_init=True, threads=1)
+    with pytest.raises(InputError, match=r"missing \(first: 000005\.jpg\)"):
+        build_cache(sequence, embedder, tmp_path / "cache", progress=False)
+    assert not list((tmp_path / "cache").glob("*.npz"))

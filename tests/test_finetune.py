@@ -110,13 +110,13 @@ def test_trained_blocks_load_over_the_base_weights_with_checks():
         load_trained_blocks(_random_backbone(), bad, "m.pt")
 
 
-def _finetune(data, folders, out, epochs=1, resume=False):
+def _finetune(data, folders, out, epochs=1, resume=False, backbone_lr=1e-3):
     torch.manual_seed(0)
     backbone = BackboneTraining.from_crops(
         TrainableBackbone(_random_backbone(), blocks=3),
         appearance_crops(data.train, folders, CROP, progress=False),
         appearance_crops(data.validation, folders, CROP, progress=False),
-        lr=1e-3,
+        lr=backbone_lr,
     )
     model = Polycepta()
     config = TrainConfig(epochs=epochs, prediction_weight=1.0, lr=1e-3)
@@ -180,6 +180,8 @@ def test_resume_needs_the_same_backbone_setting(training_data, tmp_path):
             resume=True,
             progress=False,
         )
+    with pytest.raises(CheckpointError, match=r"backbone_lr 0\.001 -> 0\.05"):
+        _finetune(data, folders, out, epochs=2, resume=True, backbone_lr=0.05)
     _m, _b, history = _finetune(data, folders, out, epochs=2, resume=True)
     assert [e.epoch for e in history] == [0, 1, 2]
 

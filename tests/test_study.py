@@ -459,3 +459,15 @@ def test_rows_are_checked_against_and_stamped_with_the_embeddings_backbone(tmp_p
     objects = fake_objects(4, 12)
     train_row(full, objects, objects, config, tmp_path / "f.pt", Trainers(recorder, recorder))
     assert recorder.metadata["backbone_fingerprint"] == "a" * 64
+
+
+def test_a_mismatched_loaded_row_is_refused_before_any_row_trains(tmp_path):
+    other = tmp_path / "other.pt"
+    save_checkpoint(other, Polycepta(), backbone_fingerprint="b" * 64)
+    trainers = Trainers(RecordingTrainer("polycepta"), RecordingTrainer("reid"))
+    config = StudyConfig(train=TrainConfig(epochs=1), rows=("all",), backbone_fingerprint="a" * 64)
+    objects = fake_objects(4, 12)
+    with pytest.raises(PolyceptaError, match="trained on backbone weights bbbbbbbbbbbb"):
+        run_study(objects, objects, config, tmp_path / "models", preloaded={"full": other},
+                  trainers=trainers, progress=False)  # fmt: skip
+    assert trainers.polycepta.calls == [] and trainers.reid.calls == []

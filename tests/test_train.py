@@ -293,3 +293,18 @@ def test_data_parallel_training_uses_gloo_even_where_a_gpu_is_visible(monkeypatc
     monkeypatch.setattr(dist, "get_world_size", lambda: 2)
     assert World.current() == World(rank=1, size=2)
     assert backends == ["gloo"]
+
+
+def test_the_reid_head_keeps_its_last_epoch_when_validation_cannot_score(tmp_path):
+    from polycepta.appearance.checkpoint import read_checkpoint
+    from polycepta.appearance.reid import ReidHead
+    from polycepta.data.sequences import ObjectSequence
+    from polycepta.train.reid import train_reid
+
+    alone = [ObjectSequence(f"alone{i}", 1, o.frames, o.embeddings)
+             for i, o in enumerate(fake_objects(3, 20, seed=9))]  # fmt: skip
+    out = tmp_path / "head.pt"
+    config = TrainConfig(epochs=2, batch_size=8)
+    history = train_reid(ReidHead(), fake_objects(8, 10), alone, config, out, progress=False)
+    assert all(math.isnan(e.score) for e in history)
+    assert read_checkpoint(out)["metadata"]["best_epoch"] == 2

@@ -9,6 +9,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from polycepta.appearance.checkpoint import read_checkpoint
 from polycepta.appearance.model import Polycepta
 from polycepta.data.scenes import people_crossing_scenario
 from polycepta.data.sequences import ObjectFilter, half_split
@@ -128,7 +129,7 @@ def _train_model(config: DemoConfig, train_folder: Path, embedder, cache_dir: Pa
     )
     model_path = config.out / "model.pt"
     t0 = time.perf_counter()
-    history = train_polycepta(
+    train_polycepta(
         Polycepta(),
         data.train,
         data.validation,
@@ -138,8 +139,8 @@ def _train_model(config: DemoConfig, train_folder: Path, embedder, cache_dir: Pa
         progress=config.progress,
     )
     train_seconds = time.perf_counter() - t0
-    best = max(history, key=lambda e: e.score)
-    _log(f"      {len(data.train)} objects, {train_seconds:.1f} s, best epoch {best.epoch}")
+    kept = read_checkpoint(model_path)["metadata"]["best_epoch"]  # what the trainer kept
+    _log(f"      {len(data.train)} objects, {train_seconds:.1f} s, best epoch {kept}")
     return model_path, train_seconds
 
 

@@ -133,6 +133,7 @@ def train_settings(args: argparse.Namespace) -> tuple[TrainConfig, MemoryFitConf
 
 
 def run(args: argparse.Namespace) -> int:
+    import math
     import time
 
     import torch
@@ -168,8 +169,8 @@ def run(args: argparse.Namespace) -> int:
     best = next(e for e in history if e.epoch == kept)
     chosen = (
         f"best epoch {best.epoch} (validation score {best.score:.4f})"
-        if data.validation
-        else f"no validation split: the last epoch, {best.epoch}, kept"
+        if data.validation and not math.isnan(best.score)
+        else f"no usable validation score: the last epoch, {best.epoch}, kept"
     )
     print(f"trained {config.epochs} epochs in {time.perf_counter() - started:.1f} s; {chosen}; "
           f"wrote {args.out}")  # fmt: skip

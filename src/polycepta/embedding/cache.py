@@ -250,6 +250,10 @@ def build_cache(
             states[source] = _SourceState.fresh(table, embedder.dim)
     pending = [states[s].table.frame[~states[s].done] for s in requested]
     frames = np.unique(np.concatenate(pending))
+    if len(frames) and read_image is None:
+        # Before any crop is cached: a folder numbered otherwise than seqinfo.ini would
+        # store the embeddings of other frames, and the cache would keep them.
+        frames_io.check_images(sequence.info, allow_extra=True)
     if len(frames) or not intact:
         _compute(
             sequence,

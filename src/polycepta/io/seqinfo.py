@@ -91,7 +91,7 @@ def _number(path: Path, values, key: str, kind: type, minimum: float) -> int | f
         expected = "an integer" if kind is int else "a number"
         raise InputError(path, f"{key} must be {expected}, got {text!r}", line)
     value = kind(text)
-    if not math.isfinite(value):  # 1e999 matches the number pattern and overflows
+    if kind is float and not math.isfinite(value):  # 1e999 matches and overflows
         raise InputError(path, f"{key} must be a finite number, got {text!r}", line)
     if value < minimum:
         raise InputError(path, f"{key} must be >= {minimum}, got {text!r}", line)

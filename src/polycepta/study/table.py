@@ -20,6 +20,7 @@ experiment in :mod:`.study_cross`, tables in :mod:`.study_report`, figures in
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -28,7 +29,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.appearance.checkpoint import check_model_backbone, load_polycepta, load_reid
+from polycepta.appearance.checkpoint import (
+    check_model_backbone,
+    load_polycepta,
+    load_reid,
+    read_checkpoint,
+)
 from polycepta.appearance.model import Polycepta
 from polycepta.appearance.reid import ReidHead
 from polycepta.data.quality import (
@@ -51,7 +57,16 @@ from polycepta.study.metrics import (
     summarize_gap,
     window_quality,
 )
-from polycepta.study.rows import DEFAULT_ROWS, EMA, POLYCEPTA, RAW, REID, RowSpec, select_rows
+from polycepta.study.rows import (
+    DEFAULT_ROWS,
+    EMA,
+    POLYCEPTA,
+    RAW,
+    REID,
+    ROW_BY_KEY,
+    RowSpec,
+    select_rows,
+)
 from polycepta.train.loop import TrainConfig, train_polycepta
 from polycepta.train.reid import train_reid
 
@@ -260,7 +275,8 @@ def train_row(
     else:
         raise ValueError(f"row {spec.key!r} is not trained")
     seconds = time.perf_counter() - started
-    best = max(history, key=lambda e: e.score).epoch
+    scored = [e for e in history if not math.isnan(e.score)]
+    best = max(scored, key=lambda e: e.score).epoch if scored else history[-1].epoch
     evaluated = history[-1].epoch
     if config.select == "best":
         load = load_polycepta if spec.kind == POLYCEPTA else load_reid
@@ -304,6 +320,11 @@ def run_study(
     say = log or (lambda _message: None)
     started = time.perf_counter()
     preloaded = preloaded or {}
+    if config.backbone_fingerprint is not None:  # before any row trains
+        for key, path in preloaded.items():
+            meta = read_checkpoint(path)["metadata"]
+            label = f"{ROW_BY_KEY[key].label} ({path})"
+            check_model_backbone(meta, config.backbone_fingerprint, what=label)
     pairs = copresent_pairs(validation)
     rows, models = [], {}
     specs = select_rows(config.rows)

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import time
 from pathlib import Path
 
@@ -62,7 +63,7 @@ def train_reid(
 
     val, score = reid_validation(model, val_objects, config.validation_gaps, config.select_by)
     history = [EpochLog(0, 0, float("nan"), 0.0, 0.0, val, score)]
-    best = score
+    best = -math.inf if math.isnan(score) else score
     save_best(0, val)
     for epoch in range(1, config.epochs + 1):
         rng = np.random.default_rng([config.seed, epoch])
@@ -89,8 +90,10 @@ def train_reid(
                 epoch, steps, total / max(steps, 1), 0.0, time.perf_counter() - started, val, score
             )
         )
-        if score > best or not val_objects:  # without validation the last epoch is kept
-            best = score
+        # Without a usable validation score (no split, or no co-present pair) there is
+        # nothing to select by: the last epoch is kept, as for the cell.
+        if not val_objects or math.isnan(score) or score > best:
+            best = best if math.isnan(score) else score
             save_best(epoch, val)
     out.with_suffix(".log.jsonl").write_text(
         "".join(json.dumps(dataclasses.asdict(e)) + "\n" for e in history)

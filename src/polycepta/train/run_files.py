@@ -32,7 +32,7 @@ class EpochLog:
 def save_resume_state(last_path, run, epoch, model, optimizer, backbone, config) -> None:
     atomic_torch_save(
         {
-            "config": dataclasses.asdict(config),
+            "config": _settings(config, backbone),
             "model": model.state_dict(),
             "optimizer": optimizer.state_dict(),
             "balancer": dataclasses.asdict(run.balancer),
@@ -61,13 +61,18 @@ _RESUME_KEYS = (
 )
 
 
-def _check_same_settings(path: Path, saved: dict | None, config) -> None:
+def _settings(config, backbone: BackboneTraining | None) -> dict:
+    """What a resumed run must share with the run it continues: the TrainConfig fields and
+    the backbone's own learning rate (the optimizer's second group)."""
+    return {**dataclasses.asdict(config), "backbone_lr": None if backbone is None else backbone.lr}
+
+
+def _check_same_settings(path: Path, saved: dict | None, now: dict) -> None:
     """A run resumes with the settings it was started with (more epochs allowed): the
     optimizer's saved learning rate would silently win, and the checkpoint would record the
     new settings. Resume files written before settings were saved pass."""
     if saved is None:
         return
-    now = dataclasses.asdict(config)
     changed = sorted(k for k in now if k != "epochs" and k in saved and saved[k] != now[k])
     if changed:
         was = ", ".join(f"{k} {saved[k]!r} -> {now[k]!r}" for k in changed)
@@ -110,7 +115,7 @@ def read_resume_state(
             f"{path}: saved {trained} --finetune-backbone; resume with the same setting"
         )
     if config is not None:
-        _check_same_settings(path, saved.get("config"), config)
+        _check_same_settings(path, saved.get("config"), _settings(config, backbone))
     try:
         model.load_state_dict(saved["model"])
         if backbone is not None:
