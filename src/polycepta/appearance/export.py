@@ -114,13 +114,19 @@ def _step_cache_path(model: Polycepta, cache_dir: Path | None) -> Path:
     return (cache_dir or user_cache_dir() / "onnx") / f"polycepta_step_{key}.onnx"
 
 
-def _step_parity(session, model: Polycepta, n: int = 5) -> float:
+def _step_parity(session, model: Polycepta) -> float:
     """Max absolute difference of a session's (x_hat, h_new, gate) from the fused step's."""
-    gen = torch.Generator().manual_seed(0)
+    return _session_difference(session, FusedStep(model.eval()), model, n=5, seed=0)
+
+
+def _session_difference(session, reference, model: Polycepta, n: int, seed: int) -> float:
+    """Max absolute difference between an onnxruntime step session and ``reference`` (a torch
+    step, (x, h) -> outputs in the session's order) on n random (x, h)."""
+    gen = torch.Generator().manual_seed(seed)
     x = torch.randn(n, model.config.d_feature, generator=gen)
     h = torch.randn(n, model.config.state_width, generator=gen)
     with torch.no_grad():
-        want = FusedStep(model.eval())(x, h)
+        want = reference(x, h)
     got = session.run(None, {"x": x.numpy(), "h": h.numpy()})
     return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
 
@@ -150,12 +156,5 @@ def check_onnx(model: Polycepta, path: str | Path, n: int = 7, seed: int = 0) ->
         import onnxruntime as ort
     except ImportError as exc:
         raise PolyceptaError("onnxruntime is not installed: pip install 'polycepta[onnx]'") from exc
-    gen = torch.Generator().manual_seed(seed)
-    cfg = model.config
-    x = torch.randn(n, cfg.d_feature, generator=gen)
-    h = torch.randn(n, cfg.state_width, generator=gen)
-    with torch.no_grad():
-        want = model.eval().step(x, h)
     session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
-    got = session.run(None, {"x": x.numpy(), "h": h.numpy()})
-    return max(float(np.abs(g - w.numpy()).max()) for g, w in zip(got, want, strict=True))
+    return _session_difference(session, model.eval().step, model, n, seed)

@@ -331,7 +331,7 @@ def run_study(
     for number, spec in enumerate(specs, 1):
         model, info = None, None
         if spec.key in preloaded:
-            model, info = load_row_model(spec, preloaded[spec.key], config.backbone_fingerprint)
+            model, info = load_row_model(spec, preloaded[spec.key])  # checked above
             say(f"[{number}/{len(specs)}] {spec.label}: loaded {preloaded[spec.key]}")
         elif spec.trained:
             say(f"[{number}/{len(specs)}] {spec.label}: training {config.train.epochs} epochs")

@@ -61,6 +61,13 @@ def selection_score(report: dict, gaps: tuple[int, ...], select_by: str) -> floa
     return -float(switches) + 0.5 * float(np.tanh(margin))
 
 
+def keeps_epoch(score: float, best: float, validated: bool) -> bool:
+    """Whether an epoch scoring ``score`` replaces the kept one (best so far ``best``):
+    without a usable validation score (no split, or no co-present pair: NaN) there is
+    nothing to select by, so the last epoch is kept."""
+    return not validated or math.isnan(score) or score > best
+
+
 def validate(
     model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...], select_by: str
 ) -> tuple[dict, float]:
@@ -207,10 +214,8 @@ def _train(
         )
         run.history.append(entry)
         if world.is_main:
-            # Without a usable validation score (no split, or no co-present pair to score)
-            # there is nothing to select by: the last epoch is kept.
-            if not val_objects or math.isnan(score) or score > run.best_score:
-                run.best_score = score if not math.isnan(score) else run.best_score
+            if keeps_epoch(score, run.best_score, bool(val_objects)):
+                run.best_score = run.best_score if math.isnan(score) else score
                 save_best(out, model, config, metadata, run.history, baselines, backbone)
             with log_path.open("a") as handle:
                 handle.write(json.dumps(dataclasses.asdict(entry)) + "\n")

@@ -17,7 +17,7 @@ from polycepta.appearance.checkpoint import save_checkpoint
 from polycepta.appearance.reid import ReidHead
 from polycepta.data.quality import quality_report, raw_estimates
 from polycepta.data.sequences import ObjectSequence
-from polycepta.train.loop import EpochLog, TrainConfig, selection_score
+from polycepta.train.loop import EpochLog, TrainConfig, keeps_epoch, selection_score
 from polycepta.train.losses import contrastive_loss
 from polycepta.train.sampler import make_sampler
 
@@ -90,9 +90,7 @@ def train_reid(
                 epoch, steps, total / max(steps, 1), 0.0, time.perf_counter() - started, val, score
             )
         )
-        # Without a usable validation score (no split, or no co-present pair) there is
-        # nothing to select by: the last epoch is kept, as for the cell.
-        if not val_objects or math.isnan(score) or score > best:
+        if keeps_epoch(score, best, bool(val_objects)):
             best = best if math.isnan(score) else score
             save_best(epoch, val)
     out.with_suffix(".log.jsonl").write_text(
