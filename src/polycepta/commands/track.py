@@ -383,10 +383,8 @@ def _load_jobs(args: argparse.Namespace, options) -> list[tuple]:
             raise InputError(
                 folder, "no image folder: the appearance cue needs frames (or use --cue none)"
             )
-        if seq.info.image_dir is not None and (options.cue != "none" or args.render):
-            # Before any tracking: a folder numbered otherwise than seqinfo.ini (0-based, a
-            # gap) would give crops of the wrong frames or fail mid-run. A seqLength cut
-            # short of the folder is allowed.
+        if seq.info.image_dir is not None and args.render:
+            # Rendering reads the frames itself (tracking checks them in track_sequence).
             check_images(seq.info, allow_extra=True)
         if len(seq.det) == 0:
             print(f"warning: {seq.info.name}: the detections file has no rows", file=sys.stderr)

@@ -149,6 +149,12 @@ def track_sequence(
             sequence.root,
             "no image folder (imDir of seqinfo.ini), and the appearance cue needs the frames",
         )
+    if needs_image and frame_source is None:
+        from polycepta.io.frames import check_images
+
+        # Before any frame: a folder numbered otherwise than seqinfo.ini (0-based, a gap)
+        # would give crops of other frames or fail mid-run. A seqLength cut short is allowed.
+        check_images(info, allow_extra=True)
     pairs = _frame_pairs(sequence, frames, frame_source, needs_image, decode_reduce)
     scale = 1.0 if frame_source is not None else 1.0 / decode_reduce
     history = TrackHistory()
