@@ -7,6 +7,7 @@ from pathlib import Path
 
 from polycepta.commands.common import add_embedding_args, add_market_args, market_config_from
 from polycepta.commands.options import add_config_args, config_from_args, shown_options
+from polycepta.devices import add_device_arg
 from polycepta.train.config import MemoryFitConfig, TrainConfig
 from polycepta.train.presets import PRESETS, preset
 
@@ -81,6 +82,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="VRR as a true circular cross-correlation (conjugate spectrum)",
     )
     add_embedding_args(p)
+    add_device_arg(
+        p,
+        "the backbone embeds the training crops (the cell and --finetune-backbone's blocks "
+        "train on the CPU: a few small operators per step)",
+    )
     add_market_args(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
     p.add_argument(
@@ -247,7 +253,11 @@ def _training_data(args: argparse.Namespace, progress: bool):
     from polycepta.train.dataset import DataConfig, add_market_tracklets, load_training_data
 
     embedder = make_embedder(
-        args.backend, args.weights, (CropConfig(*args.crop) if args.crop else None), threads=2
+        args.backend,
+        args.weights,
+        (CropConfig(*args.crop) if args.crop else None),
+        threads=2,
+        device=args.device,
     )
     data_config = DataConfig(
         split=args.split,

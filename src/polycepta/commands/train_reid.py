@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from polycepta.commands.options import add_config_args, config_from_args
+from polycepta.devices import add_device_arg, resolve_device
 from polycepta.io.mot import find_sequences
 from polycepta.io.reid_folders import (
     MARKET_VALIDATION_FRACTION,
@@ -69,6 +70,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue OUT.resume.pt")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
+    add_device_arg(p, "the network trains and validates")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_config_args(p, ReidTrainConfig, skip={"augment"})
     p.set_defaults(run=run)
@@ -139,6 +141,7 @@ def run(args: argparse.Namespace) -> int:
     if args.threads:
         torch.set_num_threads(args.threads)
     config = config_from_args(args, ReidTrainConfig, skip={"augment"})
+    device = resolve_device(args.device)  # a missing GPU fails before the data is read
     if args.out.exists() and not args.resume and args.out.is_dir():
         raise PolyceptaError(f"--out {args.out} is a folder; name the backbone file to write")
     imagenet = load_imagenet_backbone(args.weights)
@@ -150,7 +153,7 @@ def run(args: argparse.Namespace) -> int:
         **summary,
         "imagenet_fingerprint": backbone_fingerprint(imagenet),
         "torch": torch.__version__,
-        "machine": f"{platform.machine()}, {torch.get_num_threads()} threads",
+        "machine": f"{platform.machine()}, {torch.get_num_threads()} threads, {device}",
     }
     print(
         f"training on {summary['train_identities']} identities ({summary['train_images']} "
@@ -160,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     )
     history = train_reid_backbone(
         imagenet, data, config, args.out, metadata, resume=args.resume,
-        progress=not args.no_progress,
+        progress=not args.no_progress, device=device,
     )  # fmt: skip
     if history:
         last = history[-1]

@@ -1,4 +1,6 @@
-"""MobileNetV3-small (Howard et al., 2019) as a crop -> 576-d embedding network.
+"""MobileNetV3-small (Howard et al., 2019) as a crop -> 576-d embedding network: the second
+step of the loading path (a :class:`~polycepta.embedding.weights.WeightsFile` -> a
+:class:`Backbone`, in :func:`backbone_from`; the embedder's runtime and device come after).
 
 The architecture and parameter names follow torchvision's ``mobilenet_v3_small`` (width 1.0)
 ``features`` module exactly, so torchvision's checkpoint and the features-only file load as they
@@ -11,7 +13,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import json
-import os
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -22,19 +24,19 @@ from torch.nn import functional as F
 from torch.nn.utils.fusion import fuse_conv_bn_eval
 
 from polycepta.embedding.weights import (
-    ENV_WEIGHTS,
-    features_state,
+    BACKBONE_FORMAT,
+    WeightsFile,
     load_state_file,
-    require_weights,
+    read_weights,
+)
+from polycepta.embedding.weights import (
+    SHIPPED_BACKBONE as SHIPPED_BACKBONE,  # re-exported: callers look for it here
 )
 from polycepta.io.files import atomic_torch_save
 from polycepta.structures import InputError
 
 FEATURE_DIM = 576  # d_f: channels of the last features layer
-BACKBONE_FORMAT = "polycepta-backbone"
 BACKBONE_FORMAT_VERSION = 1
-# The person-ReID backbone shipped in the package (card: models/REID_BACKBONE.md).
-SHIPPED_BACKBONE = Path(__file__).resolve().parent.parent / "models" / "reid_mobilenetv3_small.pt"
 RANDOM_INIT_SEED = 0
 # torchvision's values for this model (the checkpoint's BatchNorm statistics assume them).
 _BN_EPS = 0.001
@@ -220,7 +222,12 @@ class Backbone(nn.Module):
 
 
 def load_backbone(
-    weights: str | Path | None = None, *, random_init: bool = False, seed: int = RANDOM_INIT_SEED
+    weights: str | Path | None = None,
+    *,
+    random_init: bool = False,
+    seed: int = RANDOM_INIT_SEED,
+    imagenet: bool = False,
+    allow_download: bool = False,
 ) -> Backbone:
     """The backbone, in eval mode, on CPU: by default the person-ReID MobileNetV3-small shipped
     with the package (:data:`SHIPPED_BACKBONE`, see its model card).
@@ -232,6 +239,8 @@ def load_backbone(
         random_init: skip the weights and initialise from ``seed`` instead (deterministic, and
             the global RNG is left untouched). For tests only: such embeddings carry no learned
             appearance information.
+        imagenet: torchvision's ImageNet weights, found as :func:`read_weights` describes (the
+            user cache folder; a download only with ``allow_download``): ``train-reid``'s start.
     Returns:
         a module mapping (n, 3, H, W) ImageNet-normalised RGB to (n, 576), with ``input_size``
         (H, W) the crop size its weights were trained for.
@@ -243,29 +252,79 @@ def load_backbone(
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(seed)
             return Backbone().eval()
-    if weights is None and not os.environ.get(ENV_WEIGHTS):
-        return read_backbone_file(SHIPPED_BACKBONE)
-    path = require_weights(weights)
-    raw = load_state_file(path)  # read once: either layout is told apart by its content
-    if isinstance(raw, dict) and raw.get("format") == BACKBONE_FORMAT:
-        return _backbone_from(raw, path)
-    return _imagenet(raw, path)
+    file = read_weights(weights, imagenet=imagenet, allow_download=allow_download)
+    if imagenet and file.is_backbone_file:
+        raise InputError(file.path, "is a train-reid backbone file, not ImageNet weights")
+    return backbone_from(file)
 
 
 def load_imagenet_backbone(
     weights: str | Path | None = None, *, allow_download: bool = False
 ) -> Backbone:
-    """torchvision's ImageNet MobileNetV3-small, found as :mod:`polycepta.embedding.weights`
-    describes (argument, ``$POLYCEPTA_BACKBONE_WEIGHTS``, user cache folder, then a download
-    only when allowed); the starting point of ``train-reid``."""
-    path = require_weights(weights, allow_download=allow_download)
-    return _imagenet(load_state_file(path), path)
+    """torchvision's ImageNet MobileNetV3-small: ``load_backbone(imagenet=True)``."""
+    return load_backbone(weights, imagenet=True, allow_download=allow_download)
 
 
-def _imagenet(raw, path: Path) -> Backbone:
+def backbone_from(file: WeightsFile) -> Backbone:
+    """The backbone a weights file holds, in eval mode, told apart by its content: a
+    ``train-reid`` file (its shape and ``.metadata``) or ImageNet weights (either layout)."""
+    if file.is_backbone_file:
+        return _backbone_from(file.content, file.path)
     model = Backbone()
-    model.load_state_dict(features_state(raw, model.state_dict(), path), strict=True)
+    state = features_state(file.content, model.state_dict(), file.path)
+    model.load_state_dict(state, strict=True)
     return model.eval()
+
+
+_FEATURES_PREFIX = "features."
+_SEQUENTIAL_PREFIX = "0."
+_CLASSIFIER_PREFIX = "classifier."
+_KEYS_SHOWN = 3  # enough to recognise the layout in an error message
+
+
+def features_state(raw, expected: Mapping[str, torch.Tensor], path: str | Path) -> dict:
+    """A loaded ImageNet checkpoint (either layout) as a ``features.*`` state dict with
+    exactly the keys of ``expected`` (the target module's state dict); ``path`` names the
+    file in errors.
+
+    Raises:
+        InputError: not a state dict of tensors, missing or unexpected keys, wrong shapes.
+    """
+    if not isinstance(raw, Mapping) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
+        raise InputError(path, "is not a state dict of tensors")
+    state = {}
+    unexpected = []
+    for key, value in raw.items():
+        if key.startswith(_CLASSIFIER_PREFIX):
+            continue  # torchvision's ImageNet head; the embedding stops before it
+        if key.startswith(_SEQUENTIAL_PREFIX):
+            key = _FEATURES_PREFIX + key[len(_SEQUENTIAL_PREFIX) :]
+        if key in expected:
+            state[key] = value
+        else:
+            unexpected.append(key)
+    missing = [k for k in expected if k not in state]
+    if missing or unexpected:
+        raise InputError(
+            path,
+            "is not a MobileNetV3-small checkpoint: "
+            f"{len(missing)} missing keys {_first(missing)}, "
+            f"{len(unexpected)} unexpected keys {_first(unexpected)}",
+        )
+    wrong = [k for k, v in state.items() if v.shape != expected[k].shape]
+    if wrong:
+        k = wrong[0]
+        raise InputError(
+            path,
+            f"{len(wrong)} tensors have the wrong shape, e.g. {k}: "
+            f"{tuple(state[k].shape)} instead of {tuple(expected[k].shape)}",
+        )
+    return state
+
+
+def _first(keys: list[str]) -> str:
+    shown = ", ".join(keys[:_KEYS_SHOWN])
+    return f"[{shown}{', ...' if len(keys) > _KEYS_SHOWN else ''}]"
 
 
 def save_backbone_file(path: str | Path, backbone: Backbone, metadata: dict | None = None) -> Path:
@@ -277,7 +336,7 @@ def save_backbone_file(path: str | Path, backbone: Backbone, metadata: dict | No
         "input_size": list(backbone.input_size),
         "last_stride": backbone.last_stride,
         "neck": isinstance(backbone.neck, nn.BatchNorm1d),
-        "state": {k: v.detach().clone() for k, v in backbone.state_dict().items()},
+        "state": {k: v.detach().cpu().clone() for k, v in backbone.state_dict().items()},
         "metadata": json.loads(json.dumps(metadata or {})),
     }
     return atomic_torch_save(payload, path)

@@ -1,4 +1,5 @@
-"""Image + boxes -> embeddings, on torch or onnxruntime.
+"""Image + boxes -> embeddings, on torch or onnxruntime, on the CPU or a GPU: the last step
+of the loading path weights -> backbone -> embedder, :func:`make_embedder`.
 
 Every embedder follows :class:`Embedder`. Rows of invalid boxes (see
 :func:`~polycepta.embedding.crops.box_pixels`) do not go through the network; their embedding
@@ -16,12 +17,12 @@ import numpy as np
 import torch
 from torch import nn
 
+from polycepta.devices import DEFAULT_DEVICE, onnx_providers, resolve_device
 from polycepta.embedding.backbone import (
     FEATURE_DIM,
     backbone_fingerprint,
     fuse_batchnorm,
     load_backbone,
-    load_imagenet_backbone,
 )
 from polycepta.embedding.crops import CropConfig, crop_batch
 from polycepta.embedding.weights import user_cache_dir, weights_sha256
@@ -35,10 +36,11 @@ _FINGERPRINT_CHARS = 16  # of the sha256 in cache file names: collisions are not
 _BACKENDS = ("auto", "torch", "onnx")
 
 
-def onnx_session(model: str | Path | bytes, threads: int | None = None):
-    """An onnxruntime CPU session whose threads do not spin between calls: by default they
+def onnx_session(model: str | Path | bytes, threads: int | None = None, providers=None):
+    """An onnxruntime session whose threads do not spin between calls: by default they
     spin after each call, stealing the cores from the torch work (Polycepta step, tracker)
-    that follows in the same frame."""
+    that follows in the same frame. ``providers``: default the CPU's
+    (:func:`polycepta.devices.onnx_providers` gives a GPU's)."""
     import onnxruntime as ort  # optional dependency
 
     options = ort.SessionOptions()
@@ -47,7 +49,7 @@ def onnx_session(model: str | Path | bytes, threads: int | None = None):
         options.intra_op_num_threads = threads
         options.inter_op_num_threads = 1
     source = model if isinstance(model, bytes) else str(model)
-    return ort.InferenceSession(source, options, providers=["CPUExecutionProvider"])
+    return ort.InferenceSession(source, options, providers=providers or onnx_providers("cpu"))
 
 
 def crop_for(backbone: nn.Module) -> CropConfig:
@@ -96,7 +98,7 @@ def embed_boxes(
 
 
 class TorchEmbedder:
-    """The backbone run by torch, in inference mode on CPU.
+    """The backbone run by torch, in inference mode, on the CPU or a GPU.
 
     Args:
         backbone: (n, 3, h, w) -> (n, 576) module, e.g. :func:`load_backbone`; it is copied, not
@@ -107,6 +109,8 @@ class TorchEmbedder:
         fuse_bn: fold BatchNorm into the convolutions (see :func:`fuse_batchnorm`).
         threads: torch intra-op threads. torch has one pool per process, so this sets it for the
             whole process; ``None`` leaves it as it is.
+        device: ``cpu``, ``cuda[:N]`` or ``auto`` (:func:`polycepta.devices.resolve_device`);
+            crops are cut on the CPU, moved there per frame, embeddings come back.
     """
 
     dim = FEATURE_DIM
@@ -118,13 +122,15 @@ class TorchEmbedder:
         channels_last: bool = True,
         threads: int | None = None,
         fuse_bn: bool = True,
+        device: str = DEFAULT_DEVICE,
     ):
         self.crop = crop or crop_for(backbone)
         self.channels_last = channels_last
         self.fingerprint = backbone_fingerprint(backbone)
+        self.device = resolve_device(device)
         module = fuse_batchnorm(backbone) if fuse_bn else copy.deepcopy(backbone).eval()
         memory_format = torch.channels_last if channels_last else torch.contiguous_format
-        self.module = module.to(memory_format=memory_format)
+        self.module = module.to(self.device, memory_format=memory_format)
         if threads is not None:
             torch.set_num_threads(threads)
 
@@ -138,17 +144,19 @@ class TorchEmbedder:
             return np.zeros((0, self.dim), dtype=np.float32)
         memory_format = torch.channels_last if self.channels_last else torch.contiguous_format
         with torch.inference_mode():
-            return self.module(batch.contiguous(memory_format=memory_format)).numpy()
+            batch = batch.to(self.device, non_blocking=True)
+            return self.module(batch.contiguous(memory_format=memory_format)).cpu().numpy()
 
 
 class OnnxEmbedder:
-    """An exported backbone run by onnxruntime (CPU).
+    """An exported backbone run by onnxruntime, on the CPU or (its CUDA provider) a GPU.
 
     Args:
         onnx_path: model from :func:`export_backbone_onnx` (input ``crops`` (n, 3, h, w)).
         crop: crop configuration; its size must match the exported input size.
         threads: onnxruntime intra-op threads (``None``: onnxruntime's default, all cores).
         fingerprint: weights fingerprint to report (default: sha256 of the .onnx file).
+        device: ``cpu``, ``cuda[:N]`` or ``auto``; a GPU needs onnxruntime's CUDA provider.
     """
 
     dim = FEATURE_DIM
@@ -159,9 +167,12 @@ class OnnxEmbedder:
         crop: CropConfig,
         threads: int | None = None,
         fingerprint: str | None = None,
+        device: str = DEFAULT_DEVICE,
     ):
+        self.device = resolve_device(device)
+        providers = onnx_providers(self.device)  # refuses a GPU onnxruntime cannot use
         try:
-            self.session = onnx_session(onnx_path, threads)
+            self.session = onnx_session(onnx_path, threads, providers)
         except Exception as exc:  # onnxruntime raises its own, unexported exception types
             raise PolyceptaError(f"cannot load ONNX model {onnx_path}: {exc}") from exc
         shape = self.session.get_inputs()[0].shape
@@ -228,18 +239,20 @@ def cached_onnx_embedder(
     crop: CropConfig | None = None,
     threads: int | None = None,
     cache_dir: Path | None = None,
+    device: str = DEFAULT_DEVICE,
 ) -> OnnxEmbedder:
     """An :class:`OnnxEmbedder` for ``backbone``, exporting it once into the cache."""
     crop = crop or crop_for(backbone)
     fingerprint = backbone_fingerprint(backbone)
     path = onnx_cache_path(fingerprint, crop, cache_dir)
+    onnx_providers(resolve_device(device))  # a GPU onnxruntime cannot use: before any export
     if path.is_file():
         try:
-            return OnnxEmbedder(path, crop, threads, fingerprint=fingerprint)
+            return OnnxEmbedder(path, crop, threads, fingerprint=fingerprint, device=device)
         except PolyceptaError:
             pass  # a damaged cached export: overwrite it below
     export_backbone_onnx(backbone, path, crop)
-    return OnnxEmbedder(path, crop, threads, fingerprint=fingerprint)
+    return OnnxEmbedder(path, crop, threads, fingerprint=fingerprint, device=device)
 
 
 def onnxruntime_available() -> bool:
@@ -260,34 +273,50 @@ def make_embedder(
     random_init: bool = False,
     onnx_cache_dir: Path | None = None,
     backbone: nn.Module | None = None,
+    device: str = DEFAULT_DEVICE,
 ) -> Embedder:
-    """The embedder for a backend: ``"torch"``, ``"onnx"`` or ``"auto"``.
+    """The embedder for a backend (``"torch"``, ``"onnx"`` or ``"auto"``) on a device (``cpu``,
+    ``cuda`` or ``auto``): the one place where the loading path ends.
 
-    ``"auto"`` is onnxruntime when it imports (about 3-5x faster than torch on 2 CPU threads,
-    see bench/bench_embedder.py), falling back to torch with a warning when the export fails.
-    The ONNX export is cached under ``onnx_cache_dir`` (default ``<user cache dir>/onnx``), keyed
-    by the weights' fingerprint and the crop size. Weights as in :func:`load_backbone`;
-    ``backbone`` gives the module itself instead (e.g. one trained with a Polycepta model).
-    ``crop`` defaults to the backbone's ``input_size`` with the default validity thresholds.
+    ``"auto"`` is onnxruntime when it imports and can run on ``device`` (about 3-5x faster than
+    torch on 2 CPU threads, see bench/bench_embedder.py), else torch; it falls back to torch
+    with a warning when the export fails. The ONNX export is cached under ``onnx_cache_dir``
+    (default ``<user cache dir>/onnx``), keyed by the weights' fingerprint and the crop size.
+    Weights as in :func:`load_backbone` (``allow_download``: torchvision's ImageNet weights,
+    downloaded when missing); ``backbone`` gives the module itself instead (e.g. one trained
+    with a Polycepta model). ``crop`` defaults to the backbone's ``input_size``.
     """
     if backend not in _BACKENDS:
         raise PolyceptaError(f"unknown embedding backend {backend!r}; choose one of {_BACKENDS}")
-    if backbone is None:
-        if allow_download:
-            backbone = load_imagenet_backbone(weights, allow_download=True)
-        else:
-            backbone = load_backbone(weights, random_init=random_init)
+    torch_device = resolve_device(device)  # before any loading: a missing GPU fails at once
     if backend == "onnx" and not onnxruntime_available():
         raise PolyceptaError(
             "backend 'onnx' needs onnxruntime: pip install 'polycepta[onnx]' or use --backend torch"
         )
-    crop = crop or crop_for(backbone)
-    if backend == "torch" or (backend == "auto" and not onnxruntime_available()):
-        return TorchEmbedder(backbone, crop, threads=threads)
     if backend == "onnx":
-        return cached_onnx_embedder(backbone, crop, threads, onnx_cache_dir)
+        onnx_providers(torch_device)
+    if backbone is None:
+        backbone = load_backbone(
+            weights, random_init=random_init, imagenet=allow_download, allow_download=allow_download
+        )
+    crop = crop or crop_for(backbone)
+    if backend == "torch" or (backend == "auto" and not _onnx_runs_on(torch_device)):
+        return TorchEmbedder(backbone, crop, threads=threads, device=torch_device)
+    if backend == "onnx":
+        return cached_onnx_embedder(backbone, crop, threads, onnx_cache_dir, torch_device)
     try:
-        return cached_onnx_embedder(backbone, crop, threads, onnx_cache_dir)
+        return cached_onnx_embedder(backbone, crop, threads, onnx_cache_dir, torch_device)
     except Exception as exc:  # any exporter/runtime failure: torch gives the same embeddings
         warnings.warn(f"ONNX backend unavailable ({exc}); using torch", stacklevel=2)
-        return TorchEmbedder(backbone, crop, threads=threads)
+        return TorchEmbedder(backbone, crop, threads=threads, device=torch_device)
+
+
+def _onnx_runs_on(device: torch.device) -> bool:
+    """Whether onnxruntime imports and has a provider for ``device``."""
+    if not onnxruntime_available():
+        return False
+    try:
+        onnx_providers(device)
+    except PolyceptaError:
+        return False
+    return True

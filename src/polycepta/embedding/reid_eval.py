@@ -90,6 +90,7 @@ def embed_crops(
     torch module (run in eval mode, then restored) or an embedder with ``embed_crops``."""
     is_module = isinstance(model, torch.nn.Module)
     was_training = is_module and model.training
+    device = next(model.parameters(), torch.empty(0)).device if is_module else None
     if is_module:
         model.eval()
     parts = []
@@ -98,7 +99,10 @@ def embed_crops(
             range(0, len(crops), _EMBED_BATCH), desc=desc, unit="batch", disable=not progress
         ):
             batch = normalise(crops[start : start + _EMBED_BATCH], channels_last=is_module)
-            out = model(batch).float().numpy() if is_module else model.embed_crops(batch)
+            if is_module:
+                out = model(batch.to(device)).float().cpu().numpy()
+            else:
+                out = model.embed_crops(batch)
             parts.append(out)
     if is_module:
         model.train(was_training)

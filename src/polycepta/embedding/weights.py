@@ -1,26 +1,31 @@
-"""Finding, downloading and reading the backbone's ImageNet weights.
+"""Which backbone weights file to use, found and read once: the first step of the loading
+path weights -> backbone (:mod:`~polycepta.embedding.backbone`) -> embedder
+(:mod:`~polycepta.embedding.embedder`, runtime and device). :func:`read_weights` is that step.
 
 Resolution order (first hit wins):
 
 1. the explicit ``weights`` argument (a path);
 2. ``$POLYCEPTA_BACKBONE_WEIGHTS``;
-3. the user cache dir (``$XDG_CACHE_HOME/polycepta`` or ``~/.cache/polycepta``), file
-   :data:`FEATURES_FILE_NAME` or torchvision's :data:`TORCHVISION_FILE_NAME`;
+3. for tracking: the person-ReID backbone shipped in the package (:data:`SHIPPED_BACKBONE`);
+   for ImageNet weights (``train-reid``'s start): the user cache dir
+   (``$XDG_CACHE_HOME/polycepta`` or ``~/.cache/polycepta``), file :data:`FEATURES_FILE_NAME`
+   or torchvision's :data:`TORCHVISION_FILE_NAME`;
 4. a download of torchvision's checkpoint into the user cache dir, only when allowed
    (``allow_download=True`` or ``$POLYCEPTA_ALLOW_DOWNLOAD=1``).
 
 An explicit path (1 or 2) that does not exist is an error, not a fall-through: the user asked
-for that file. Two layouts are read: torchvision's full checkpoint (``features.*`` and
-``classifier.*``; the classifier is ignored) and the features-only file (``0.*`` keys, index 0 of
-``nn.Sequential(features, ...)``).
+for that file. Three layouts are read: a backbone file of ``train-reid`` (format
+:data:`BACKBONE_FORMAT`), torchvision's full checkpoint (``features.*`` and ``classifier.*``)
+and the features-only file (``0.*`` keys, index 0 of ``nn.Sequential(features, ...)``).
 """
 
 from __future__ import annotations
 
 import hashlib
 import os
-from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import torch
 
@@ -34,9 +39,9 @@ TORCHVISION_URL = f"https://download.pytorch.org/models/{TORCHVISION_FILE_NAME}"
 # torchvision names its checkpoints by the first hex digits of their sha256.
 TORCHVISION_HASH_PREFIX = "047dcff4"
 _HASH_CHUNK_BYTES = 1 << 20
-_FEATURES_PREFIX = "features."
-_SEQUENTIAL_PREFIX = "0."
-_CLASSIFIER_PREFIX = "classifier."
+BACKBONE_FORMAT = "polycepta-backbone"
+# The person-ReID backbone shipped in the package (card: models/REID_BACKBONE.md).
+SHIPPED_BACKBONE = Path(__file__).resolve().parent.parent / "models" / "reid_mobilenetv3_small.pt"
 
 
 class WeightsNotFoundError(PolyceptaError):
@@ -53,6 +58,37 @@ def download_allowed(allow_download: bool = False) -> bool:
     """The argument, or ``$POLYCEPTA_ALLOW_DOWNLOAD`` set to 1/true/yes."""
     env = os.environ.get(ENV_ALLOW_DOWNLOAD, "").strip().lower()
     return allow_download or env in {"1", "true", "yes"}
+
+
+@dataclass(frozen=True)
+class WeightsFile:
+    """A weights file as read from disk, once: ``content`` is what ``torch.load`` gave (a
+    backbone file's payload, or a state dict in one of torchvision's layouts)."""
+
+    path: Path
+    content: Any
+
+    @property
+    def is_backbone_file(self) -> bool:
+        """Written by ``train-reid`` (``save_backbone_file``), with its shape and metadata."""
+        return isinstance(self.content, dict) and self.content.get("format") == BACKBONE_FORMAT
+
+
+def read_weights(
+    weights: str | Path | None = None, *, imagenet: bool = False, allow_download: bool = False
+) -> WeightsFile:
+    """The weights file the order above picks, read. ``imagenet``: torchvision's ImageNet
+    weights are wanted (``train-reid``'s start), so the shipped ReID backbone is no default.
+
+    Raises:
+        WeightsNotFoundError: a named file does not exist, or no ImageNet weights anywhere.
+        InputError: the file cannot be read as tensors.
+    """
+    if weights is None and not imagenet and not os.environ.get(ENV_WEIGHTS):
+        path = SHIPPED_BACKBONE
+    else:
+        path = require_weights(weights, allow_download=allow_download)
+    return WeightsFile(path, load_state_file(path))
 
 
 def cache_candidates() -> list[Path]:
@@ -129,20 +165,6 @@ def weights_sha256(path: str | Path) -> str:
     return digest.hexdigest()
 
 
-def read_features_state(path: str | Path, expected: Mapping[str, torch.Tensor]) -> dict:
-    """Read a checkpoint in either layout as a ``features.*`` state dict, checked key by key.
-
-    Args:
-        path: torchvision full checkpoint or features-only file.
-        expected: the target module's state dict (names and shapes to match), ``features.*``.
-    Returns:
-        state dict with exactly the keys of ``expected``.
-    Raises:
-        InputError: unreadable/corrupt file, missing or unexpected keys, or shape mismatches.
-    """
-    return features_state(load_state_file(path), expected, path)
-
-
 def load_state_file(path: str | Path):
     """``torch.load`` of a weights file (tensors and plain values only, never code).
 
@@ -162,52 +184,8 @@ def load_state_file(path: str | Path):
         ) from None
 
 
-def features_state(raw, expected: Mapping[str, torch.Tensor], path: str | Path) -> dict:
-    """A loaded checkpoint (either layout) as a ``features.*`` state dict with exactly the keys
-    of ``expected``; ``path`` names the file in errors (see :func:`read_features_state`)."""
-    if not isinstance(raw, Mapping) or not all(isinstance(v, torch.Tensor) for v in raw.values()):
-        raise InputError(path, "is not a state dict of tensors")
-
-    state = {}
-    unexpected = []
-    for key, value in raw.items():
-        if key.startswith(_CLASSIFIER_PREFIX):
-            continue  # torchvision's ImageNet head; the embedding stops before it
-        if key.startswith(_SEQUENTIAL_PREFIX):
-            key = _FEATURES_PREFIX + key[len(_SEQUENTIAL_PREFIX) :]
-        if key in expected:
-            state[key] = value
-        else:
-            unexpected.append(key)
-    missing = [k for k in expected if k not in state]
-    if missing or unexpected:
-        raise InputError(
-            path,
-            "is not a MobileNetV3-small checkpoint: "
-            f"{len(missing)} missing keys {_first(missing)}, "
-            f"{len(unexpected)} unexpected keys {_first(unexpected)}",
-        )
-    wrong = [k for k, v in state.items() if v.shape != expected[k].shape]
-    if wrong:
-        k = wrong[0]
-        raise InputError(
-            path,
-            f"{len(wrong)} tensors have the wrong shape, e.g. {k}: "
-            f"{tuple(state[k].shape)} instead of {tuple(expected[k].shape)}",
-        )
-    return state
-
-
 def _existing_file(path: str | Path, origin: str) -> Path:
     path = Path(path).expanduser()
     if not path.is_file():
         raise WeightsNotFoundError(f"backbone weights file {path} (from {origin}) not found")
     return path
-
-
-_KEYS_SHOWN = 3  # enough to recognise the layout in an error message
-
-
-def _first(keys: list[str]) -> str:
-    shown = ", ".join(keys[:_KEYS_SHOWN])
-    return f"[{shown}{', ...' if len(keys) > _KEYS_SHOWN else ''}]"

@@ -46,6 +46,8 @@ class AppearanceOptions:
         ``readout``; :data:`polycepta.appearance.reading.READS`).
     reid_momentum: weight of the old feature in the reid cue's moving average
         (:class:`~polycepta.tracking.config.ReidConfig`).
+    device: where the backbone runs (``cpu``, ``cuda``, ``auto``: :mod:`polycepta.devices`);
+        the appearance state stays on the CPU (a few hundred numbers per track).
     """
 
     cue: str = "reid"
@@ -60,6 +62,7 @@ class AppearanceOptions:
     random_backbone: bool = False  # tests: a randomly initialised backbone
     polycepta_read: str = DEFAULT_READ
     reid_momentum: float = ReidConfig.momentum
+    device: str = "cpu"
 
     def __post_init__(self) -> None:
         ReidConfig(mode=self.reid_mode, momentum=self.reid_momentum)  # refuses bad values
@@ -176,6 +179,7 @@ def _load_embedder(options: AppearanceOptions, checkpoint: _Checkpoint | None) -
         options.crop,
         threads=options.threads,
         random_init=options.random_backbone,
+        device=options.device,
     )
 
 
@@ -189,7 +193,11 @@ def _finetuned_embedder(options: AppearanceOptions, checkpoint: _Checkpoint) -> 
         )
     load_trained_blocks(backbone, checkpoint.backbone_state, checkpoint.source)
     return make_embedder(
-        options.backend, crop=options.crop, threads=options.threads, backbone=backbone
+        options.backend,
+        crop=options.crop,
+        threads=options.threads,
+        backbone=backbone,
+        device=options.device,
     )
 
 

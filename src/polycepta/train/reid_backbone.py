@@ -30,6 +30,7 @@ import torch.nn.functional as F
 from torch import nn
 from tqdm import tqdm
 
+from polycepta.devices import resolve_device
 from polycepta.embedding.backbone import Backbone, save_backbone_file
 from polycepta.embedding.reid_eval import ReidScores, score_split
 from polycepta.io.files import atomic_torch_save, write_text_atomic
@@ -123,14 +124,18 @@ def train_reid_backbone(
     metadata: dict | None = None,
     resume: bool = False,
     progress: bool = True,
+    device: str = "cpu",
 ) -> list[dict]:
     """Train; writes the backbone to ``out`` after every epoch (the last epoch's is the result,
-    no selection on validation), ``out.resume.pt``, ``out.log.jsonl`` and ``out.png``."""
+    no selection on validation), ``out.resume.pt``, ``out.log.jsonl`` and ``out.png``.
+    ``device``: where the network trains (:func:`polycepta.devices.resolve_device`); crops are
+    augmented on the CPU and moved there per batch."""
     out = Path(out)
     world = World.current()
+    device = resolve_device(device)
     torch.manual_seed(config.seed)
     network = ReidNetwork(make_backbone(config, imagenet), int(data.labels.max()) + 1)
-    network = network.to(memory_format=torch.channels_last)
+    network = network.to(device, memory_format=torch.channels_last)
     optimizer = torch.optim.Adam(
         [p for p in network.parameters() if p.requires_grad],
         lr=config.lr,
@@ -189,8 +194,10 @@ def _train_epoch(
         rows = np.array_split(rows.reshape(-1, config.k), world.size)[world.rank].ravel()
         for group in optimizer.param_groups:
             group["lr"] = config.lr_at(epoch + step / max(steps_per_epoch, 1))
-        batch = augment(data.crops[rows], rng, config.augment)
-        loss, parts = reid_loss(model, batch, torch.from_numpy(data.labels[rows]), config)
+        device = next(network.parameters()).device
+        batch = augment(data.crops[rows], rng, config.augment).to(device)
+        labels = torch.from_numpy(data.labels[rows]).to(device)
+        loss, parts = reid_loss(model, batch, labels, config)
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
