@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 
 from polycepta.structures import PolyceptaError
 
+ORT_TELEMETRY_VARIABLE = "ORT_DISABLE_TELEMETRY"
 # Order is the order of `polycepta --help`.
 COMMANDS = (
     "demo", "track", "track3d", "train", "train-reid", "eval", "eval-reid", "study", "bench",
@@ -52,6 +54,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    # onnxruntime (1.20 on) writes a device id and a telemetry database under
+    # $XDG_CACHE_HOME/Microsoft at import, beside our own cache folder; this turns it off
+    # unless the user chose otherwise.
+    os.environ.setdefault(ORT_TELEMETRY_VARIABLE, "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -6,7 +6,7 @@ import argparse
 import os
 from pathlib import Path
 
-from polycepta.commands.track import (
+from polycepta.commands.track_args import (
     add_common_tracking_args,
     score_rule_from,
     tracker_config_from,

@@ -122,9 +122,15 @@ class YoloOnnxDetector:
             self.session = onnx_session(path, threads)
         except Exception as exc:  # onnxruntime raises its own types for unreadable models
             raise PolyceptaError(f"{path}: not a readable ONNX model ({exc})") from None
-        inputs = self.session.get_inputs()
+        self.path = Path(path)
+        inputs, outputs = self.session.get_inputs(), self.session.get_outputs()
         if len(inputs) != 1 or len(inputs[0].shape) != 4:
             raise PolyceptaError(f"{path}: a YOLO detector takes one (1, 3, H, W) input")
+        if len(outputs[0].shape) != 3:
+            raise PolyceptaError(
+                f"{path}: not a YOLO-layout detector: its output is {outputs[0].shape}, "
+                "expected (1, 4 + nc, N) or (1, N, 5 + nc)"
+            )
         self.input_name = inputs[0].name
         h, w = inputs[0].shape[2:]
         # Dynamic sizes come as names or None.
@@ -136,18 +142,25 @@ class YoloOnnxDetector:
     def __call__(self, image: np.ndarray) -> np.ndarray:
         tensor, scale, pad = letterbox(image, self.input_size)
         output = self.session.run(None, {self.input_name: tensor})[0]
-        boxes, scores, classes = decode(output, self.config)
+        try:
+            boxes, scores, classes = decode(output, self.config)
+        except PolyceptaError as exc:
+            raise PolyceptaError(f"{self.path}: {exc}") from None
         boxes = (boxes - np.tile(pad, 2)) / scale
         height, width = image.shape[:2]
         boxes = np.clip(boxes, 0, [width, height, width, height])
         return np.concatenate([boxes, scores[:, None], classes[:, None]], axis=1)
 
 
-def detect_frames(frames, detector) -> BoxTable:
+def detect_frames(frames, detector, progress: bool = False) -> BoxTable:
     """Run ``detector`` on every ``(frame, image)`` of ``frames``: detections as read from a
     det.txt (1-based frames, track id -1, class -1: the kept classes are the config's)."""
+    from tqdm import tqdm
+
+    total = len(frames) if hasattr(frames, "__len__") else None
     parts = []
-    for frame, image in frames:
+    for frame, image in tqdm(frames, desc="detect", unit="frame", disable=not progress,
+                             total=total):  # fmt: skip
         rows = detector(image)
         parts.append(np.column_stack([np.full(len(rows), frame), rows]))
     table = np.concatenate(parts) if parts else np.zeros((0, 7))

@@ -26,7 +26,11 @@ from polycepta.io.seqinfo import read_seqinfo
 from polycepta.structures import InputError, SequenceInfo
 
 IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".bmp")
-VIDEO_EXTENSIONS = (".mp4", ".avi", ".mov", ".mkv", ".webm", ".mpg", ".mpeg")
+# Taken as videos by name; any other file is still tried with OpenCV before it is refused.
+VIDEO_EXTENSIONS = (
+    ".mp4", ".m4v", ".avi", ".mov", ".mkv", ".webm", ".mpg", ".mpeg", ".wmv", ".flv", ".ts",
+    ".3gp",
+)  # fmt: skip
 FFMPEG_LOG_VARIABLE, FFMPEG_QUIET = "OPENCV_FFMPEG_LOGLEVEL", "-8"  # AV_LOG_QUIET
 _JPEG_START = b"\xff\xd8"
 _JPEG_END = b"\xff\xd9"

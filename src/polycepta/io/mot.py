@@ -235,17 +235,19 @@ def read_detections(
     info: SequenceInfo | None = None,
     score_rule: ScoreRule | None = None,
     clip: bool = True,
+    beyond_length: bool = False,
 ) -> BoxTable:
     """Detections ``frame, -1, left, top, w, h, score, ...`` (7 to 10 columns).
 
     ``score_rule`` None keeps raw scores and every row; otherwise it is applied after reading
-    (and after clipping). track_id = -1, cls = -1, visibility = 1.
+    (and after clipping). track_id = -1, cls = -1, visibility = 1. ``beyond_length`` accepts
+    frames past ``info.length`` (a video whose frame count is known only once it is read).
     """
     path = Path(path)
     rows = parse_rows(path, read_text(path), DETECTION_COLUMNS)
     if len(rows) == 0:
         return BoxTable.empty()
-    frame = _frames(path, rows, info)
+    frame = _frames(path, rows, None if beyond_length else info)
     check_integer(path, rows, 1, "id")
     box = _boxes(path, rows, min_size=None)
     n = len(rows)

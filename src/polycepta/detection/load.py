@@ -1,0 +1,25 @@
+"""Which detector an ONNX file is, and the one shipped with the package."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+SHIPPED_DETECTOR = "person_detector.onnx"  # in polycepta/models/, with its card
+
+
+def shipped_detector_path() -> Path | None:
+    """The shipped person detector's file, or None when this installation lacks it."""
+    path = Path(__file__).resolve().parent.parent / "models" / SHIPPED_DETECTOR
+    return path if path.is_file() else None
+
+
+def load_detector(path: Path, min_score: float = 0.25, threads: int = 2):
+    """The detector of the ONNX file ``path``: ``detector(image (H, W, 3) uint8 RGB) ->
+    (n, 6)`` x1, y1, x2, y2, score, class rows in frame pixels. Every error names the file."""
+    from polycepta.detection.yolo_onnx import YoloConfig, YoloOnnxDetector
+    from polycepta.structures import InputError
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(path, "--detector: no such file")
+    return YoloOnnxDetector(path, YoloConfig(min_score=min_score), threads)
