@@ -134,3 +134,5 @@ def test_kitti_benchmark_from_the_command_line(tmp_path, capsys):
     line = next(r for r in map(str.split, out.splitlines()) if r[:2] == ["mine", "0007"])
     assert line[header.index("protocol")] == "KITTI-car"
     assert (line[header.index("FN")], line[header.index("FP")]) == ("1", "0")
+    # the car is tracked in 2 of its 3 frames: partly tracked (MT needs 80 %, ML is < 20 %)
+    assert [line[header.index(c)] for c in ("MT", "PT", "ML")] == ["0", "1", "0"]

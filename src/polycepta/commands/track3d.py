@@ -72,6 +72,7 @@ def _config_options(p: argparse.ArgumentParser, cls, prefix: str = "") -> None:
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
+    from polycepta.tracking3d.presets import GENERIC, preset_names
 
     p = sub.add_parser(
         "track3d",
@@ -126,6 +127,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="appearance cue when --images is given (default polycepta)",
     )
     p.add_argument("--model", type=Path, help="Polycepta checkpoint for --cue polycepta")
+    p.add_argument(
+        "--preset",
+        choices=preset_names(),
+        help="settings chosen for a detector on the KITTI training sequences "
+        f"(src/polycepta/tracking3d/presets/NAME.json), printed when used; any option "
+        f"overrides one of them. Default: the {GENERIC} preset with score cuts from the "
+        "run's score distribution (median: high and new-track cut, 10th percentile: low cut)",
+    )
     add_backbone_args(p)
     _config_options(p, Tracker3DConfig)
     _config_options(p, Fusion2DConfig, prefix="fusion2d-")
@@ -133,21 +142,54 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(run=run)
 
 
-def config_from(args: argparse.Namespace):
-    """Tracker3DConfig from the options that were given (the rest keep their defaults)."""
+def given_options(args: argparse.Namespace, cls, prefix: str = "") -> dict:
+    """Field -> value of the config options given on the command line (``cls``'s fields)."""
+    names = (f.name for f in dataclasses.fields(cls))
+    values = {n: getattr(args, f"cfg_{prefix}{n}", None) for n in names}
+    return {n: v for n, v in values.items() if v is not None}
+
+
+def config_from(args: argparse.Namespace, settings: dict | None = None, fusion: dict | None = None):
+    """Tracker3DConfig from ``settings`` / ``fusion`` (Tracker3DConfig / Fusion2DConfig fields,
+    e.g. a preset's) overridden by the options that were given (the rest: the defaults)."""
     from polycepta.structures import PolyceptaError
     from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
 
-    def given(cls, prefix: str) -> dict:
-        names = (f.name for f in dataclasses.fields(cls))
-        values = {n: getattr(args, f"cfg_{prefix}{n}", None) for n in names}
-        return {n: v for n, v in values.items() if v is not None}
-
     try:
-        fusion2d = Fusion2DConfig(**given(Fusion2DConfig, "fusion2d-"))
-        return Tracker3DConfig(**given(Tracker3DConfig, ""), fusion2d=fusion2d)
+        fusion2d = Fusion2DConfig(
+            **{**(fusion or {}), **given_options(args, Fusion2DConfig, "fusion2d-")}
+        )
+        chosen = {**(settings or {}), **given_options(args, Tracker3DConfig)}
+        return Tracker3DConfig(**chosen, fusion2d=fusion2d)
     except (TypeError, ValueError) as exc:
         raise PolyceptaError(f"bad tracker option: {exc}") from None
+
+
+def resolve_config(args: argparse.Namespace, scores):
+    """The run's Tracker3DConfig and the lines that say where each setting came from:
+    ``--preset``'s file, or (none given) the generic preset with score cuts from ``scores``
+    (every 3D detection score of the run) and a hint naming the preset whose folder names
+    match ``--det3d``; then the options given."""
+    from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
+    from polycepta.tracking3d.presets import GENERIC, load_preset, preset_for_folder, score_rule
+
+    preset = load_preset(args.preset or GENERIC)
+    settings, notes = dict(preset.settings), [preset.describe()]
+    if args.preset is None:
+        rule = score_rule(scores)
+        settings |= rule
+        cuts = ", ".join(f"{k}={v:.3g}" for k, v in rule.items())
+        notes.append(f"score cuts from this run's scores (median / 10th percentile): {cuts}")
+        fits = preset_for_folder(args.det3d)
+        if fits is not None:
+            notes.append(f"hint: --preset {fits} was chosen for detections like {args.det3d}")
+    overrides = {**given_options(args, Tracker3DConfig)}
+    overrides |= {
+        f"fusion2d_{k}": v for k, v in given_options(args, Fusion2DConfig, "fusion2d-").items()
+    }
+    if overrides:
+        notes.append("options given: " + ", ".join(f"{k}={v}" for k, v in overrides.items()))
+    return config_from(args, settings, preset.fusion2d), notes
 
 
 def seqmap_path(root: Path, split: str) -> Path:
@@ -178,19 +220,24 @@ def build_cue(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from polycepta.io.kitti3d import read_seqmap
     from polycepta.structures import InputError
     from polycepta.tracking3d.sequence3d import load_sequence3d, run_sequence, write_lines
     from polycepta.tracking3d.tracker3d import Tracker3D
 
-    config = config_from(args)
+    config_from(args)  # a bad option fails before any file is read
     if not args.det3d.is_dir():
         raise InputError(args.det3d, "3D detection folder not found")
     check_output_folder(args.out)
+    names = read_seqmap(seqmap_path(args.root, args.split))
+    seqs = [load_sequence3d(args.root, args.det3d, n, args.det2d, args.images) for n in names]
+    config, notes = resolve_config(args, np.concatenate([s.det.score for s in seqs] or [[]]))
+    print("\n".join(notes))
     tracker = Tracker3D(config, build_cue(args))
     seconds, frames = 0.0, 0
-    for name in read_seqmap(seqmap_path(args.root, args.split)):
-        seq = load_sequence3d(args.root, args.det3d, name, args.det2d, args.images)
+    for name, seq in zip(names, seqs, strict=True):
         lines, spent, n = run_sequence(seq, tracker)
         seconds, frames = seconds + spent, frames + n
         out = args.out / "data" / f"{name}.txt"

@@ -33,6 +33,7 @@ TABLE_COLUMNS = (
     "IDR",
     "IDSW",
     "MT",
+    "PT",
     "ML",
     "FP",
     "FN",

@@ -121,6 +121,15 @@ class Tracker3DConfig:
             detections' scores, ``c <- m c + (1 - m) score`` (a new track: its first score).
         output_min_confidence: tracks whose confidence is below this are not reported (they
             are still tracked and matched).
+        min_track_evidence: whole-sequence ghost-track removal (as RobMOT does it): after
+            the last frame, a track is reported (in
+            every frame it was reported) only if its evidence reached this; 0: off, the
+            output is decided frame by frame (online). A false track is short and weakly
+            scored, which only its whole life shows; with it, ``min_hits`` 1 reports a true
+            track from its first frame instead of dropping its first frames.
+        evidence_per_logit: each frame a 3D detection matched the track adds
+            ``1 + evidence_per_logit * max(score - high_score, 0)`` to its evidence (0:
+            evidence = matched frames).
         measurement_std_per_logit: a detection scoring ``d`` logits below ``high_score`` is
             trusted less in the Kalman update: its measurement standard deviations are
             multiplied by ``1 + measurement_std_per_logit * d`` (0: every detection alike).
@@ -163,6 +172,8 @@ class Tracker3DConfig:
     coast_min_confidence: float = float("-inf")
     confidence_momentum: float = 0.5
     output_min_confidence: float = float("-inf")
+    min_track_evidence: float = 0.0
+    evidence_per_logit: float = 0.25
     measurement_std_per_logit: float = 0.0
     init_position_std: float = 1.0
     init_yaw_std: float = 0.5
@@ -211,6 +222,8 @@ class Tracker3DConfig:
             raise PolyceptaError("min_hits must be >= 1, max_age and tentative_max_age >= 0")
         if self.max_age_per_hit < 0 or self.coast_output_frames < 0:
             raise PolyceptaError("max_age_per_hit and coast_output_frames must be >= 0")
+        if min(self.min_track_evidence, self.evidence_per_logit) < 0:
+            raise PolyceptaError("min_track_evidence and evidence_per_logit must be >= 0")
         if not 0 <= self.confidence_momentum < 1 or self.measurement_std_per_logit < 0:
             raise PolyceptaError(
                 "confidence_momentum must be in [0, 1) and measurement_std_per_logit >= 0"

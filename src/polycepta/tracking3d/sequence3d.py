@@ -31,6 +31,7 @@ from polycepta.io.kitti3d import (
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking3d.boxes import FrameView, observation_angle, project_to_image
 from polycepta.tracking3d.config3d import Tracker3DConfig
+from polycepta.tracking3d.ghosts import remove_ghosts
 from polycepta.tracking3d.tracker3d import Frame3D, Tracker3D
 
 RESULT_TYPE = "Car"
@@ -128,8 +129,9 @@ def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool =
 
 
 def track_frames(tracker: Tracker3D, frames: list[Frame3D]):
-    """Run a freshly reset tracker over prepared frames -> (outputs per frame, seconds spent
-    in ``tracker.update``; decoding a frame's image is not counted)."""
+    """Run a freshly reset tracker over prepared frames, then remove its ghost tracks
+    (:mod:`.ghosts`) -> (outputs per frame, seconds spent in ``tracker.update`` and the
+    removal; decoding a frame's image is not counted)."""
     from polycepta.io.frames import read_image
 
     tracker.reset()
@@ -140,7 +142,9 @@ def track_frames(tracker: Tracker3D, frames: list[Frame3D]):
         start = time.perf_counter()
         outputs.append(tracker.update(frame))
         seconds += time.perf_counter() - start
-    return outputs, seconds
+    start = time.perf_counter()
+    outputs = remove_ghosts(outputs, tracker.config)
+    return outputs, seconds + time.perf_counter() - start
 
 
 def result_lines(seq: Sequence3D, outputs, views: list[FrameView]) -> list[str]:

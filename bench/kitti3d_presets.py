@@ -1,0 +1,144 @@
+"""Issue #26: the per-detector presets (``track3d --preset NAME``), chosen on training.
+
+    python bench/kitti3d_presets.py [--root ../shared/data/KITTI-tracking] [--out runs/k3p]
+        [--detectors pointrcnn pvrcnn virconv second_iou] [--val]
+
+Each detector starts from its setting before this search (:func:`start_settings`: the
+package's preset file as issue #17 left it; SECOND-IoU, new, from the generic preset with the
+unknown-detector score rule applied to its training scores). Rounds of
+``kitti3d_options.search`` (the robust rule: best mean rank of per-sequence HOTA over the ten
+training sequences outside val, adopted only when the leave-one-sequence-out check gains)
+over :func:`preset_candidates`: round 1 the whole-sequence ghost-track removal (``min_hits``
+1, evidence threshold, score weight, score cut), then finer steps around the pick. The
+chosen settings are written to ``OUT/presets/NAME.json`` (copy them into
+``src/polycepta/tracking3d/presets/`` by hand); with ``--val`` each final setting is scored
+once on val, 3D only and 2D+3D (RRC), with the tracker's frame rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import kitti3d as kb
+import kitti3d_options as ko
+from paths import data_root
+from polycepta.io.kitti3d import read_detections_3d, read_seqmap
+from polycepta.tracking3d.config3d import Tracker3DConfig
+from polycepta.tracking3d.presets import GENERIC, PRESET_DIR, load_preset, score_rule
+
+DETECTORS = ("pointrcnn", "pvrcnn", "virconv", "second_iou")
+ROUNDS = 3
+EVIDENCE = (10.0, 20.0, 40.0)  # min_track_evidence levels of round 1 (about matched frames)
+PER_LOGIT = (0.25, 1.0)
+HIGH_STEPS = (0.0, -1.0)  # score cut steps of round 1 (logits from the current cut)
+FINE_FACTORS = (0.75, 1.33)  # evidence threshold steps after round 1
+LOW_STEPS = (-0.5, 0.5)
+GATE_STEPS = (-0.25, 0.25)
+AGES = (10, 20, 30)
+
+
+def start_settings(root: Path, detector: str, training: list[str]) -> dict:
+    """The detector's setting before this search (Tracker3DConfig changes)."""
+    if detector != "second_iou":
+        return load_preset(detector).settings
+    scores = [read_detections_3d(root / "det" / detector / f"{n}.txt").score for n in training]
+    return load_preset(GENERIC).settings | score_rule(np.concatenate(scores))
+
+
+def preset_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
+    """Option group -> label -> config changes from the current config ``c``."""
+    ghost = {}
+    for evidence in EVIDENCE:
+        for per_logit in PER_LOGIT:
+            for step in HIGH_STEPS:
+                high = c.high_score + step
+                if high < c.low_score:
+                    continue
+                ghost[f"ghost {evidence:g} w{per_logit:g} high {high:g}"] = {
+                    "min_hits": 1,
+                    "min_track_evidence": evidence,
+                    "evidence_per_logit": per_logit,
+                    "high_score": high,
+                    "new_track_score": high,
+                }
+    groups = {"ghost": ghost, "low": {}, "high": {}, "gate": {}, "age": {}}
+    if c.min_track_evidence > 0:
+        groups["evidence"] = {
+            f"evidence {c.min_track_evidence * f:.3g}": {
+                "min_track_evidence": c.min_track_evidence * f
+            }
+            for f in FINE_FACTORS
+        }
+    for step in LOW_STEPS:
+        if c.low_score + step < c.high_score:
+            groups["low"][f"low {c.low_score + step:g}"] = {"low_score": c.low_score + step}
+        high = c.high_score + step
+        if high > c.low_score:
+            groups["high"][f"high {high:g}"] = {"high_score": high, "new_track_score": high}
+    for step in GATE_STEPS:
+        groups["gate"][f"gate {c.dist_gate + step:g}"] = {"dist_gate": c.dist_gate + step}
+    for age in AGES:
+        if age != c.max_age:
+            groups["age"][f"max_age {age}"] = {"max_age": age}
+    return {g: options for g, options in groups.items() if options}
+
+
+def preset_file(detector: str, changes: dict) -> dict:
+    """The preset JSON of a chosen setting (only fields that differ from the defaults)."""
+    path = PRESET_DIR / f"{detector}.json"
+    previous = json.loads(path.read_text()) if path.is_file() else {}
+    previous = {"detector": detector, "folders": [detector]} | previous
+    config = dataclasses.replace(Tracker3DConfig(), **changes)
+    return {
+        "detector": previous["detector"],
+        "folders": previous["folders"],
+        "chosen": "on the ten KITTI training sequences outside val (bench/kitti3d_presets.py, "
+        "docs/kitti3d.md, issue #26)",
+        "settings": kb.changed_fields(config),
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
+    parser.add_argument("--out", type=Path, default=Path("runs/k3p"))
+    parser.add_argument("--detectors", nargs="+", default=list(DETECTORS), choices=DETECTORS)
+    parser.add_argument("--rounds", type=int, default=ROUNDS)
+    parser.add_argument("--val", action="store_true", help="score the final settings on val")
+    args = parser.parse_args()
+    gt = args.root / "gt"
+    val = read_seqmap(gt / "evaluate_tracking.seqmap.val")
+    training = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
+    summary = {}
+    for detector in args.detectors:
+
+        def log(text: str, detector: str = detector, t0: float = time.time()) -> None:
+            print(f"[{detector} {time.time() - t0:6.0f} s] {text}", flush=True)
+
+        runner = kb.Runner(args.root, detector, training, args.out / detector / "train")
+        start = start_settings(args.root, detector, training)
+        final, records = ko.search(runner, start, log, args.rounds, make=preset_candidates)
+        entry = {"start": start, "final": final, "rounds": records}
+        preset = preset_file(detector, final)
+        (args.out / "presets").mkdir(parents=True, exist_ok=True)
+        (args.out / "presets" / f"{detector}.json").write_text(json.dumps(preset, indent=2) + "\n")
+        log(f"final: {json.dumps(preset['settings'])}")
+        if args.val:
+            folder = args.out / detector / "val"
+            rows = ko.report_val(args.root, detector, val, folder, {"final": final})
+            entry["val"] = rows
+            for label, (scores, fps) in rows.items():
+                values = " ".join(f"{k} {scores[k]}" for k in (*kb.REPORTED, "MT", "PT", "ML"))
+                log(f"val {label}: {values} fps {fps:.0f}")
+        summary[detector] = entry
+        (args.out / "summary.json").write_text(json.dumps(summary, indent=1, default=str))
+
+
+if __name__ == "__main__":
+    main()

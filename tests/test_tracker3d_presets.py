@@ -1,0 +1,157 @@
+"""Issue #26: the per-detector presets of ``track3d``, the unknown-detector score rule and the
+whole-sequence ghost-track removal."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from polycepta.cli import build_parser, main
+from polycepta.commands.track3d import resolve_config
+from polycepta.structures import InputError
+from polycepta.tracking3d.config3d import Tracker3DConfig
+from polycepta.tracking3d.ghosts import remove_ghosts, track_evidence
+from polycepta.tracking3d.presets import (
+    GENERIC,
+    load_preset,
+    preset_for_folder,
+    preset_names,
+    score_rule,
+)
+from polycepta.tracking3d.tracker3d import Frame3D, Output3D, Tracker3D
+from test_tracker3d import car, write_kitti_root
+
+DETECTORS = ("pointrcnn", "pvrcnn", "second_iou", "virconv")
+
+
+def test_every_preset_file_builds_a_config():
+    assert set(preset_names()) == {*DETECTORS, GENERIC}
+    for name in preset_names():
+        preset = load_preset(name)
+        config = Tracker3DConfig(**preset.settings)
+        for field, value in preset.settings.items():
+            assert getattr(config, field) == value
+        assert preset.describe().startswith(f"preset {name} (")
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ('{"settings": {"dist_gap": 1}}', "'dist_gap' is not a Tracker3DConfig field"),
+        ('{"settings": {"max_age": 2.5}}', "max_age: 2.5 is not a int"),
+        ('{"settings": {"ego_motion": 1}}', "ego_motion: 1 is not a bool"),
+        ('{"settings": {}, "extra": 1}', "a preset is a JSON object with keys"),
+        ('{"settings": {"dist_gate": 1}', "not JSON"),
+    ],
+)
+def test_bad_preset_files_name_the_file(tmp_path, text, message):
+    (tmp_path / "mine.json").write_text(text)
+    with pytest.raises(InputError, match=message) as info:
+        load_preset("mine", tmp_path)
+    assert str(info.value).startswith(str(tmp_path / "mine.json"))
+
+
+def test_a_folder_name_hints_at_its_preset(tmp_path):
+    assert preset_for_folder(tmp_path / "det" / "PointRCNN") == "pointrcnn"
+    assert preset_for_folder(tmp_path / "pvcnn" / "training") == "pvrcnn"
+    assert preset_for_folder(tmp_path / "det" / "second_iou") == "second_iou"
+    assert preset_for_folder(tmp_path / "det" / "casa") is None
+
+
+def test_score_rule_median_and_tenth_percentile():
+    scores = np.arange(11.0)  # 0 .. 10: median 5, 10th percentile 1
+    assert score_rule(scores) == {"high_score": 5.0, "new_track_score": 5.0, "low_score": 1.0}
+    same = score_rule(np.full(4, 0.7))  # no spread: every detection is high
+    assert same["high_score"] < 0.7 and same["low_score"] < 0.7
+    assert score_rule(np.array([np.nan])) == {}
+
+
+def resolved(argv: list[str]):
+    """resolve_config of a track3d command line, for a run whose scores are 0 .. 10."""
+    args = build_parser().parse_args(["track3d", *argv])
+    return resolve_config(args, np.arange(11.0))
+
+
+def test_preset_printed_and_overridden_by_one_option(tmp_path):
+    config, notes = resolved(["root", "--det3d", "det", "--preset", "pvrcnn", "--low-score", "-2"])
+    preset = load_preset("pvrcnn").settings
+    assert config.low_score == -2.0 and preset["low_score"] != -2.0
+    assert config.high_score == preset["high_score"]  # the rest stays the preset's
+    assert notes[0].startswith("preset pvrcnn (") and notes[-1] == "options given: low_score=-2.0"
+    assert not any("hint" in n for n in notes)
+
+
+def test_without_preset_the_score_rule_and_a_hint(tmp_path):
+    config, notes = resolved(["root", "--det3d", str(tmp_path / "virconv")])
+    assert (config.high_score, config.new_track_score, config.low_score) == (5.0, 5.0, 1.0)
+    assert (
+        config.measurement_position_std == load_preset(GENERIC).settings["measurement_position_std"]
+    )
+    assert notes[-1] == f"hint: --preset virconv was chosen for detections like {tmp_path}/virconv"
+    config, _ = resolved(["root", "--det3d", "x", "--high-score", "7"])
+    assert (config.high_score, config.new_track_score) == (7.0, 5.0)  # the option wins
+
+
+def test_track3d_prints_the_preset(tmp_path, capsys):
+    root = write_kitti_root(tmp_path / "kitti")
+    out = tmp_path / "out"
+    assert main(["track3d", str(root), "--det3d", str(root / "det"), "--out", str(out)]) == 0
+    assert "score cuts from this run's scores" in capsys.readouterr().out
+    argv = ["track3d", str(root), "--det3d", str(root / "det"), "--out", str(out)]
+    assert main([*argv, "--preset", "virconv", "--quiet"]) == 0
+    assert capsys.readouterr().out.startswith("preset virconv (")
+    with pytest.raises(SystemExit):
+        main([*argv, "--preset", "casa"])
+
+
+def outputs_of(rows: list[list[tuple[int, float, int]]]) -> list[Output3D]:
+    """Frames of (track id, score, det_index) rows -> Output3D per frame."""
+    out = []
+    for frame in rows:
+        k = len(frame)
+        ids = np.array([r[0] for r in frame], np.int64)
+        scores = np.array([r[1] for r in frame], float)
+        det = np.array([r[2] for r in frame], np.int64)
+        out.append(Output3D(ids, np.zeros((k, 7)), scores, det, np.full((k, 4), np.nan)))
+    return out
+
+
+def test_evidence_hand_computed_and_ghosts_removed():
+    config = Tracker3DConfig(high_score=1.0, min_track_evidence=3.0, evidence_per_logit=0.5)
+    outputs = outputs_of(
+        [
+            [(1, 3.0, 0), (2, 0.5, 1)],  # 1: 1 + 0.5 * 2 = 2; 2: below high, 1
+            [(1, 1.0, -1)],  # kept by a 2D box: adds nothing
+            [(1, 2.0, 0), (2, 9.0, 1), (3, 1.0, 0)],  # 1: +1.5; 2: +5; 3: +1
+        ]
+    )
+    assert track_evidence(outputs, config) == {1: 3.5, 2: 6.0, 3: 1.0}
+    kept = remove_ghosts(outputs, config)
+    assert [o.track_id.tolist() for o in kept] == [[1, 2], [1], [1, 2]]
+    assert kept[1].det_index.tolist() == [-1]
+    off = Tracker3DConfig(min_track_evidence=0.0)
+    assert remove_ghosts(outputs, off) is outputs
+
+
+def test_ghost_removal_keeps_a_real_car_from_its_first_frame():
+    # A car seen for 6 frames and a one-frame false detection: with min_hits 1 both are
+    # reported at once; the removal drops the false one after the sequence.
+    config = Tracker3DConfig(min_hits=1, min_track_evidence=3.0, evidence_per_logit=0.0)
+    tracker = Tracker3D(config)
+    outputs = []
+    for t in range(6):
+        boxes = [car(0.5 * t, 20.0)] + ([car(-8.0, 30.0)] if t == 2 else [])
+        outputs.append(tracker.update(Frame3D(np.array(boxes), np.full(len(boxes), 5.0))))
+    assert sorted({int(i) for o in outputs for i in o.track_id}) == [1, 2]
+    kept = remove_ghosts(outputs, config)
+    assert [o.track_id.tolist() for o in kept] == [[1]] * 6
+    with pytest.raises(Exception, match="min_track_evidence"):
+        Tracker3DConfig(min_track_evidence=-1.0)
+
+
+def test_preset_json_files_are_plain(tmp_path):
+    for name in preset_names():
+        data = json.loads(load_preset(name).path.read_text())
+        assert data["chosen"] and data["detector"]
