@@ -48,14 +48,20 @@ from polycepta.tracking.config import (
 )
 from polycepta.tracking.sequence import track_sequence
 
+PER_SEQUENCE = ("HOTA", "IDF1", "IDSW", "AssA", "DetA", "MOTA")
+MAIN_SEQUENCES = ("MOT16-09", "PETS09-S2L1", "TUD-Campus", "TUD-Stadtmitte")
 FUSION_FIELDS = {f.name for f in dataclasses.fields(FusionConfig)} | set(RETIRED_FUSION_FIELDS)
 
 
 def halves(data: Path, out: Path, part: str) -> list[Path]:
+    """The sequences with images cut to their training or validation half, or whole."""
     folders = []
     for folder in find_sequences(data):
         info = read_seqinfo(folder / "seqinfo.ini")
         if info.image_dir is None or not info.image_dir.is_dir():
+            continue
+        if part == "full":
+            folders.append(folder)
             continue
         first, second = half_split(info.length)
         window = first if part == "train" else second
@@ -90,7 +96,12 @@ def main() -> None:
         default=data_root(),
     )
     parser.add_argument("--grid", type=Path, required=True)
-    parser.add_argument("--split", choices=("train", "val"), default="train")
+    parser.add_argument(
+        "--split",
+        choices=("train", "val", "full"),
+        default="train",
+        help="training halves (choose here), held-out halves, or the full sequences",
+    )
     parser.add_argument("--weights", type=Path, help="backbone (default: the shipped one)")
     parser.add_argument("--cache-dir", type=Path, default=None)
     parser.add_argument("--halves-dir", type=Path, default=Path(tempfile.gettempdir()) / "halves")
@@ -138,7 +149,7 @@ def main() -> None:
                 )
             res = evaluate([f for f, _ in sequences], {"p": result_dir})
             per = {
-                s: (res.get("p", s, "HOTA"), res.get("p", s, "IDSW"))
+                s: {k: res.get("p", s, k) for k in PER_SEQUENCE}
                 for s in res.sequences
                 if s != "COMBINED"
             }
@@ -152,11 +163,14 @@ def main() -> None:
                 "per_sequence": per,
             }
             rows.append(row)
-            main_seqs = {k: v for k, v in per.items() if k in ("MOT16-09", "PETS09-S2L1")}
+            main_seqs = {k: v for k, v in per.items() if k in MAIN_SEQUENCES}
             print(
                 f"{json.dumps(point):70s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f} "
                 f"MOTA {c['MOTA']:5.1f} IDSW {c['IDSW']:4d}  "
-                + " ".join(f"{k}:{h:.1f}/{i}" for k, (h, i) in main_seqs.items()),
+                + " ".join(
+                    f"{k[:8]}:{v['HOTA']:.1f}/{v['IDF1']:.1f}/{v['IDSW']}"
+                    for k, v in main_seqs.items()
+                ),
                 flush=True,
             )
     if args.json:

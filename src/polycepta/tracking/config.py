@@ -22,6 +22,10 @@ from polycepta.structures import PolyceptaError
 _FRAME_COUNT_DECIMALS = 6
 
 OUTPUT_BOXES = ("kalman", "detection")
+CMC_METHODS = ("none", "sparse")
+# Stage-1 association rules (polycepta.tracking.fusion): the paper's weighted fusion,
+# BoT-SORT's gated minimum, and ours (the minimum with each pair's appearance weighed).
+FUSION_RULES = ("paper", "elapsed", "min", "evidence")
 
 
 @dataclass(frozen=True)
@@ -55,6 +59,16 @@ class FusionConfig:
             other pairs', so appearance earns a larger weight than the paper's 0.5 with
             ImageNet features, and no floor.
         frame_rates: (low, high) frames per second where ``alpha`` and ``alpha_high`` apply.
+        rule: the stage-1 rule, one of :data:`FUSION_RULES` (:mod:`polycepta.tracking.fusion`);
+            ``alpha``, ``alpha_high``, ``beta_p`` and ``beta_k`` serve the ``paper`` rule,
+            the fields below the others.
+        proximity_iou: ``min`` and ``evidence``: appearance counts only for pairs overlapping
+            at least this IoU (BoT-SORT's proximity threshold, 1 - 0.5).
+        appearance_thresh: ``min`` and ``evidence``: appearance distances ``(1 - cos) / 2``
+            above this count as no evidence (BoT-SORT 0.25).
+        margin: ``evidence``: a pair's appearance counts fully when its similarity exceeds every
+            rival's in its row and column by this much, linearly less below.
+        age_seconds: ``evidence``: appearance taught this many seconds ago counts exp(-1).
     """
 
     alpha: float = 0.3
@@ -63,8 +77,24 @@ class FusionConfig:
     motion_gate: bool = True
     alpha_high: float | None = 0.7
     frame_rates: tuple[float, float] = (10.0, 25.0)
+    rule: str = "paper"
+    proximity_iou: float = 0.5
+    appearance_thresh: float = 0.25
+    margin: float = 0.1
+    age_seconds: float = 2.0
 
     def __post_init__(self) -> None:
+        if self.rule not in FUSION_RULES:
+            raise PolyceptaError(
+                f"fusion rule must be one of {', '.join(FUSION_RULES)}, got {self.rule!r}"
+            )
+        for name in ("proximity_iou", "appearance_thresh"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise PolyceptaError(f"fusion {name} must be in [0, 1], got {getattr(self, name)}")
+        if not 0.0 <= self.margin < math.inf:
+            raise PolyceptaError(f"fusion margin must be finite and >= 0, got {self.margin}")
+        if not 0.0 < self.age_seconds <= math.inf:
+            raise PolyceptaError(f"fusion age_seconds must be > 0, got {self.age_seconds}")
         rates = tuple(float(v) for v in self.frame_rates)
         object.__setattr__(self, "frame_rates", rates)  # JSON grids give lists
         if len(rates) != 2 or not 0 < rates[0] < rates[1]:
@@ -82,8 +112,9 @@ class FusionConfig:
 
     def at_frame_rate(self, frame_rate: float) -> FusionConfig:
         """This fusion with ``alpha`` set for ``frame_rate`` (see ``alpha_high``); the result
-        has ``alpha_high`` None, so that ``alpha`` is the weight the fusion uses."""
-        if self.alpha_high is None:
+        has ``alpha_high`` None, so that ``alpha`` is the weight the fusion uses. The
+        ``elapsed`` rule sets the weight per track from seconds and is returned unchanged."""
+        if self.alpha_high is None or self.rule in ("elapsed", "evidence"):
             return self
         low, high = self.frame_rates
         t = (math.log(frame_rate) - math.log(low)) / (math.log(high) - math.log(low))
@@ -172,6 +203,13 @@ class TrackerConfig:
             teaches. The crop is used for matching either way. Off by default: on the
             training halves 0.1 gained 0.3 HOTA with 13 fewer switches (reid), on the held-out
             halves it lost 0.7 HOTA with 6 more (docs/results.md).
+        camera_motion: camera-motion compensation before association, one of
+            ``CMC_METHODS``: "none", or "sparse" (the frame-to-frame similarity from sparse
+            optical flow applied to every track's Kalman state,
+            :mod:`polycepta.tracking.camera_motion`); it needs every frame's image.
+        lost_cascade: stage 1 matches the tracked tracks first and the lost ones only to the
+            high detections left (DeepSORT's matching cascade, in two steps); False: both
+            together (ByteTrack).
     """
 
     high_thresh: float = 0.5
@@ -199,8 +237,14 @@ class TrackerConfig:
     apart_iou: float = 0.1
     refresh_frames: int = 10
     learn_max_overlap: float | None = None
+    camera_motion: str = "none"
+    lost_cascade: bool = False
 
     def __post_init__(self) -> None:
+        if self.camera_motion not in CMC_METHODS:
+            raise PolyceptaError(
+                f"camera_motion must be one of {', '.join(CMC_METHODS)}, got {self.camera_motion!r}"
+            )
         if self.learn_max_overlap is not None and not 0.0 <= self.learn_max_overlap <= 1.0:
             raise PolyceptaError(f"learn_max_overlap: in [0, 1], not {self.learn_max_overlap}")
         if not 0.0 <= self.apart_iou < self.clear_iou <= 1.0:

@@ -139,3 +139,21 @@ def stage_records(stage, track_ids, det_idx, matches, motion, sim, fused, update
         fused[r, c],
         updated,
     )
+
+
+@dataclass(frozen=True)
+class FrameContext:
+    """What every association stage of one frame reads: the frame number, the tracks'
+    predicted boxes (m, 4) and their IoU with the high-score detections (m, h), the
+    detections' boxes (n, 4), scores (n,) and classes (n,), the
+    high-score detections (h,) and their embeddings (h, d) and validity (h,)."""
+
+    now: int
+    track_boxes: np.ndarray
+    iou_high: np.ndarray
+    boxes: np.ndarray
+    scores: np.ndarray
+    cls: np.ndarray
+    high: np.ndarray
+    det_emb: np.ndarray
+    det_valid: np.ndarray

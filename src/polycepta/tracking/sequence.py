@@ -143,11 +143,12 @@ def track_sequence(
         from polycepta.io.frames import auto_decode_reduce
 
         decode_reduce = auto_decode_reduce(info.height)
-    needs_image = tracker.appearance.needs_image
+    needs_image = tracker.needs_image
     if needs_image and frame_source is None and info.image_dir is None:
         raise InputError(
             sequence.root,
-            "no image folder (imDir of seqinfo.ini), and the appearance cue needs the frames",
+            "no image folder (imDir of seqinfo.ini), and the appearance cue or camera-motion "
+            "compensation needs the frames",
         )
     if needs_image and frame_source is None:
         from polycepta.io.frames import check_images
@@ -164,7 +165,7 @@ def track_sequence(
         pairs, desc=info.name, unit="frame", disable=not progress, total=total
     ):
         dets = det.detections(frame)
-        if image is None and needs_image and len(dets):
+        if image is None and needs_image and (len(dets) or tracker.needs_every_image):
             image = _read_frame(info, frame, decode_reduce)
         out = tracker.update(dets, image if needs_image else None, scale)
         if diagnostics is not None:

@@ -12,34 +12,23 @@ instance (and after :meth:`Tracker.reset`) and are never reused.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-from polycepta.tracking.assignment import linear_assignment
+from polycepta.tracking.association import match_confirmed, match_iou
+from polycepta.tracking.camera_motion import CameraMotion, SparseFlowMotion, warp_states
 from polycepta.tracking.config import TrackerConfig
-from polycepta.tracking.cost import (
-    FORBIDDEN,
-    appearance_similarity,
-    clear_by_motion,
-    fuse_costs,
-    iou_matrix,
-    motion_cost,
-    motion_cost_from_iou,
-)
+from polycepta.tracking.cost import clear_by_motion, iou_matrix
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking.frame import (
-    STAGE_HIGH,
     STAGE_LOW,
     STAGE_UNCONFIRMED,
     Association,
+    FrameContext,
     FrameDetections,
     FrameTracks,
-    stage_records,
 )
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
-
-TENTATIVE, TRACKED, LOST = 0, 1, 2
+from polycepta.tracking.lifecycle import LOST, TENTATIVE, TRACKED
 
 # Output columns of Tracker.update (the class column only when the input has one).
 COL_BOX = slice(0, 4)
@@ -49,24 +38,6 @@ COL_CLASS = 6  # only in (k, 8) output
 
 _VELOCITY_H = 7  # index of the height velocity in the Kalman state
 _NEVER_SEEN = np.iinfo(np.int64).min // 2  # _seen of a track no crop has taught yet
-
-
-@dataclass(frozen=True)
-class _FrameContext:
-    """What every association stage of one frame reads: the frame number, the tracks'
-    predicted boxes (m, 4) and their IoU with the high-score detections (m, h), the
-    detections' boxes (n, 4), scores (n,) and classes (n,), the
-    high-score detections (h,) and their embeddings (h, d) and validity (h,)."""
-
-    now: int
-    track_boxes: np.ndarray
-    iou_high: np.ndarray
-    boxes: np.ndarray
-    scores: np.ndarray
-    cls: np.ndarray
-    high: np.ndarray
-    det_emb: np.ndarray
-    det_valid: np.ndarray
 
 
 class Tracker:
@@ -83,9 +54,13 @@ class Tracker:
         config: TrackerConfig | None = None,
         appearance: AppearanceCue | None = None,
         frame_rate: float = 30.0,
+        camera_motion: CameraMotion | None = None,
     ):
         self.config = config or TrackerConfig()
         self.appearance = appearance if appearance is not None else NoAppearance()
+        if camera_motion is None and self.config.camera_motion != "none":
+            camera_motion = SparseFlowMotion()
+        self.camera_motion = camera_motion
         self.kalman = KalmanFilter(self.config.std_weight_position, self.config.std_weight_velocity)
         self.reset(frame_rate)
 
@@ -109,6 +84,18 @@ class Tracker:
         self._det = np.zeros(0, np.int64)  # detection matched this frame, -1 if none
         self.last_association = Association.empty()
         self.appearance.reset()
+        if self.camera_motion is not None:
+            self.camera_motion.reset()
+
+    @property
+    def needs_image(self) -> bool:
+        """Whether :meth:`step` needs every frame's image (appearance crops or camera motion);
+        camera motion needs it even in frames without detections."""
+        return self.appearance.needs_image or self.needs_every_image
+
+    @property
+    def needs_every_image(self) -> bool:
+        return self.camera_motion is not None and self.camera_motion.needs_image
 
     def __len__(self) -> int:
         """Number of tracks kept (tentative, tracked and lost)."""
@@ -123,75 +110,6 @@ class Tracker:
     def track_states(self) -> np.ndarray:
         """(m,) TENTATIVE / TRACKED / LOST of all kept tracks."""
         return self._state.copy()
-
-    def _class_mask(self, cost: np.ndarray, track_idx: np.ndarray, det_idx: np.ndarray, cls):
-        if self.config.per_class and cost.size:
-            cost[self._cls[track_idx, None] != cls[None, det_idx]] = FORBIDDEN
-        return cost
-
-    def _score_weights(self, scores: np.ndarray) -> np.ndarray | None:
-        return scores if self.config.fuse_score else None
-
-    def _match_fused(self, ctx: _FrameContext):
-        """Stage 1: confirmed (tracked + lost) tracks vs high-score detections, fused cost.
-
-        Returns track rows (k,), positions in ``high`` (k,), unmatched track rows,
-        unmatched positions in ``high``, and the stage's Association columns.
-        """
-        cfg = self.config
-        scores, cls, high = ctx.scores, ctx.cls, ctx.high
-        det_emb, det_valid, now = ctx.det_emb, ctx.det_valid, ctx.now
-        pool = np.flatnonzero(self._state != TENTATIVE)
-        cost_k = motion_cost_from_iou(ctx.iou_high[pool], self._score_weights(scores[high]))
-        if cfg.motion_valid_frames is None:
-            motion_valid = np.ones(len(pool), dtype=bool)
-        else:
-            recent = now - self._last[pool] <= cfg.motion_valid_frames
-            motion_valid = (self._state[pool] != LOST) | recent
-        sim = None
-        track_exists = np.zeros(len(pool), dtype=bool)
-        if len(pool) and det_valid.any():
-            gaps = now - self._seen[pool]  # the age of each track's appearance
-            track_emb, track_exists = self.appearance.track_appearance(self._id[pool], gaps)
-            if cfg.appearance_lost_only:
-                track_exists = track_exists & (self._state[pool] == LOST)
-            if track_exists.any():
-                sim = appearance_similarity(track_emb, det_emb)
-        fused = fuse_costs(
-            cost_k,
-            np.zeros_like(cost_k) if sim is None else sim,
-            motion_valid,
-            det_valid,
-            track_exists,
-            self.fusion,
-        )
-        fused = self._class_mask(fused, pool, high, cls)
-        matches, u_pool, u_high = linear_assignment(fused, cfg.match_thresh_high)
-        if sim is not None:
-            sim = np.where(track_exists[:, None] & det_valid[None, :], sim, np.nan)
-        tracks, pos = pool[matches[:, 0]], matches[:, 1]
-        record = stage_records(
-            STAGE_HIGH, self._id[tracks], high[pos], matches, cost_k, sim, fused, det_valid[pos]
-        )
-        return tracks, pos, pool[u_pool], u_high, record
-
-    def _match_iou(self, stage, ctx: _FrameContext, tracks, det_idx, fuse_score, threshold, seen):
-        """Stages 2 and 3: ``tracks`` (rows) vs detections ``det_idx`` with 1 - IoU (times the
-        detection score with ``fuse_score`` and the config's ``fuse_score``).
-
-        seen: (len(det_idx),) bool, the detection's crop updates the track's appearance.
-        Returns matched track rows (k,), matched positions in ``det_idx`` (k,), unmatched track
-        rows, unmatched positions, and the stage's Association columns.
-        """
-        weights = self._score_weights(ctx.scores[det_idx]) if fuse_score else None
-        cost = motion_cost(ctx.track_boxes[tracks], ctx.boxes[det_idx], weights)
-        cost = self._class_mask(cost, tracks, det_idx, ctx.cls)
-        matches, u_tracks, u_dets = linear_assignment(cost, threshold)
-        rows, pos = tracks[matches[:, 0]], matches[:, 1]
-        record = stage_records(
-            stage, self._id[rows], det_idx[pos], matches, cost, None, cost, seen[pos]
-        )
-        return rows, pos, tracks[u_tracks], u_dets, record
 
     def update(
         self, detections: np.ndarray, frame: np.ndarray | None = None, frame_scale: float = 1.0
@@ -228,14 +146,15 @@ class Tracker:
         cfg = self.config
         ctx, low = self._prepare(detections, frame, frame_scale)
         high = ctx.high
-        t1, pos1, rest, high_left, rec1 = self._match_fused(ctx)
+        t1, pos1, rest, high_left, rec1 = match_confirmed(self, ctx)
         tracked_rest = rest[self._state[rest] == TRACKED]
         never_seen = np.zeros(len(low), dtype=bool)
-        t2, pos2, now_lost, _, rec2 = self._match_iou(
-            STAGE_LOW, ctx, tracked_rest, low, False, cfg.match_thresh_low, never_seen
+        t2, pos2, now_lost, _, rec2 = match_iou(
+            self, STAGE_LOW, ctx, tracked_rest, low, False, cfg.match_thresh_low, never_seen
         )
         tentative = np.flatnonzero(self._state == TENTATIVE)
-        t3, pos3, unconfirmed_missed, u_left, rec3 = self._match_iou(
+        t3, pos3, unconfirmed_missed, u_left, rec3 = match_iou(
+            self,
             STAGE_UNCONFIRMED,
             ctx,
             tentative,
@@ -277,6 +196,9 @@ class Tracker:
             # growing or shrinking while unobserved.
             self._mean[self._state == LOST, _VELOCITY_H] = 0.0
             self._mean, self._cov = self.kalman.predict(self._mean, self._cov)
+        if self.camera_motion is not None:
+            affine = self.camera_motion.estimate(frame, frame_scale)
+            self._mean, self._cov = warp_states(self._mean, self._cov, affine)
         track_boxes = xyah_to_xyxy(self._mean)
         high = np.flatnonzero(usable & (scores > cfg.high_thresh))
         low = np.flatnonzero(usable & (scores > cfg.low_thresh) & (scores <= cfg.high_thresh))
@@ -288,12 +210,10 @@ class Tracker:
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
         cls = detections.class_or_unknown()
-        ctx = _FrameContext(
-            now, track_boxes, iou_high, boxes, scores, cls, high, det_emb, det_valid
-        )
+        ctx = FrameContext(now, track_boxes, iou_high, boxes, scores, cls, high, det_emb, det_valid)
         return ctx, low
 
-    def _apply_matches(self, ctx: _FrameContext, stages, matched_det, now_lost) -> None:
+    def _apply_matches(self, ctx: FrameContext, stages, matched_det, now_lost) -> None:
         """Kalman update and bookkeeping of every match at once; stages: the matched track
         rows of stages 1, 2 and 3; matched_det: their detections, in that order."""
         t1, t2, t3 = stages
@@ -311,7 +231,7 @@ class Tracker:
         self._state[t3[self._hits[t3] >= self.config.min_hits]] = TRACKED
         self._state[now_lost] = LOST
 
-    def _update_appearances(self, ctx: _FrameContext, tracks, positions) -> np.ndarray:
+    def _update_appearances(self, ctx: FrameContext, tracks, positions) -> np.ndarray:
         """The cue learns the crops of the high-score matches (track rows, positions in high);
         returns which crops taught it (k,) bool."""
         valid = ctx.det_valid[positions]
@@ -322,14 +242,14 @@ class Tracker:
         return valid
 
     @staticmethod
-    def _overlapped(ctx: _FrameContext, positions: np.ndarray, max_iou: float) -> np.ndarray:
+    def _overlapped(ctx: FrameContext, positions: np.ndarray, max_iou: float) -> np.ndarray:
         """(k,) bool: which high detections (positions in high) overlap another detection of
         the frame at IoU > max_iou."""
         iou = iou_matrix(ctx.boxes[ctx.high[positions]], ctx.boxes)  # (k, all)
         iou[np.arange(len(positions)), ctx.high[positions]] = 0.0  # not with itself
         return (iou > max_iou).any(axis=1)
 
-    def _start_from(self, ctx: _FrameContext, unmatched, removed: np.ndarray) -> np.ndarray:
+    def _start_from(self, ctx: FrameContext, unmatched, removed: np.ndarray) -> np.ndarray:
         """Stage 4: new tracks from the unmatched high-score detections (positions in high)
         scoring at least new_track_thresh; returns ``removed`` grown to the new rows."""
         new_pos = unmatched[ctx.scores[ctx.high[unmatched]] >= self.config.new_track_thresh]

@@ -1,0 +1,132 @@
+"""The tracker's association stages as functions of its track arrays (ByteTrack's order).
+
+Stage 1 (:func:`match_confirmed`): confirmed tracks against the high-score detections with the
+fused cost of :mod:`polycepta.tracking.fusion`; stages 2 and 3 (:func:`match_iou`): the
+remaining tracked tracks against low-score detections and tentative tracks against the
+remaining high ones, on IoU alone. Each returns the matched track rows, the matched detection
+positions, what is left on both sides, and the stage's
+:class:`~polycepta.tracking.frame.Association` columns. They read the
+:class:`~polycepta.tracking.tracker.Tracker`'s arrays and change nothing.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from polycepta.tracking.assignment import linear_assignment
+from polycepta.tracking.cost import (
+    FORBIDDEN,
+    appearance_similarity,
+    motion_cost,
+    motion_cost_from_iou,
+)
+from polycepta.tracking.frame import STAGE_HIGH, FrameContext, stage_records
+from polycepta.tracking.fusion import PairEvidence, fused_cost
+from polycepta.tracking.lifecycle import LOST, TENTATIVE, TRACKED
+
+if TYPE_CHECKING:
+    from polycepta.tracking.tracker import Tracker
+
+
+def class_mask(tracker: Tracker, cost: np.ndarray, track_idx: np.ndarray, det_idx: np.ndarray, cls):
+    if tracker.config.per_class and cost.size:
+        cost[tracker._cls[track_idx, None] != cls[None, det_idx]] = FORBIDDEN
+    return cost
+
+
+def score_weights(tracker: Tracker, scores: np.ndarray) -> np.ndarray | None:
+    return scores if tracker.config.fuse_score else None
+
+
+def match_confirmed(tracker: Tracker, ctx: FrameContext):
+    """Stage 1: confirmed tracks vs high-score detections, fused cost; tracked and lost
+    tracks together, or with ``lost_cascade`` the tracked ones first and the lost ones on
+    the detections left (DeepSORT's matching cascade in two steps: a lost track, whose
+    prediction has drifted, cannot take a detection its followed neighbour explains).
+
+    Returns track rows (k,), positions in ``high`` (k,), unmatched track rows,
+    unmatched positions in ``high``, and the stage's Association columns.
+    """
+    everything = np.arange(len(ctx.high))
+    if not tracker.config.lost_cascade:
+        return match_fused(tracker, ctx, np.flatnonzero(tracker._state != TENTATIVE), everything)
+    t1, p1, u1, left, r1 = match_fused(
+        tracker, ctx, np.flatnonzero(tracker._state == TRACKED), everything
+    )
+    t2, p2, u2, left, r2 = match_fused(tracker, ctx, np.flatnonzero(tracker._state == LOST), left)
+    record = tuple(np.concatenate(cols) for cols in zip(r1, r2, strict=True))
+    return (
+        np.concatenate([t1, t2]),
+        np.concatenate([p1, p2]),
+        np.concatenate([u1, u2]),
+        left,
+        record,
+    )
+
+
+def match_fused(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray):
+    """Tracks ``pool`` (rows) vs the high detections at positions ``cand``, fused cost:
+    matched rows (k,), their positions in ``high`` (k,), unmatched rows, unmatched
+    positions in ``high``, and the Association columns."""
+    cfg = tracker.config
+    scores, cls, high = ctx.scores, ctx.cls, ctx.high[cand]
+    det_emb, det_valid, now = ctx.det_emb[cand], ctx.det_valid[cand], ctx.now
+    iou = ctx.iou_high[np.ix_(pool, cand)]
+    cost_k = motion_cost_from_iou(iou, score_weights(tracker, scores[high]))
+    if cfg.motion_valid_frames is None:
+        motion_valid = np.ones(len(pool), dtype=bool)
+    else:
+        recent = now - tracker._last[pool] <= cfg.motion_valid_frames
+        motion_valid = (tracker._state[pool] != LOST) | recent
+    sim = None
+    track_exists = np.zeros(len(pool), dtype=bool)
+    gaps = now - tracker._seen[pool]  # the age of each track's appearance, in frames
+    if len(pool) and det_valid.any():
+        track_emb, track_exists = tracker.appearance.track_appearance(tracker._id[pool], gaps)
+        if cfg.appearance_lost_only:
+            track_exists = track_exists & (tracker._state[pool] == LOST)
+        if track_exists.any():
+            sim = appearance_similarity(track_emb, det_emb)
+    evidence = PairEvidence(
+        motion_cost=cost_k,
+        iou=iou,
+        similarity=np.zeros_like(cost_k) if sim is None else sim,
+        motion_valid=motion_valid,
+        track_has_appearance=track_exists,
+        det_has_appearance=det_valid,
+        appearance_age=gaps / tracker.frame_rate,
+        motion_age=(now - tracker._last[pool]) / tracker.frame_rate,
+    )
+    fused = fused_cost(evidence, tracker.fusion)
+    fused = class_mask(tracker, fused, pool, high, cls)
+    matches, u_pool, u_high = linear_assignment(fused, cfg.match_thresh_high)
+    if sim is not None:
+        sim = np.where(track_exists[:, None] & det_valid[None, :], sim, np.nan)
+    tracks, pos = pool[matches[:, 0]], matches[:, 1]
+    record = stage_records(
+        STAGE_HIGH, tracker._id[tracks], high[pos], matches, cost_k, sim, fused, det_valid[pos]
+    )
+    return tracks, cand[pos], pool[u_pool], cand[u_high], record
+
+
+def match_iou(
+    tracker: Tracker, stage, ctx: FrameContext, tracks, det_idx, fuse_score, threshold, seen
+):
+    """Stages 2 and 3: ``tracks`` (rows) vs detections ``det_idx`` with 1 - IoU (times the
+    detection score with ``fuse_score`` and the config's ``fuse_score``).
+
+    seen: (len(det_idx),) bool, the detection's crop updates the track's appearance.
+    Returns matched track rows (k,), matched positions in ``det_idx`` (k,), unmatched track
+    rows, unmatched positions, and the stage's Association columns.
+    """
+    weights = score_weights(tracker, ctx.scores[det_idx]) if fuse_score else None
+    cost = motion_cost(ctx.track_boxes[tracks], ctx.boxes[det_idx], weights)
+    cost = class_mask(tracker, cost, tracks, det_idx, ctx.cls)
+    matches, u_tracks, u_dets = linear_assignment(cost, threshold)
+    rows, pos = tracks[matches[:, 0]], matches[:, 1]
+    record = stage_records(
+        stage, tracker._id[rows], det_idx[pos], matches, cost, None, cost, seen[pos]
+    )
+    return rows, pos, tracks[u_tracks], u_dets, record

@@ -1,0 +1,159 @@
+"""Camera-motion compensation (CMC): the global image motion between frames, applied to every
+track's Kalman state before association, as BoT-SORT does (Aharon et al. 2022, Section 3.2).
+
+A moving camera shifts every box by the same image motion, which a constant-velocity model in
+image space cannot predict. The motion is estimated as a 2D similarity (rotation, scale,
+translation) from sparse optical flow of corner features between the previous and the current
+frame, on a reduced grey image (OpenCV's ``goodFeaturesToTrack``, ``calcOpticalFlowPyrLK`` and
+``estimateAffinePartial2D`` with RANSAC), and mapped into the boxes' pixel coordinates.
+
+Shapes: ``affine (2, 3)`` maps a point of the previous frame ``p`` to ``A[:, :2] @ p + A[:, 2]``
+in the current one; Kalman ``mean (k, 8)`` and ``cov (k, 8, 8)`` as in
+:mod:`polycepta.tracking.kalman` (``x, y, a, h, vx, vy, va, vh``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from polycepta.structures import PolyceptaError
+
+IDENTITY = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+
+
+@dataclass(frozen=True)
+class CameraMotionConfig:
+    """Settings of the motion estimate.
+
+    Attributes:
+        width: frames are reduced to about this many pixels wide before features are found
+            (BoT-SORT reduces by 2; a fixed width keeps the cost the same for any frame size).
+        max_corners: at most this many corner features per frame.
+        quality: ``goodFeaturesToTrack``'s quality level (relative to the best corner).
+        min_inliers: fewer RANSAC inliers than this and the frame counts as not moved.
+    """
+
+    width: int = 480
+    max_corners: int = 600
+    quality: float = 0.01
+    min_inliers: int = 12
+
+    def __post_init__(self) -> None:
+        if self.width < 32 or self.max_corners < 4 or self.min_inliers < 3:
+            raise PolyceptaError(
+                "camera motion: need width >= 32, max_corners >= 4 and min_inliers >= 3"
+            )
+        if not 0.0 < self.quality < 1.0:
+            raise PolyceptaError(f"camera motion quality must be in (0, 1), got {self.quality}")
+
+
+class CameraMotion(Protocol):
+    """What the tracker asks of a camera-motion estimate."""
+
+    needs_image: bool
+
+    def estimate(self, image: np.ndarray | None, frame_scale: float = 1.0) -> np.ndarray:
+        """-> affine (2, 3) from the previous frame to this one, in box pixels."""
+
+    def reset(self) -> None: ...
+
+
+class SparseFlowMotion:
+    """The camera's motion from frame to frame, from sparse optical flow (one per sequence)."""
+
+    needs_image = True
+
+    def __init__(self, config: CameraMotionConfig | None = None):
+        self.config = config or CameraMotionConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self._previous = None  # reduced grey image of the previous frame
+        self._points = None  # its corner features (p, 1, 2) float32
+
+    def estimate(self, image: np.ndarray | None, frame_scale: float = 1.0) -> np.ndarray:
+        """image (H, W, 3) uint8 RGB (the frame at ``frame_scale`` of the boxes' size) ->
+        affine (2, 3) from the previous frame to this one, in box pixels; identity for the
+        first frame, a missing image, or too few consistent features."""
+        import cv2
+
+        if image is None:
+            self.reset()
+            return IDENTITY.copy()
+        grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
+        reduce = max(1.0, grey.shape[1] / self.config.width)
+        if reduce > 1.0:
+            size = (round(grey.shape[1] / reduce), round(grey.shape[0] / reduce))
+            grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
+        affine = IDENTITY.copy()
+        if self._previous is not None and self._points is not None and len(self._points) >= 4:
+            found = self._affine(self._previous, grey, self._points)
+            if found is not None:
+                affine = found
+                # Reduced pixels -> box pixels: the linear part is unchanged, the shift grows.
+                affine[:, 2] *= reduce / frame_scale
+        self._previous = grey
+        self._points = cv2.goodFeaturesToTrack(
+            grey, self.config.max_corners, self.config.quality, 3.0, blockSize=3
+        )
+        return affine
+
+    def _affine(self, previous, grey, points) -> np.ndarray | None:
+        import cv2
+
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(previous, grey, points, None)
+        ok = status.reshape(-1) == 1
+        if ok.sum() < self.config.min_inliers:
+            return None
+        affine, inliers = cv2.estimateAffinePartial2D(
+            points[ok], moved[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
+        )
+        if affine is None or inliers is None or inliers.sum() < self.config.min_inliers:
+            return None
+        return affine.astype(np.float64)
+
+
+class PrecomputedMotion:
+    """Affines measured beforehand, one per frame in order (sweeps that replay a sequence
+    without decoding it): ``affines (T, 2, 3)``; frames past the end are not moved."""
+
+    needs_image = False
+
+    def __init__(self, affines: np.ndarray):
+        self.affines = np.asarray(affines, dtype=np.float64).reshape(-1, 2, 3)
+        self.reset()
+
+    def reset(self) -> None:
+        self._frame = 0
+
+    def estimate(self, image=None, frame_scale: float = 1.0) -> np.ndarray:
+        self._frame += 1
+        if self._frame > len(self.affines):
+            return IDENTITY.copy()
+        return self.affines[self._frame - 1].copy()
+
+
+def warp_states(
+    mean: np.ndarray, cov: np.ndarray, affine: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Every track's Kalman state moved with the camera: mean (k, 8), cov (k, 8, 8) -> same.
+
+    Centre: ``R @ p + t``; centre velocity: ``R @ v``; height and its velocity: times the
+    similarity's scale ``sqrt(|det R|)``; the aspect ratio is unchanged by a similarity.
+    The covariance is carried through the same linear map ``T P T^T``.
+    """
+    if len(mean) == 0:
+        return mean, cov
+    rot = affine[:, :2]
+    scale = float(np.sqrt(abs(np.linalg.det(rot))))
+    linear = np.eye(8)
+    linear[0:2, 0:2] = rot
+    linear[4:6, 4:6] = rot
+    linear[3, 3] = linear[7, 7] = scale
+    mean = mean @ linear.T
+    mean[:, 0:2] += affine[:, 2]
+    cov = linear @ cov @ linear.T
+    return mean, cov

@@ -1,0 +1,178 @@
+"""Association rules: how stage 1 turns motion and appearance evidence into one cost per pair.
+
+Every rule is a pure function of a :class:`PairEvidence` (tracks by detections, ``(m, n)``)
+and a :class:`~polycepta.tracking.config.FusionConfig`, returning an ``(m, n)`` cost where
+lower is better and :data:`FORBIDDEN` (+inf) may never be matched; the assignment then keeps
+pairs at or below ``match_thresh_high``. Rules (``FusionConfig.rule``):
+
+- ``paper``: the paper's adaptive gated fusion (Section "Integration into MOT Benchmarks:
+  Adaptive Gated Fusion"): ``alpha * C~_k + (1 - alpha) * C~_p``
+  (:func:`polycepta.tracking.cost.fuse_costs`, unchanged).
+- ``min``: BoT-SORT's rule (Aharon et al. 2022, Eq. 12-13), re-implemented: the appearance
+  distance ``(1 - cos) / 2`` counts only for pairs inside an IoU gate and under an appearance
+  threshold, and the pair's cost is the smaller of it and the motion cost. Appearance can
+  then only lower a cost, never raise a good overlap's.
+- ``evidence`` (ours): ``min``'s form, with the appearance term weighed by what it is worth for
+  this pair: how long ago the track's appearance was last taught, in seconds (an old
+  estimate is trusted less), and how clearly the pair's similarity stands above the other
+  candidates of its row and its column (an appearance that fits two detections equally well
+  says nothing about which is which).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from polycepta.tracking.config import FUSION_RULES, FusionConfig
+from polycepta.tracking.cost import FORBIDDEN, fuse_costs
+
+
+@dataclass(frozen=True)
+class PairEvidence:
+    """What stage 1 knows of every (track, detection) pair.
+
+    Attributes:
+        motion_cost: (m, n) C_k, ``1 - IoU`` (times the detection score with ``fuse_score``).
+        iou: (m, n) IoU of the predicted track box and the detection box.
+        similarity: (m, n) cosine of the track's expected appearance and the detection's
+            embedding; meaningful only where ``appearance_valid``.
+        motion_valid: (m,) bool, gamma_k: the track's Kalman estimate is usable.
+        track_has_appearance: (m,) bool, the track has an expected appearance.
+        det_has_appearance: (n,) bool, the detection has a usable embedding.
+        appearance_age: (m,) seconds since a crop last taught each track's appearance.
+        motion_age: (m,) seconds since each track's box was last measured (one frame
+            interval for a track matched in the previous frame).
+    """
+
+    motion_cost: np.ndarray
+    iou: np.ndarray
+    similarity: np.ndarray
+    motion_valid: np.ndarray
+    track_has_appearance: np.ndarray
+    det_has_appearance: np.ndarray
+    appearance_age: np.ndarray
+    motion_age: np.ndarray
+
+    @property
+    def appearance_valid(self) -> np.ndarray:
+        """(m, n) bool, gamma_p: both sides of the pair have an appearance."""
+        tracks = np.asarray(self.track_has_appearance, bool).reshape(-1, 1)
+        return tracks & np.asarray(self.det_has_appearance, bool).reshape(1, -1)
+
+
+def fused_cost(evidence: PairEvidence, config: FusionConfig) -> np.ndarray:
+    """The stage-1 cost (m, n) of ``config.rule`` (one of :data:`FUSION_RULES`)."""
+    if config.rule == "paper":
+        return _paper(evidence, config)
+    if config.rule == "elapsed":
+        return _paper(evidence, config, alpha=elapsed_alpha(evidence.motion_age, config))
+    if config.rule == "min":
+        return _min_rule(evidence, config, reliability=None)
+    if config.rule == "evidence":
+        return _evidence(evidence, config)
+    raise ValueError(f"unknown fusion rule {config.rule!r}: one of {', '.join(FUSION_RULES)}")
+
+
+def elapsed_alpha(motion_age: np.ndarray, config: FusionConfig) -> np.ndarray:
+    """(m, 1) motion weight of each track from the seconds since its box was last measured:
+    ``alpha_high`` at ``1 / frame_rates[1]`` s and less, ``alpha`` at ``1 / frame_rates[0]``
+    s and more, linear in log(seconds) between. A track followed frame by frame gets the
+    frame-rate rule of ``FusionConfig.at_frame_rate``; a lost one, whose prediction has
+    drifted for longer, leans on appearance as a low frame rate would."""
+    low, high = config.frame_rates
+    alpha_high = config.alpha if config.alpha_high is None else config.alpha_high
+    seconds = np.maximum(np.asarray(motion_age, dtype=np.float64), 1e-6)
+    t = (np.log(1.0 / low) - np.log(seconds)) / (np.log(1.0 / low) - np.log(1.0 / high))
+    t = np.clip(t, 0.0, 1.0)
+    return (config.alpha + t * (alpha_high - config.alpha)).reshape(-1, 1)
+
+
+def _paper(ev: PairEvidence, config: FusionConfig, alpha=None) -> np.ndarray:
+    if alpha is not None:
+        # fuse_costs takes one weight; (m, 1) weights broadcast through its element-wise sum.
+        config = _WeightOverride(config, alpha)
+    return fuse_costs(
+        ev.motion_cost,
+        ev.similarity,
+        ev.motion_valid,
+        ev.det_has_appearance,
+        ev.track_has_appearance,
+        config,
+    )
+
+
+class _WeightOverride:
+    """A FusionConfig whose ``alpha`` is an (m, 1) array (fuse_costs reads it element-wise)."""
+
+    def __init__(self, config: FusionConfig, alpha: np.ndarray):
+        self._config, self.alpha = config, alpha
+
+    def __getattr__(self, name):
+        return getattr(self._config, name)
+
+
+def appearance_distance(similarity: np.ndarray) -> np.ndarray:
+    """Cosine similarity in [-1, 1] -> BoT-SORT's appearance distance ``(1 - cos) / 2``."""
+    return (1.0 - similarity) / 2.0
+
+
+def pair_reliability(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
+    """(m, n) in [0, 1]: how much the appearance of each pair is worth (the ``evidence`` rule).
+
+    ``exp(-age / age_seconds)`` for the age of the track's appearance, times the pair's margin
+    ``min(sim - best other sim in its row, sim - best other sim in its column)`` over
+    ``config.margin``, clipped to [0, 1]; candidates are the pairs inside the IoU gate with an
+    appearance. A pair with no rival gets the full margin.
+    """
+    m, n = ev.iou.shape
+    inside = ev.appearance_valid & (ev.iou > 0.0)
+    sim = np.where(inside, ev.similarity, -np.inf)
+    margin = np.minimum(_margin_over_rivals(sim), _margin_over_rivals(sim.T).T)
+    if config.margin > 0:
+        margin_weight = np.clip(margin / config.margin, 0.0, 1.0)
+    else:
+        margin_weight = np.ones((m, n))
+    age = np.asarray(ev.appearance_age, dtype=np.float64).reshape(m, 1)
+    freshness = np.exp(-np.maximum(age, 0.0) / config.age_seconds)
+    return np.where(inside, margin_weight * freshness, 0.0)
+
+
+def _margin_over_rivals(sim: np.ndarray) -> np.ndarray:
+    """(m, n): each entry minus the largest other entry of its row (+inf where it has none)."""
+    m, n = sim.shape
+    if n < 2:
+        return np.full((m, n), np.inf)
+    top2 = -np.partition(-sim, 1, axis=1)[:, :2]  # (m, 2): best, second best of each row
+    is_best = sim >= top2[:, :1]
+    rival = np.where(is_best, top2[:, 1:2], top2[:, :1])
+    with np.errstate(invalid="ignore"):
+        margin = sim - rival
+    return np.where(np.isneginf(rival), np.inf, margin)
+
+
+def _evidence(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
+    """The weighted fusion with a weight per pair: the track's :func:`elapsed_alpha`, moved
+    towards motion alone (weight 1) as the pair's appearance is worth less
+    (:func:`pair_reliability`): ``alpha_ij = 1 - (1 - alpha_i) * r_ij``."""
+    reliability = pair_reliability(ev, config)
+    alpha = 1.0 - (1.0 - elapsed_alpha(ev.motion_age, config)) * reliability
+    return _paper(ev, config, alpha=alpha)
+
+
+def _min_rule(ev: PairEvidence, config: FusionConfig, reliability) -> np.ndarray:
+    """``min(C_k, D_p)`` inside the IoU gate; D_p = (1 - cos) / 2 under the appearance
+    threshold, raised towards 1 as the pair's reliability falls."""
+    cost_k = np.asarray(ev.motion_cost, dtype=np.float64)
+    m, n = cost_k.shape
+    gamma_k = np.broadcast_to(np.asarray(ev.motion_valid, bool).reshape(m, 1), (m, n))
+    valid = ev.appearance_valid & (ev.iou >= config.proximity_iou)
+    dist = appearance_distance(np.where(valid, ev.similarity, -1.0))
+    if reliability is not None:
+        dist = 1.0 - reliability * (1.0 - dist)
+    dist = np.where(valid & (dist <= config.appearance_thresh), dist, 1.0)
+    fused = np.where(gamma_k, np.minimum(cost_k, dist), np.where(valid, dist, FORBIDDEN))
+    if config.motion_gate:
+        fused = np.where(gamma_k & (ev.iou <= 0.0), FORBIDDEN, fused)
+    return fused

@@ -1,0 +1,137 @@
+"""The stage-1 association rules on hand-made matrices (polycepta.tracking.fusion)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from polycepta.structures import PolyceptaError
+from polycepta.tracking.config import FusionConfig
+from polycepta.tracking.cost import FORBIDDEN, fuse_costs
+from polycepta.tracking.fusion import (
+    PairEvidence,
+    appearance_distance,
+    elapsed_alpha,
+    fused_cost,
+    pair_reliability,
+)
+
+# Two tracks, two detections: track 0 overlaps both detections, track 1 only detection 1.
+IOU = np.array([[0.8, 0.4], [0.0, 0.6]])
+SIM = np.array([[0.9, 0.2], [0.1, 0.7]])
+
+
+def evidence(motion_age=(1 / 30, 1 / 30), track_app=(True, True), det_app=(True, True)):
+    return PairEvidence(
+        motion_cost=1.0 - IOU,
+        iou=IOU,
+        similarity=SIM,
+        motion_valid=np.ones(2, bool),
+        track_has_appearance=np.array(track_app),
+        det_has_appearance=np.array(det_app),
+        appearance_age=np.array([0.0, 0.0]),
+        motion_age=np.array(motion_age),
+    )
+
+
+def test_paper_rule_is_the_papers_fusion_unchanged():
+    config = FusionConfig(alpha=0.3, alpha_high=None)
+    ev = evidence()
+    expected = fuse_costs(
+        1.0 - IOU, SIM, np.ones(2, bool), np.ones(2, bool), np.ones(2, bool), config
+    )
+    np.testing.assert_array_equal(fused_cost(ev, config), expected)
+    # By hand: 0.3 * 0.2 + 0.7 * 0.1 = 0.13; the pair without overlap is gated.
+    assert fused_cost(ev, config)[0, 0] == pytest.approx(0.13)
+    assert fused_cost(ev, config)[1, 0] == FORBIDDEN
+
+
+def test_min_rule_by_hand():
+    config = FusionConfig(rule="min", proximity_iou=0.5, appearance_thresh=0.25)
+    cost = fused_cost(evidence(), config)
+    # (0, 0): min(0.2, (1 - 0.9) / 2 = 0.05); (0, 1): IoU 0.4 under the gate: motion 0.6;
+    # (1, 0): no overlap: forbidden; (1, 1): min(0.4, 0.15).
+    np.testing.assert_allclose(cost[0, [0, 1]], [0.05, 0.6])
+    assert cost[1, 0] == FORBIDDEN
+    assert cost[1, 1] == pytest.approx(0.15)
+
+
+def test_min_rule_appearance_above_threshold_is_no_evidence():
+    config = FusionConfig(rule="min", proximity_iou=0.5, appearance_thresh=0.1)
+    cost = fused_cost(evidence(), config)
+    assert cost[1, 1] == pytest.approx(0.4)  # distance 0.15 > 0.1: motion alone
+    assert cost[0, 0] == pytest.approx(0.05)
+
+
+def test_min_rule_never_raises_a_motion_cost():
+    config = FusionConfig(rule="min", proximity_iou=0.0, appearance_thresh=1.0)
+    cost = fused_cost(evidence(), config)
+    finite = np.isfinite(cost)
+    assert (cost[finite] <= (1.0 - IOU)[finite] + 1e-12).all()
+
+
+def test_elapsed_alpha_follows_seconds_since_the_last_measurement():
+    config = FusionConfig(alpha=0.3, alpha_high=0.7, frame_rates=(10.0, 25.0))
+    alpha = elapsed_alpha(np.array([1 / 30, 1 / 25, 1 / 10, 1.0, np.sqrt(1 / 250)]), config)
+    # Geometric middle of 1/25 and 1/10 s: halfway between the weights.
+    np.testing.assert_allclose(alpha.ravel(), [0.7, 0.7, 0.3, 0.3, 0.5])
+
+
+def test_elapsed_rule_gives_a_lost_track_the_low_frame_rate_weight():
+    config = FusionConfig(rule="elapsed", alpha=0.3, alpha_high=0.7)
+    ev = evidence(motion_age=(1 / 30, 0.5))
+    cost = fused_cost(ev, config)
+    assert cost[0, 0] == pytest.approx(0.7 * 0.2 + 0.3 * 0.1)
+    assert cost[1, 1] == pytest.approx(0.3 * 0.4 + 0.7 * 0.3)
+    # At the frame rate's own interval it is the paper rule at that frame rate.
+    paper = fused_cost(evidence(), FusionConfig(alpha=0.3, alpha_high=0.7).at_frame_rate(30))
+    np.testing.assert_allclose(fused_cost(evidence(), config), paper)
+
+
+def test_elapsed_config_keeps_its_two_weights_at_any_frame_rate():
+    config = FusionConfig(rule="elapsed", alpha=0.3, alpha_high=0.7)
+    assert config.at_frame_rate(7.0) is config
+
+
+def test_reliability_is_the_margin_over_rivals_times_freshness():
+    config = FusionConfig(rule="evidence", margin=0.2, age_seconds=2.0)
+    ev = evidence()
+    r = pair_reliability(ev, config)
+    # (0, 0): row rival 0.2 (margin 0.7), column: track 1 has no overlap -> no rival: 1.
+    # (0, 1): row margin 0.2 - 0.9 < 0; (1, 1): row alone, column rival 0.2: 0.5 / 0.2 -> 1.
+    np.testing.assert_allclose(r, [[1.0, 0.0], [0.0, 1.0]])
+    aged = PairEvidence(**{**ev.__dict__, "appearance_age": np.array([2.0, 0.0])})
+    np.testing.assert_allclose(pair_reliability(aged, config)[0, 0], np.exp(-1.0))
+
+
+def test_evidence_rule_falls_back_to_motion_where_appearance_is_worth_nothing():
+    config = FusionConfig(rule="evidence", alpha=0.3, alpha_high=0.7, margin=0.2)
+    cost = fused_cost(evidence(), config)
+    assert cost[0, 1] == pytest.approx(0.6)  # reliability 0: motion alone
+    assert cost[0, 0] == pytest.approx(0.7 * 0.2 + 0.3 * 0.1)
+
+
+def test_rules_with_no_appearance_are_motion_only():
+    ev = evidence(track_app=(False, False))
+    motion = fused_cost(ev, FusionConfig())
+    for rule in ("elapsed", "min", "evidence"):
+        np.testing.assert_allclose(fused_cost(ev, FusionConfig(rule=rule)), motion)
+
+
+def test_appearance_distance_is_botsorts():
+    np.testing.assert_allclose(appearance_distance(np.array([1.0, 0.0, -1.0])), [0, 0.5, 1])
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("rule", "sum"),
+        ("proximity_iou", 1.5),
+        ("appearance_thresh", np.nan),
+        ("margin", -1.0),
+        ("age_seconds", 0.0),
+    ],
+)
+def test_bad_rule_settings_are_refused(field, value):
+    with pytest.raises(PolyceptaError, match=field.split("_")[0]):
+        FusionConfig(**{field: value})
