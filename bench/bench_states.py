@@ -1,12 +1,13 @@
 """State-evolution steps per second of the Polycepta cell: eager, TorchScript and onnxruntime
-side by side, for the paper's cell and the cell with the gated memory.
+side by side, for the paper's cell, the cell with the gated memory and the memory whose gate
+reads the observation's context.
 
     python bench/bench_states.py [--threads 1] [--seconds 0.5] [--profile N]
 
 One "step" advances n objects by one frame: (x (n, 576), h (n, w)) -> (x_hat, h, gate), as the
-state bank runs it (w = 24, or 600 with the memory). Two onnxruntime graphs: the cell's
-equations exported as written (spectra as DFT matrices), and the fused form the state bank
-runs (polycepta.appearance.fused: same numbers, fewer operators). "floor" is one bare
+state bank runs it (w = 24, 600 with the memory, 607 with the context gate). Two onnxruntime
+graphs: the cell's equations exported as written (spectra as DFT matrices), and the fused form
+the state bank runs (polycepta.appearance.fused: same numbers, fewer operators). "floor" is one bare
 (n, 576) x (576, 72) product, the step's input projection alone: no form of the step can beat
 it, and it says how fast this machine is (the same code ran 2.5x faster on another day).
 Variants run round-robin per size, so a busy machine slows them alike; the ratios are the
@@ -150,8 +151,10 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     floor = floor_step()
-    for memory in ("none", "gated"):
-        model = Polycepta(PolyceptaConfig(memory=memory)).eval()
+    cells = (("none", "agreement"), ("gated", "agreement"), ("gated", "context"))
+    for memory, gate_inputs in cells:
+        model = Polycepta(PolyceptaConfig(memory=memory, memory_gate_inputs=gate_inputs)).eval()
+        name = memory if gate_inputs == "agreement" else f"{memory}, context gate"
         fused, equations = _onnx_step(model), equations_step(model)
         variants = {
             "eager": model.step_with_gate,
@@ -164,7 +167,7 @@ def main() -> None:
             x, h = torch.randn(n, 576), torch.randn(n, model.config.state_width)
             rates = {k: steps_per_second(f, x, h, args.seconds) for k, f in variants.items()}
             print(
-                f"| {memory} | {n} | {rates['eager']:,.0f} | {rates['torchscript']:,.0f} | "
+                f"| {name} | {n} | {rates['eager']:,.0f} | {rates['torchscript']:,.0f} | "
                 f"{rates['equations']:,.0f} | **{rates['fused']:,.0f}** | "
                 f"{rates['fused'] / rates['equations']:.2f} | {rates['floor']:,.0f} |",
                 flush=True,

@@ -20,7 +20,9 @@ def test_every_spelling_parses_and_others_fail_alike():
     assert parse_cue("reid-last") == ("reid", "last")
     assert parse_cue("reid-ema") == ("reid", "ema")
     assert [parse_cue(s)[0] for s in ("none", "reid", "polycepta")] == ["none", "reid", "polycepta"]
-    assert len(CUE_SPELLINGS) == 5
+    assert parse_cue("reid-adaptive") == ("reid", "adaptive")
+    assert parse_cue("reid-gallery") == ("reid", "gallery")
+    assert len(CUE_SPELLINGS) == 7
     messages = []
     for call in (parse_cue, make_cue, lambda s: AppearanceOptions(cue=s)):
         with pytest.raises(PolyceptaError) as caught:

@@ -14,6 +14,9 @@ from polycepta.appearance.model import Polycepta, PolyceptaConfig
 SWITCHES = list(itertools.product((True, False), (True, False), (False, True), ("none", "gated")))
 # The memory gate reading H_t as well as the agreement (memory_gate_inputs="state+agreement").
 SWITCHES += [(True, True, False, "gated+state"), (False, False, False, "gated+state")]
+# The context gate (memory_gate_inputs="context": the agreement and the observation's context).
+SWITCHES += [(True, True, False, "gated+context"), (False, True, True, "gated+context")]
+GATE_INPUTS = {"gated+state": "state+agreement", "gated+context": "context"}
 
 
 def _perturbed_cell(seed: int, **config) -> Polycepta:
@@ -31,8 +34,8 @@ def _perturbed_cell(seed: int, **config) -> Polycepta:
 def test_fused_step_matches_the_cell_for_every_switch(
     use_vrr, use_update_gate, vrr_correlation, memory
 ):
-    gate_inputs = "state+agreement" if memory == "gated+state" else "agreement"
-    memory = memory.removesuffix("+state")
+    gate_inputs = GATE_INPUTS.get(memory, "agreement")
+    memory = memory.split("+")[0]
     cell = _perturbed_cell(
         1,
         use_vrr=use_vrr,

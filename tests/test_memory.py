@@ -91,7 +91,7 @@ def _crossing_objects():
     return objects
 
 
-@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement"])
+@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement", "context"])
 def test_step_matches_sequence_form_and_resets_clear_the_memory(gate_inputs):
     cell = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs=gate_inputs))
     with torch.no_grad():
@@ -101,12 +101,12 @@ def test_step_matches_sequence_form_and_resets_clear_the_memory(gate_inputs):
         reset = torch.zeros(5, 4, dtype=torch.bool)
         reset[3, 1] = True
         x_hat, states = cell.forward_sequence(x, reset=reset)
-        state = torch.zeros(4, MEMORY.state_width)
+        state = torch.zeros(4, cell.config.state_width)
         for t in range(5):
             state = state * (~reset[t]).unsqueeze(-1).float()
             step_hat, state = cell.step(x[t], state)
             torch.testing.assert_close(step_hat, x_hat[t], atol=1e-5, rtol=1e-5)
-    torch.testing.assert_close(states[3, 1, 24:], F.normalize(x[3, 1], dim=-1))
+    torch.testing.assert_close(states[3, 1, 24:600], F.normalize(x[3, 1], dim=-1))
 
 
 def test_default_gate_reads_the_agreement_alone_and_the_state_gate_reads_h():
@@ -159,13 +159,13 @@ def test_gate_rises_when_the_crop_agrees_with_the_memory():
     assert float(g[0]) == pytest.approx(float(torch.sigmoid(torch.tensor(4.0 - 2.1972))), 1e-3)
 
 
-@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement"])
+@pytest.mark.parametrize("gate_inputs", ["agreement", "state+agreement", "context"])
 def test_scripted_and_onnx_steps_agree_with_eager(tmp_path, gate_inputs):
     cell = _cell(PolyceptaConfig(memory="gated", memory_gate_inputs=gate_inputs))
     with torch.no_grad():
         cell.memory_gate.weight.normal_()
     x = torch.randn(3, 576)
-    state = torch.randn(3, MEMORY.state_width)
+    state = torch.randn(3, cell.config.state_width)
     with torch.no_grad():
         want = cell.step(x, state)
         got = script_step(cell)(x, state)

@@ -404,7 +404,11 @@ def test_polycepta_cue_follows_the_track_life_cycle():
     for _ in range(2):
         tracker.update(dets(box(100)), image)
     assert set(bank.pred) == set(tracker.track_ids.tolist()) == {1}
-    np.testing.assert_array_equal(cue.diagnostics(np.array([1])), [[0.25, np.nan]])
+    diagnostics = cue.diagnostics(np.array([1]))
+    np.testing.assert_array_equal(diagnostics[:, :2], [[0.25, np.nan]])
+    # The context of its last update: score 0.9, alone in the frame, the box where the Kalman
+    # filter expects it (a still box), one frame (1/30 s) after the previous update.
+    np.testing.assert_allclose(diagnostics[0, 2:], [0.9, 0, 0, 1, 1, 1, 1 / 30], atol=1e-6)
     tracker.reset()
     assert len(bank) == 0
 

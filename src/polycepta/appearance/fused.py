@@ -23,7 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from polycepta.appearance.model import Polycepta, dft_matrices
+from polycepta.appearance.model import Polycepta
+from polycepta.appearance.spectral import dft_matrices
 
 
 def vrr_spectra(cell: Polycepta) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -102,5 +103,5 @@ class FusedStep(nn.Module):
         x_hat = cell.d_skip * x + cell.proj_x(cell.norm_y(c * h_new))  # (n, d_f)
         if not self.cell.use_memory:
             return x_hat, h_new, u
-        m_new, g = cell.remember(x, h_new, state[:, self.cell.d_state :])
-        return x_hat, torch.cat([h_new, m_new], dim=-1), torch.cat([u, g], dim=-1)
+        tail, g = cell.memory_step(x, h_new, state)
+        return x_hat, torch.cat([h_new, tail], dim=-1), torch.cat([u, g], dim=-1)

@@ -14,7 +14,10 @@ new state and to the estimate of its next appearance:
     step(x (n, d_f), h (n, w)) -> (x_hat (n, d_f), h (n, w))
 
 where w = ``config.state_width``: d_s for the paper's cell; d_s + d_f with the appearance memory
-(``memory="gated"``, our extension, not the paper's), whose state row is [H_t, M_t].
+(``memory="gated"``, our extension, not the paper's), whose state row is [H_t, M_t]; and
+d_s + d_f + d_c with the context gate, [H_t, M_t, c_t]: c (``CONTEXT_WIDTH`` columns) is the
+context of the observation the step takes in, written into the row by the caller before the
+step (so every runtime of the step, exported or fused, keeps its two inputs).
 
 Everything is batch-parallel over objects; the only loop is over time, in ``forward_sequence``.
 """
@@ -29,6 +32,12 @@ import torch.nn.functional as F
 from torch import nn
 
 from polycepta.appearance.hippo import hippo_legs
+from polycepta.appearance.spectral import dft_matrices
+
+GATE_INPUTS = ("agreement", "state+agreement", "context")
+# Columns of an observation's context the context gate reads (GATE_FEATURES of
+# polycepta.tracking.observation, where they are computed).
+CONTEXT_WIDTH = 7
 
 
 @dataclass(frozen=True)
@@ -64,10 +73,13 @@ class PolyceptaConfig:
     # w_k = sigmoid(r_0 + r_1 log k + r_2 cos(X_hat, M)): one estimate cannot serve every gap
     # (the last crop is best one frame ahead, the history 15-30 frames ahead; docs/results.md).
     memory: str = "none"
-    # What the memory gate reads: "agreement" (cos(X_t, M_{t-1}) alone) or "state+agreement"
-    # (H_t too). The state-driven gate fits the training sequences better and froze the memory
-    # on footage it was not fitted on (median gate 0.001 on MOT16-09 left out: four times the
-    # raw embedding's switches); docs/results.md, "Leave one sequence out".
+    # What the memory gate reads: "agreement" (cos(X_t, M_{t-1}) alone), "state+agreement"
+    # (H_t too) or "context" (the agreement and the observation's context: score, cover by
+    # other boxes, box shape against the track's, motion's support, seconds since the last
+    # update; polycepta.tracking.observation.gate_features). The state-driven gate fits the
+    # training sequences better and froze the memory on footage it was not fitted on (median
+    # gate 0.001 on MOT16-09 left out); docs/results.md, "Leave one sequence out". The gate of
+    # the agreement alone hardly depends on it (0.033-0.054): a moving average at 0.96.
     memory_gate_inputs: str = "agreement"
     # Initial memory gate: 0.1 is the moving average (momentum 0.9) the gate starts from.
     memory_gate_init: float = 0.1
@@ -79,45 +91,26 @@ class PolyceptaConfig:
 
     @property
     def state_width(self) -> int:
-        """Width of one object's state row: H (d_s), then M (d_f) with the memory."""
-        return self.d_state + (self.d_feature if self.memory == "gated" else 0)
+        """Width of one object's state row: H (d_s), then M (d_f) with the memory, then the
+        observation's context (CONTEXT_WIDTH) with the context gate."""
+        if self.memory != "gated":
+            return self.d_state
+        context = CONTEXT_WIDTH if self.memory_gate_inputs == "context" else 0
+        return self.d_state + self.d_feature + context
 
     def __post_init__(self) -> None:
         if self.spectral not in ("fft", "dft"):
             raise ValueError(f"spectral must be 'fft' or 'dft', got {self.spectral!r}")
         if self.memory not in ("none", "gated"):
             raise ValueError(f"memory must be 'none' or 'gated', got {self.memory!r}")
-        if self.memory_gate_inputs not in ("agreement", "state+agreement"):
+        if self.memory_gate_inputs not in GATE_INPUTS:
             raise ValueError(
-                "memory_gate_inputs must be 'agreement' or 'state+agreement', "
-                f"got {self.memory_gate_inputs!r}"
+                f"memory_gate_inputs must be one of {GATE_INPUTS}, got {self.memory_gate_inputs!r}"
             )
         if not 0.0 < self.memory_gate_init < 1.0:
             raise ValueError(f"memory_gate_init must be in (0, 1), got {self.memory_gate_init}")
         if min(self.d_feature, self.d_state, self.d_latent) <= 0:
             raise ValueError("dimensions must be positive")
-
-
-def dft_matrices(d_state: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Real DFT of length d_s as matrices: rfft(x) = x @ cos - i x @ sin, and its inverse.
-
-    Returns (cos (d_s, k), sin (d_s, k), inv_cos (k, d_s), inv_sin (k, d_s)) such that
-    irfft(re + i im) = re @ inv_cos - im @ inv_sin, exactly as torch.fft.irfft (which ignores
-    the imaginary part of the DC and Nyquist bins).
-    """
-    k = d_state // 2 + 1
-    t = torch.arange(d_state, dtype=torch.float64)
-    f = torch.arange(k, dtype=torch.float64)
-    angle = 2 * math.pi * torch.outer(t, f) / d_state  # (d_s, k)
-    cos, sin = torch.cos(angle), torch.sin(angle)
-    # Hermitian weights: bins other than DC (and Nyquist for even d_s) stand for two.
-    weight = torch.full((k,), 2.0, dtype=torch.float64)
-    weight[0] = 1.0
-    if d_state % 2 == 0:
-        weight[-1] = 1.0
-    inv_cos = (weight[:, None] * cos.T) / d_state  # (k, d_s)
-    inv_sin = (weight[:, None] * sin.T) / d_state
-    return cos.float(), sin.float(), inv_cos.float(), inv_sin.float()
 
 
 class Polycepta(nn.Module):
@@ -126,7 +119,7 @@ class Polycepta(nn.Module):
     # Switches are TorchScript constants, so a scripted cell compiles only the branches it uses.
     __constants__ = (
         "use_vrr", "use_update_gate", "vrr_correlation", "spectral_fft", "d_state", "use_memory",
-        "gate_from_state",
+        "gate_from_state", "gate_from_context", "d_feature", "d_context",
     )  # fmt: skip
 
     def __init__(self, config: PolyceptaConfig | None = None):
@@ -142,6 +135,8 @@ class Polycepta(nn.Module):
         self.spectral_fft = config.spectral == "fft"
         self.use_memory = config.memory == "gated"
         self.gate_from_state = config.memory_gate_inputs == "state+agreement"
+        self.gate_from_context = config.memory_gate_inputs == "context"
+        self.d_feature, self.d_context = d_f, CONTEXT_WIDTH
 
         # Projection and Discretization.
         self.norm_x = nn.LayerNorm(d_f)
@@ -184,7 +179,8 @@ class Polycepta(nn.Module):
         # they were.
         self.memory_gate: nn.Module = nn.Identity()
         if self.use_memory:
-            self.memory_gate = nn.Linear(d_s + 1 if self.gate_from_state else 1, 1)
+            extra = d_s if self.gate_from_state else CONTEXT_WIDTH if self.gate_from_context else 0
+            self.memory_gate = nn.Linear(1 + extra, 1)
             init = config.memory_gate_init
             with torch.no_grad():
                 self.memory_gate.weight.zero_()
@@ -296,9 +292,15 @@ class Polycepta(nn.Module):
     # -- Public forms ------------------------------------------------------------------------
 
     def remember(
-        self, x: torch.Tensor, h: torch.Tensor, m_prev: torch.Tensor
+        self,
+        x: torch.Tensor,
+        h: torch.Tensor,
+        m_prev: torch.Tensor,
+        context: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1)).
+        """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1));
+        ``context`` (n, CONTEXT_WIDTH) the observation's, for the context gate (None: zeros,
+        a clean observation).
 
         An empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
         # Squared norms and one dot product, multiply-and-sum, instead of normalised copies or
@@ -311,10 +313,28 @@ class Polycepta(nn.Module):
         xm = (x * m_prev).sum(-1, keepdim=True)
         inv_x = torch.rsqrt(xx.clamp_min(1e-24))  # 1 / max(|X|, 1e-12)
         agreement = xm * inv_x * torch.rsqrt(mm.clamp_min(1e-24))
-        gate_input = torch.cat([h, agreement], dim=-1) if self.gate_from_state else agreement
+        gate_input = agreement
+        if self.gate_from_state:
+            gate_input = torch.cat([h, agreement], dim=-1)
+        if self.gate_from_context:
+            if context is None:
+                context = agreement.new_zeros(agreement.shape[0], self.d_context)
+            gate_input = torch.cat([agreement, context], dim=-1)
         g = torch.sigmoid(self.memory_gate(gate_input))  # (n, 1)
         g = torch.maximum(g, (mm == 0).to(g.dtype))  # an empty memory takes X whole
         return (1.0 - g) * m_prev + (g * inv_x) * x, g
+
+    def memory_step(
+        self, x: torch.Tensor, h: torch.Tensor, state: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The memory part of a step: x (n, d_f), H_t (n, d_s), the step's input row (n, w) ->
+        (the new row after H_t: [M_t] or [M_t, c_t] (n, w - d_s), g (n, 1))."""
+        d_s, d_f = self.d_state, self.d_feature
+        if self.gate_from_context:
+            context = state[:, d_s + d_f :]
+            memory, g = self.remember(x, h, state[:, d_s : d_s + d_f], context)
+            return torch.cat([memory, context], dim=-1), g
+        return self.remember(x, h, state[:, d_s:])
 
     def memory_parameters(self) -> list[nn.Parameter]:
         """The memory's gate and readout (empty for the paper's cell): fitted after the cell,
@@ -350,9 +370,9 @@ class Polycepta(nn.Module):
         h_new, u = self.update_state(delta, b_bar, h_prev)
         if not self.use_memory:
             return self.estimate(x, c, h_new), h_new, u
-        m_new, g = self.remember(x, h_new, state[:, self.d_state :])
+        tail, g = self.memory_step(x, h_new, state)
         x_hat = self.estimate(x, c, h_new)
-        return x_hat, torch.cat([h_new, m_new], dim=-1), torch.cat([u, g], dim=-1)
+        return x_hat, torch.cat([h_new, tail], dim=-1), torch.cat([u, g], dim=-1)
 
     def step(self, x: torch.Tensor, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """One time step for tracking: x (n, d_f), h (n, w) -> (x_hat (n, d_f), h (n, w))."""
@@ -383,8 +403,8 @@ class Polycepta(nn.Module):
                 state = state * (~reset[t]).unsqueeze(-1).to(state.dtype)
             h, _ = self.update_state(delta[t], b_bar[t], state[:, : self.d_state])
             if self.use_memory:
-                m, _ = self.remember(x[t], h, state[:, self.d_state :])
-                state = torch.cat([h, m], dim=-1)
+                tail, _ = self.memory_step(x[t], h, state)
+                state = torch.cat([h, tail], dim=-1)
             else:
                 state = h
             states.append(state)

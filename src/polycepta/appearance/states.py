@@ -163,15 +163,28 @@ class AppearanceStateBank:
         self._gate[rows] = np.nan
         self._memory_gate[rows] = np.nan
 
-    def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None:
-        """One Polycepta step for tracks (k,) with their new embeddings (k, d_f)."""
+    @property
+    def reads_context(self) -> bool:
+        """Whether the cell's memory gate reads the observations' context."""
+        return bool(self.model.gate_from_context)
+
+    def update(
+        self, track_ids: np.ndarray, embeddings: np.ndarray, context: np.ndarray | None = None
+    ) -> None:
+        """One Polycepta step for tracks (k,) with their new embeddings (k, d_f) and, for a
+        context gate, the features of each observation's context (k, CONTEXT_WIDTH)
+        (:func:`polycepta.tracking.observation.gate_features`; None: a clean observation)."""
         rows = self._held_rows(track_ids)
         if len(rows) == 0:
             return
         if len(np.unique(rows)) != len(rows):
             raise ValueError("each track can be updated once per step")
         x = np.ascontiguousarray(embeddings, dtype=np.float32).reshape(len(rows), -1)  # (k, d_f)
-        x_hat, h, u = self._step(x, self._states[rows])
+        state = self._states[rows]  # (k, w), a copy
+        if self.reads_context:  # the step reads the context from the row's last columns
+            width = self.model.d_context
+            state[:, -width:] = 0.0 if context is None else np.reshape(context, (len(rows), width))
+        x_hat, h, u = self._step(x, state)
         self._states[rows] = h
         self._estimates[rows] = x_hat
         self._has_estimate[rows] = True

@@ -275,7 +275,7 @@ class TrackerConfig:
         return math.ceil(round(self.buffer_seconds * frame_rate, _FRAME_COUNT_DECIMALS))
 
 
-REID_MODES = ("last", "ema")
+REID_MODES = ("last", "ema", "adaptive", "gallery")
 CUE_NAMES = ("none", "reid", "polycepta")
 # Every spelling of a cue that commands, grids and the library take: a reid cue may name its mode.
 CUE_SPELLINGS = ("none", "reid", *(f"reid-{m}" for m in REID_MODES), "polycepta")
@@ -284,7 +284,7 @@ CUE_SPELLINGS = ("none", "reid", *(f"reid-{m}" for m in REID_MODES), "polycepta"
 def parse_cue(spelling: str) -> tuple[str, str | None]:
     """A cue as commands and grids spell it -> (cue name, reid mode or None).
 
-    "reid-ema" and "reid-last" are the reid cue with that mode; "none", "reid" and
+    "reid-MODE" (MODE one of REID_MODES) is the reid cue with that mode; "none", "reid" and
     "polycepta" name a cue alone. Anything else is the one unknown-cue error.
     """
     name, _, mode = str(spelling).partition("-")
@@ -301,7 +301,10 @@ class ReidConfig:
 
     Attributes:
         mode: "last" keeps each track's last matched embedding; "ema" keeps an exponential
-            moving average of its matched embeddings (BoT-SORT's smoothed feature).
+            moving average of its matched embeddings (BoT-SORT's smoothed feature);
+            "adaptive" is Deep OC-SORT's average whose momentum rises to 1 as the detection's
+            score falls; "gallery" keeps the last matched embeddings (DeepSORT's budget) and
+            compares a detection with the nearest (:mod:`polycepta.tracking.cues`).
         momentum: EMA weight of the old feature: ``f <- momentum * f + (1 - momentum) * new``,
             then L2-normalised (BoT-SORT uses 0.9).
     """

@@ -3,11 +3,18 @@
 A cue turns a frame's detections into embeddings once per frame (:meth:`observe`), tells the
 tracker what each track's appearance is expected to be (:meth:`track_appearance`), and is told
 the outcome of association (:meth:`on_matched`, :meth:`on_new`, :meth:`on_removed`), exactly
-as the Kalman filter is for motion. Shapes: n detections, m (or k) tracks, d = 576 (d_f).
+as the Kalman filter is for motion. The updates may be given the observations' context
+(:class:`~polycepta.tracking.observation.ObservationContext`: score, coverage, ...).
+
+The ``reid`` cue's modes are the hand-made baselines Polycepta's learned update must beat:
+the last embedding, a fixed moving average (BoT-SORT, StrongSORT: momentum 0.9), Deep
+OC-SORT's score-adaptive average and a DeepSORT-style gallery of the last embeddings.
+Shapes: n detections, m (or k) tracks, d = 576 (d_f).
 """
 
 from __future__ import annotations
 
+import warnings
 from typing import Protocol
 
 import numpy as np
@@ -16,6 +23,8 @@ from polycepta.embedding.backbone import FEATURE_DIM
 from polycepta.embedding.embedder import Embedder
 from polycepta.structures import PolyceptaError, TrackRows
 from polycepta.tracking.config import ReidConfig, parse_cue
+from polycepta.tracking.gallery import Gallery
+from polycepta.tracking.observation import ObservationContext, gate_features
 from polycepta.vectors import l2_normalise
 
 EMBEDDING_DIM = FEATURE_DIM  # d_f, MobileNetV3-small's pooled feature size
@@ -26,7 +35,9 @@ class AppearanceStateBankLike(Protocol):
     """The part of :class:`polycepta.appearance.states.AppearanceStateBank` the cue uses."""
 
     def add(self, track_ids: np.ndarray) -> None: ...
-    def update(self, track_ids: np.ndarray, embeddings: np.ndarray) -> None: ...
+    def update(
+        self, track_ids: np.ndarray, embeddings: np.ndarray, context: np.ndarray | None = None
+    ) -> None: ...
     def predict(
         self, track_ids: np.ndarray, gaps: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray]: ...
@@ -52,14 +63,28 @@ class AppearanceCue(Protocol):
         frames since a crop last taught each track's appearance, the age of its estimate (a
         cue may expect a different appearance after a long absence)."""
 
-    def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
-    def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None) -> None: ...
+    def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None, *,
+                   context: ObservationContext | None = None) -> None: ...  # fmt: skip
+    def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None, *,
+               context: ObservationContext | None = None) -> None: ...  # fmt: skip
     def on_removed(self, track_ids: np.ndarray) -> None: ...
     def reset(self) -> None: ...
 
     def diagnostics(self, track_ids: np.ndarray) -> np.ndarray:
-        """-> (m, 2) float: per track, the mean update gate U and the memory gate g of its
-        last update, NaN where there is none."""
+        """-> (m, 2 + len(CONTEXT_FIELDS)) float: per track, the mean update gate U and the
+        memory gate g of its last update, then the context that update was given, NaN where
+        there is none."""
+
+
+# The context columns of a cue's diagnostics, after the two gates.
+CONTEXT_FIELDS = (
+    "score", "coverage", "in_front", "height_ratio", "aspect_ratio", "motion_iou",
+    "seconds_since_update",
+)  # fmt: skip
+
+
+def _no_diagnostics(track_ids) -> np.ndarray:
+    return np.full((len(track_ids), 2 + len(CONTEXT_FIELDS)), np.nan)
 
 
 def _ids(track_ids) -> np.ndarray:
@@ -83,10 +108,10 @@ class NoAppearance:
         m = len(track_ids)
         return np.zeros((m, 0), np.float32), np.zeros(m, dtype=bool)
 
-    def on_matched(self, track_ids, det_emb, valid=None) -> None:
+    def on_matched(self, track_ids, det_emb, valid=None, *, context=None) -> None:
         pass
 
-    def on_new(self, track_ids, det_emb, valid=None) -> None:
+    def on_new(self, track_ids, det_emb, valid=None, *, context=None) -> None:
         pass
 
     def on_removed(self, track_ids) -> None:
@@ -96,7 +121,7 @@ class NoAppearance:
         pass
 
     def diagnostics(self, track_ids):
-        return np.full((len(track_ids), 2), np.nan)
+        return _no_diagnostics(track_ids)
 
 
 class _EmbedderCue:
@@ -124,10 +149,14 @@ class _EmbedderCue:
 
 
 class ReidCue(_EmbedderCue):
-    """Static ReID-style appearance: a track expects its last (or EMA-smoothed) embedding.
+    """Static ReID-style appearance: a track expects its last embedding, a moving average of
+    them, or (``gallery``) the one of its last embeddings nearest to the frame's detections.
 
     Embeddings live in one (capacity, d) array whose rows a :class:`TrackRows` hands out;
-    rows of removed tracks are reused.
+    rows of removed tracks are reused. ``adaptive`` is Deep OC-SORT's dynamic appearance:
+    ``f <- a f + (1 - a) x`` with ``a = m + (1 - m) (1 - trust)``, trust the detection's score
+    rescaled to [0, 1] above the embedding threshold (m = ``momentum``; Deep OC-SORT: 0.95),
+    so a doubtful detection barely moves the feature; without a context trust is 1.
     """
 
     def __init__(
@@ -141,6 +170,14 @@ class ReidCue(_EmbedderCue):
         self._rows = TrackRows(_INITIAL_CAPACITY)
         self._store = np.zeros((_INITIAL_CAPACITY, self.dim), np.float32)
         self._has = np.zeros(_INITIAL_CAPACITY, dtype=bool)
+        self._gallery = Gallery(self.dim) if self.config.mode == "gallery" else None
+        self._frame_emb = np.zeros((0, self.dim), np.float32)  # this frame's valid detections
+
+    def observe(self, image, det_boxes):
+        emb, valid = super().observe(image, det_boxes)
+        if self._gallery is not None:
+            self._frame_emb = emb[valid]
+        return emb, valid
 
     def _assign(self, track_ids: np.ndarray) -> np.ndarray:
         """Rows for ids, new ones for unknown ids; pads the arrays when the store grew."""
@@ -149,18 +186,30 @@ class ReidCue(_EmbedderCue):
         if extra > 0:
             self._store = np.concatenate([self._store, np.zeros((extra, self.dim), np.float32)])
             self._has = np.concatenate([self._has, np.zeros(extra, dtype=bool)])
+        if self._gallery is not None:
+            self._gallery.fit(self._rows.capacity)
         return rows
 
     def track_appearance(self, track_ids, gaps=None):
         rows = self._rows.find(_ids(track_ids))
         known = rows >= 0
         emb = np.zeros((len(rows), self.dim), np.float32)
-        emb[known] = self._store[rows[known]]
         exists = np.zeros(len(rows), dtype=bool)
         exists[known] = self._has[rows[known]]
+        if self._gallery is not None:
+            emb[known] = self._gallery.nearest(rows[known], self._frame_emb)
+        else:
+            emb[known] = self._store[rows[known]]
         return emb, exists
 
-    def _write(self, track_ids, det_emb, valid) -> None:
+    def _momentum(self, valid: np.ndarray, context: ObservationContext | None) -> np.ndarray:
+        """(k',) weight of the old feature for the valid observations."""
+        m = self.config.momentum
+        if self.config.mode != "adaptive" or context is None:
+            return np.full(int(valid.sum()), m)
+        return m + (1.0 - m) * (1.0 - context.trust[valid])
+
+    def _write(self, track_ids, det_emb, valid, context) -> None:
         ids = _ids(track_ids)
         valid = _valid_mask(valid, len(ids))
         rows = self._assign(ids)[valid]
@@ -169,25 +218,27 @@ class ReidCue(_EmbedderCue):
         new = l2_normalise(
             np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)[valid], np.float32
         )
-        if self.config.mode == "ema":
-            momentum = self.config.momentum
+        if self._gallery is not None:
+            self._gallery.append(rows, new, fresh=~self._has[rows])
+        elif self.config.mode in ("ema", "adaptive"):
+            momentum = self._momentum(valid, context).astype(np.float32)[:, None]
             old = self._store[rows]
             blended = l2_normalise(momentum * old + (1.0 - momentum) * new, np.float32)
             new = np.where(self._has[rows, None], blended, new)
         self._store[rows] = new
         self._has[rows] = True
 
-    def on_matched(self, track_ids, det_emb, valid=None) -> None:
-        self._write(track_ids, det_emb, valid)
+    def on_matched(self, track_ids, det_emb, valid=None, *, context=None) -> None:
+        self._write(track_ids, det_emb, valid, context)
 
-    def on_new(self, track_ids, det_emb, valid=None) -> None:
-        self._write(track_ids, det_emb, valid)
+    def on_new(self, track_ids, det_emb, valid=None, *, context=None) -> None:
+        self._write(track_ids, det_emb, valid, context)
 
     def on_removed(self, track_ids) -> None:
         self._has[self._rows.release(_ids(track_ids))] = False
 
     def diagnostics(self, track_ids):
-        return np.full((len(track_ids), 2), np.nan)
+        return _no_diagnostics(track_ids)
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -202,19 +253,60 @@ class ReidCue(_EmbedderCue):
         return self._rows.ids()
 
 
+# A memory gate that moves less than this over every agreement and context is a fixed rate.
+_FIXED_GATE_RANGE = 0.02
+
+
+def moving_average_equivalent(bank) -> float | None:
+    """The momentum of the moving average a polycepta cue on ``bank`` amounts to, or None.
+
+    A memory cell read alone (``read="memory"``) whose gate hardly moves (less than
+    _FIXED_GATE_RANGE between agreement 0 and 1, the context clean or any one feature at 1)
+    keeps a fixed share of the old memory: the ``reid`` cue's moving average at that
+    momentum (the shipped gate of the agreement alone: 0.033 to 0.054, docs/results.md)."""
+    import torch
+
+    model = getattr(bank, "model", None)
+    if model is None or not model.use_memory or getattr(bank, "read", None) != "memory":
+        return None
+    if model.gate_from_state:
+        return None
+    width = model.memory_gate.in_features - 1
+    contexts = torch.cat([torch.zeros(1, width), torch.eye(width)])  # clean, each feature at 1
+    inputs = torch.cat(
+        [torch.cat([torch.full((len(contexts), 1), a), contexts], dim=1) for a in (0.0, 1.0)]
+    )
+    with torch.no_grad():
+        gates = torch.sigmoid(model.memory_gate(inputs)).flatten()
+    if float(gates.max() - gates.min()) >= _FIXED_GATE_RANGE:
+        return None
+    return 1.0 - float(gates.mean())
+
+
 class PolyceptaCue(_EmbedderCue):
     """Polycepta's recursive appearance states: a track expects the state bank's prediction.
 
     New tracks get a zero state, then one update with their first valid embedding; matched
-    tracks are updated; lost tracks keep their state (and last prediction) until removed.
+    tracks are updated (with the features of their observations' context, which a context
+    gate reads); lost tracks keep their state (and last prediction) until removed.
     """
 
     def __init__(self, embedder: Embedder, bank: AppearanceStateBankLike, dim: int = EMBEDDING_DIM):
         super().__init__(embedder, dim)
         self.bank = bank
+        self._context: dict[int, np.ndarray] = {}  # the context of each track's last update
+        self.equivalent_momentum = moving_average_equivalent(bank)
+        if self.equivalent_momentum is not None:
+            warnings.warn(
+                "--cue polycepta: this model's memory gate hardly depends on the crop, so the "
+                f"cue is a moving average at momentum {self.equivalent_momentum:.2f}, as "
+                f"--cue reid --reid-momentum {self.equivalent_momentum:.2f} (docs/results.md)",
+                stacklevel=2,
+            )
 
     def reset(self) -> None:
         self.bank.reset()
+        self._context = {}
 
     def track_appearance(self, track_ids, gaps=None):
         ids = _ids(track_ids)
@@ -223,37 +315,51 @@ class PolyceptaCue(_EmbedderCue):
         x_hat, has_prediction = self.bank.predict(ids, gaps)
         return np.asarray(x_hat, np.float32), np.asarray(has_prediction, dtype=bool)
 
-    def _update(self, ids: np.ndarray, det_emb, valid) -> None:
+    def _update(self, ids: np.ndarray, det_emb, valid, context) -> None:
         valid = _valid_mask(valid, len(ids))
-        if valid.any():
-            emb = np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)
+        if not valid.any():
+            return
+        emb = np.asarray(det_emb, dtype=np.float32).reshape(len(ids), -1)
+        context = None if context is None else context.subset(valid)
+        if getattr(self.bank, "reads_context", False):
+            features = gate_features(context, int(valid.sum()))
+            self.bank.update(ids[valid], emb[valid], context=features)
+        else:  # a gate of the agreement alone (or the paper's cell): the context is not read
             self.bank.update(ids[valid], emb[valid])
+        if context is not None:
+            columns = np.column_stack([getattr(context, f) for f in CONTEXT_FIELDS])
+            self._context.update(zip(ids[valid].tolist(), columns, strict=True))
 
-    def on_new(self, track_ids, det_emb, valid=None) -> None:
+    def on_new(self, track_ids, det_emb, valid=None, *, context=None) -> None:
         ids = _ids(track_ids)
         if len(ids):
             self.bank.add(ids)
-            self._update(ids, det_emb, valid)
+            self._update(ids, det_emb, valid, context)
 
-    def on_matched(self, track_ids, det_emb, valid=None) -> None:
+    def on_matched(self, track_ids, det_emb, valid=None, *, context=None) -> None:
         ids = _ids(track_ids)
         missing = ~self.bank.holds(ids)
         if missing.any():
             self.bank.add(ids[missing])
-        self._update(ids, det_emb, valid)
+        self._update(ids, det_emb, valid, context)
 
     def on_removed(self, track_ids) -> None:
         ids = _ids(track_ids)
         self.bank.remove(ids)  # ids it does not hold are ignored
+        for i in ids.tolist():
+            self._context.pop(i, None)
 
     def diagnostics(self, track_ids):
         ids = _ids(track_ids)
-        gates = np.full((len(ids), 2), np.nan)
+        out = _no_diagnostics(ids)
         present = self.bank.holds(ids)
         if present.any():
-            gates[present, 0] = self.bank.last_update_gate(ids[present])
-            gates[present, 1] = self.bank.last_memory_gate(ids[present])
-        return gates
+            out[present, 0] = self.bank.last_update_gate(ids[present])
+            out[present, 1] = self.bank.last_memory_gate(ids[present])
+        for row, i in enumerate(ids.tolist()):
+            if i in self._context:
+                out[row, 2:] = self._context[i]
+        return out
 
 
 def make_cue(

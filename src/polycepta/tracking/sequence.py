@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence, SequenceInfo
+from polycepta.tracking.cues import CONTEXT_FIELDS
 from polycepta.tracking.tracker import (
     COL_BOX,
     COL_CLASS,
@@ -28,6 +29,7 @@ DIAGNOSTIC_COLUMNS = (
     "fused_cost",
     "mean_gate",
     "memory_gate",
+    *(f"context_{name}" for name in CONTEXT_FIELDS),
 )
 
 
@@ -36,14 +38,17 @@ class MatchDiagnostics:
 
     ``mean_gate`` is the appearance cue's mean update gate U of the update made with that very
     match, ``memory_gate`` the gate g with which its appearance memory took the crop in (ours;
-    NaN when the match did not update the appearance, or the cue has no such gate).
+    NaN when the match did not update the appearance, or the cue has no such gate), and the
+    ``context_*`` columns the observation's context that update was given (what set the gate;
+    :class:`~polycepta.tracking.observation.ObservationContext`).
     """
 
     def __init__(self) -> None:
         self._rows: list[np.ndarray] = []
 
     def add(self, frame: int, association: Association, gates: np.ndarray) -> None:
-        """gates: (k, 2) mean update gate and memory gate per match of ``association``."""
+        """gates: (k, 2 + len(CONTEXT_FIELDS)) the cue's diagnostics per match of
+        ``association`` (mean update gate, memory gate, context)."""
         k = len(association.track_id)
         gate = np.where(association.appearance_updated[:, None], gates, np.nan)
         self._rows.append(
@@ -62,7 +67,7 @@ class MatchDiagnostics:
         )
 
     def table(self) -> np.ndarray:
-        """(N, 9) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
+        """(N, len(DIAGNOSTIC_COLUMNS)) float64 rows in :data:`DIAGNOSTIC_COLUMNS` order."""
         if not self._rows:
             return np.zeros((0, len(DIAGNOSTIC_COLUMNS)))
         return np.concatenate(self._rows)

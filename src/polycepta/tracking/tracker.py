@@ -29,6 +29,7 @@ from polycepta.tracking.frame import (
 )
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
 from polycepta.tracking.lifecycle import LOST, TENTATIVE, TRACKED
+from polycepta.tracking.observation import observation_context
 
 # Output columns of Tracker.update (the class column only when the input has one).
 COL_BOX = slice(0, 4)
@@ -237,7 +238,12 @@ class Tracker:
         valid = ctx.det_valid[positions]
         if self.config.learn_max_overlap is not None and len(positions):
             valid = valid & ~self._overlapped(ctx, positions, self.config.learn_max_overlap)
-        self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid)
+        # What the cue's update may weigh the crop by (score, cover, shape, motion, age).
+        rows, seconds = ctx.high[positions], (ctx.now - self._seen[tracks]) / self.frame_rate
+        context = observation_context(
+            ctx.boxes, ctx.scores, rows, ctx.track_boxes[tracks], seconds, self.config.high_thresh
+        )
+        self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid, context=context)
         self._seen[tracks[valid]] = ctx.now
         return valid
 

@@ -38,24 +38,34 @@ BUCKET_CELLS = 1 << 15
 class _Padded:
     """Objects as a padded batch: x (T, n, d) embeddings as the cell sees them (zeros after an
     object's end); at (E, 2) (step, object) of each flat row (the order of
-    :func:`polycepta.data.quality.raw_estimates`)."""
+    :func:`polycepta.data.quality.raw_estimates`); context (T, n, c) the context gate's
+    features of each appearance (None: the gate reads none)."""
 
     x: torch.Tensor
     at: torch.Tensor
+    context: torch.Tensor | None = None
 
     def flat(self, values: torch.Tensor) -> torch.Tensor:
         """(T, n, ...) -> (E, ...) in flat rows."""
         return values[self.at[:, 0], self.at[:, 1]]
 
 
-def _pad(objects: list[ObjectSequence]) -> _Padded:
+def _pad(objects: list[ObjectSequence], contexts: dict | None = None) -> _Padded:
+    """``contexts``: {(scene, track_id): (L, c) gate features} of the objects, or None."""
     steps = max(len(o.frames) for o in objects)
     x = np.zeros((steps, len(objects), objects[0].embeddings.shape[1]), np.float32)
     at = []
     for i, o in enumerate(objects):
         x[: len(o.frames), i] = o.embeddings
         at.extend((j, i) for j in range(len(o.frames)))
-    return _Padded(torch.from_numpy(x), torch.tensor(at))
+    context = None
+    if contexts is not None:
+        width = next(iter(contexts.values())).shape[1]
+        padded = np.zeros((steps, len(objects), width), np.float32)
+        for i, o in enumerate(objects):
+            padded[: len(o.frames), i] = contexts[o.scene, o.track_id]
+        context = torch.from_numpy(padded)
+    return _Padded(torch.from_numpy(x), torch.tensor(at), context)
 
 
 def copresent_pairs(objects: list[ObjectSequence], gap: int) -> tuple[torch.Tensor, ...]:
@@ -82,11 +92,19 @@ def copresent_pairs(objects: list[ObjectSequence], gap: int) -> tuple[torch.Tens
     return (*tensors, torch.tensor(same, dtype=torch.bool), len(set(column)))
 
 
-def _memories(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Tensor]:
-    """The frozen cell's estimates and the memory recursion: (x_hat (E, d), M (E, d)) in flat
-    rows; differentiable in the memory's parameters only."""
+def _frozen_cell(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Tensor]:
+    """The frozen cell's estimates and states over the padded objects, (T, n, d), (T, n, w)."""
     with torch.no_grad():
-        x_hat, states = model.forward_sequence(padded.x)  # (T, n, d), (T, n, w)
+        return model.forward_sequence(padded.x)
+
+
+def _memories(
+    model: Polycepta, padded: _Padded, cell: tuple | None = None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The frozen cell's estimates and the memory recursion: (x_hat (E, d), M (E, d)) in flat
+    rows; differentiable in the memory's parameters only. ``cell``: :func:`_frozen_cell`'s
+    outputs, computed once by the caller (the cell does not change during a fit)."""
+    x_hat, states = cell if cell is not None else _frozen_cell(model, padded)
     h = states[..., : model.d_state]
     memory = padded.x.new_zeros(padded.x.shape[1:])
     memories = []
@@ -94,7 +112,8 @@ def _memories(model: Polycepta, padded: _Padded) -> tuple[torch.Tensor, torch.Te
     for t in range(padded.x.shape[0]):
         # After an object's end its memory is held, not updated with the zero padding: a gate
         # of 1 would empty it, and the norm of an empty memory has no gradient (NaN).
-        new, _ = model.remember(padded.x[t], h[t], memory)
+        context = None if padded.context is None else padded.context[t]
+        new, _ = model.remember(padded.x[t], h[t], memory, context)
         memory = torch.where(alive[t], new, memory)
         memories.append(memory)
     return padded.flat(x_hat), padded.flat(torch.stack(memories))
@@ -133,33 +152,42 @@ def buckets(objects: list[ObjectSequence], cells: int) -> list[list[ObjectSequen
 
 @dataclass
 class _Bucket:
-    """One bucket's padded objects, unit truth rows (E, d) and co-present pairs per gap."""
+    """One bucket's padded objects, unit truth rows (E, d), co-present pairs per gap, and the
+    frozen cell's outputs over them (computed at the first step)."""
 
     padded: _Padded
     truth: torch.Tensor
     pairs: dict
+    cell: tuple | None = None
 
     @classmethod
-    def of(cls, objects: list[ObjectSequence], gaps) -> _Bucket:
-        padded = _pad(objects)
+    def of(cls, objects: list[ObjectSequence], gaps, contexts=None) -> _Bucket:
+        padded = _pad(objects, contexts)
         truth = F.normalize(padded.flat(padded.x), dim=-1)
         return cls(padded, truth, {k: copresent_pairs(objects, k) for k in gaps})
 
 
-def _fit_step(model: Polycepta, parts: list[_Bucket], gaps, tau: float) -> float:
+def _fit_step(
+    model: Polycepta, parts: list[_Bucket], gaps, tau: float, read: str = "readout"
+) -> float:
     """Backpropagate the mean over gaps of the mean cross-entropy over every bucket's columns
     at that gap (gaps no bucket has a pair for are left out), bucket by bucket so that only
-    one bucket's graph is held at a time; returns the loss."""
+    one bucket's graph is held at a time; returns the loss. ``read``: what a track expects
+    after the gap, the readout or the memory alone (the tracker's default read)."""
     columns = {k: sum(part.pairs[k][4] for part in parts) for k in gaps}
     weight = {
         k: 1.0 / (columns[k] * sum(c > 0 for c in columns.values())) for k in gaps if columns[k]
     }
     total = 0.0
     for part in parts:
-        x_hat, memory = _memories(model, part.padded)
+        if part.cell is None:
+            part.cell = _frozen_cell(model, part.padded)
+        x_hat, memory = _memories(model, part.padded, part.cell)
         loss = sum(
             _association_loss(
-                model.read_memory(x_hat, memory, torch.tensor(float(k))),
+                memory
+                if read == "memory"
+                else model.read_memory(x_hat, memory, torch.tensor(float(k))),
                 part.truth,
                 part.pairs[k],
                 tau,
@@ -178,15 +206,22 @@ def fit_memory(
     config: MemoryFitConfig,
     progress=True,
     bucket_cells: int = BUCKET_CELLS,
+    contexts: dict | None = None,
+    read: str = "readout",
 ) -> list[float]:
     """Fit the memory gate and readout of ``model`` (a memory cell) in place on ``objects``;
-    the rest of the cell is frozen (``bucket_cells``: see :data:`BUCKET_CELLS`). Returns the
-    loss of every step."""
+    the rest of the cell is frozen (``bucket_cells``: see :data:`BUCKET_CELLS`). A context
+    gate needs ``contexts`` ({(scene, track_id): (L, c) gate features}); ``read``: what the
+    association loss compares, the readout for the gap or the memory alone. Returns the loss
+    of every step."""
     if not model.use_memory:
         raise PolyceptaError("fit_memory needs a cell with memory='gated'")
     if not objects:
         raise PolyceptaError("fit_memory needs training objects")
-    parts = [_Bucket.of(group, config.gaps) for group in buckets(objects, bucket_cells)]
+    if model.gate_from_context and contexts is None:
+        raise PolyceptaError("fit_memory: a context gate needs the objects' contexts")
+    groups = buckets(objects, bucket_cells)
+    parts = [_Bucket.of(group, config.gaps, contexts) for group in groups]
     if not any(part.pairs[k][4] for part in parts for k in config.gaps):
         raise PolyceptaError("fit_memory: no co-present objects at any gap of the fit")
     params = model.memory_parameters()
@@ -201,7 +236,7 @@ def fit_memory(
     try:
         for _ in tqdm(range(config.steps), desc="memory fit", unit="step", disable=not progress):
             optimizer.zero_grad()
-            losses.append(_fit_step(model, parts, config.gaps, config.tau))
+            losses.append(_fit_step(model, parts, config.gaps, config.tau, read))
             optimizer.step()
     finally:
         for p, flag in zip(frozen, saved, strict=True):

@@ -1,0 +1,110 @@
+"""Fit the context-aware memory gate (ours) over a trained cell and write the model.
+
+    python bench/context_gate.py --out OUT.pt [--model CELL.pt] [--leave-out SEQ] [--cache-dir C]
+
+Objects: the public detections covering annotated people in every sequence's first half
+(``train/context_fit.py``), except the sequence ``--leave-out`` names (leave one sequence
+out). The cell and backbone stay frozen; only the gate (the agreement and seven features of
+the observation's context) and the readout are fitted, for association with the memory alone
+as the estimate (what ``--cue polycepta`` reads). Prints the fitted weights and the gate over
+a grid of coverage and detection score; ``--plot`` draws them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from paths import data_root
+from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
+from polycepta.embedding.embedder import make_embedder
+from polycepta.tracking.observation import GATE_FEATURES
+from polycepta.train.config import MemoryFitConfig
+from polycepta.train.context_fit import context_cell, detection_objects, gate_table
+from polycepta.train.dataset import sequence_folders
+from polycepta.train.memory_fit import fit_memory
+
+
+def gate_at(cell, agreement: float, **features: np.ndarray) -> np.ndarray:
+    """The gate at ``agreement`` for arrays of context features given by name (as in
+    GATE_FEATURES, spaces and symbols as underscores: coverage, in_front, one_minus_score);
+    the features not given are clean (0)."""
+    names = {"one_minus_score": "1 - score"}
+    n = len(next(iter(features.values())))
+    context = torch.zeros(n, len(GATE_FEATURES))
+    for key, values in features.items():
+        column = GATE_FEATURES.index(names.get(key, key))
+        context[:, column] = torch.as_tensor(values, dtype=torch.float32)
+    inputs = torch.cat([torch.full((n, 1), agreement), context], dim=1)
+    with torch.no_grad():
+        return torch.sigmoid(cell.memory_gate(inputs)).flatten().numpy()
+
+
+def plot_gate(cell, path: Path) -> None:
+    """Gate against coverage (by a box behind, by a box in front) and against the score."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cover, score = np.linspace(0, 1, 21), np.linspace(0.6, 1.0, 21)
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
+    for agreement, colour in ((0.6, "C0"), (0.8, "C1"), (0.95, "C2")):
+        behind = gate_at(cell, agreement, coverage=cover)
+        front = gate_at(cell, agreement, coverage=cover, in_front=cover)
+        axes[0].plot(cover, behind, color=colour, label=f"by a box behind, cos {agreement}")
+        axes[0].plot(cover, front, "--", color=colour, label=f"by a box in front, cos {agreement}")
+        axes[1].plot(score, gate_at(cell, agreement, one_minus_score=1 - score), color=colour,
+                     label=f"cos(X_t, M) {agreement}")  # fmt: skip
+    axes[0].set_xlabel("fraction of the box another detection covers")
+    axes[1].set_xlabel("detection score")
+    axes[0].set_ylabel("memory gate g (weight of the new crop)")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", type=Path, default=data_root())
+    parser.add_argument("--model", type=Path, help="the cell to fit over (default: shipped)")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--leave-out", help="a sequence whose objects do not train")
+    parser.add_argument("--cache-dir", type=Path)
+    parser.add_argument("--steps", type=int, default=MemoryFitConfig.steps)
+    parser.add_argument("--plot", type=Path, help="write the gate's plot here (PNG)")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    model, meta = load_polycepta(args.model)
+    embedder = make_embedder("auto", None, threads=2)
+    folders = [f for f in sequence_folders([args.data]) if f.name != args.leave_out]
+    objects, contexts = detection_objects(folders, embedder, "train", cache_dir=args.cache_dir)
+    print(f"{len(objects)} detector-crop objects, {sum(map(len, objects))} appearances")
+    cell = context_cell(model)
+    config = MemoryFitConfig(steps=args.steps)
+    losses = fit_memory(cell, objects, config, contexts=contexts, read="memory")
+    fit = {"steps": args.steps, "first_loss": losses[:1], "last_loss": losses[-1:],
+           "objects": len(objects), "boxes": "det", "read": "memory",
+           "left_out": args.leave_out, "gate": gate_table(cell)}  # fmt: skip
+    save_checkpoint(args.out, cell, **{**meta, "memory_fit": fit})
+    print(f"fitted in {time.perf_counter() - started:.0f} s; loss {losses[0]:.4f} -> "
+          f"{losses[-1]:.4f}")  # fmt: skip
+    for name, weight in gate_table(cell).items():
+        print(f"  {name:30s} {weight:+.3f}")
+    for feature, values in (("coverage", (0, 0.5, 1)), ("in_front", (0, 0.5, 1)),
+                            ("one_minus_score", (0.0, 0.2, 0.4))):  # fmt: skip
+        gates = gate_at(cell, 0.8, **{feature: np.array(values, np.float32)})
+        print(f"  gate at cos 0.8 by {feature} {values}: " + " ".join(f"{g:.3f}" for g in gates))
+    if args.plot:
+        plot_gate(cell, args.plot)
+
+
+if __name__ == "__main__":
+    main()
