@@ -23,8 +23,9 @@ from pathlib import Path
 import torch
 
 from paths import data_root
+from polycepta.appearance.cells import without_memory
 from polycepta.appearance.checkpoint import load_polycepta
-from polycepta.appearance.model import Polycepta, PolyceptaConfig, without_memory
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
 from polycepta.embedding.embedder import make_embedder
 from polycepta.train.dataset import DataConfig, load_training_data

@@ -18,8 +18,8 @@ from pathlib import Path
 import torch
 
 from paths import data_root
+from polycepta.appearance.cells import without_memory
 from polycepta.appearance.checkpoint import load_polycepta
-from polycepta.appearance.model import without_memory
 from polycepta.data.market_tracklets import TrackletConfig, load_market_tracklets
 from polycepta.data.quality import ema_estimates, quality_report, raw_estimates
 from polycepta.embedding.embedder import make_embedder

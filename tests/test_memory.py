@@ -9,8 +9,9 @@ import pytest
 import torch
 import torch.nn.functional as F
 
+from polycepta.appearance.cells import with_memory, without_memory
 from polycepta.appearance.export import check_onnx, export_onnx, script_step
-from polycepta.appearance.model import Polycepta, PolyceptaConfig, with_memory, without_memory
+from polycepta.appearance.model import Polycepta, PolyceptaConfig
 from polycepta.appearance.states import AppearanceStateBank
 from polycepta.data.sequences import ObjectSequence
 from polycepta.train.memory_fit import (

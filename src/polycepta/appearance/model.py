@@ -15,9 +15,8 @@ new state and to the estimate of its next appearance:
 
 where w = ``config.state_width``: d_s for the paper's cell; d_s + d_f with the appearance memory
 (``memory="gated"``, our extension, not the paper's), whose state row is [H_t, M_t]; and
-d_s + d_f + d_c with the context gate, [H_t, M_t, c_t]: c (``CONTEXT_WIDTH`` columns) is the
-context of the observation the step takes in, written into the row by the caller before the
-step (so every runtime of the step, exported or fused, keeps its two inputs).
+d_s + d_f + CONTEXT_WIDTH with the context gate, [H_t, M_t, c_t], c the context of the
+observation the step takes in, written in by the caller (every runtime keeps two inputs).
 
 Everything is batch-parallel over objects; the only loop is over time, in ``forward_sequence``.
 """
@@ -35,9 +34,7 @@ from polycepta.appearance.hippo import hippo_legs
 from polycepta.appearance.spectral import dft_matrices
 
 GATE_INPUTS = ("agreement", "state+agreement", "context")
-# Columns of an observation's context the context gate reads (GATE_FEATURES of
-# polycepta.tracking.observation, where they are computed).
-CONTEXT_WIDTH = 7
+CONTEXT_WIDTH = 7  # context columns the context gate reads (tracking.observation.GATE_FEATURES)
 
 
 @dataclass(frozen=True)
@@ -65,21 +62,15 @@ class PolyceptaConfig:
     dt_min: float = 1e-3
     dt_max: float = 5e-2
     # "none": the paper's cell. "gated" (ours, not the paper's): a full-width memory M of the
-    # object's L2-normalised embeddings, M_t = g X_t + (1 - g) M_{t-1}, with a gate g in (0, 1)
-    # per object learned from the agreement cos(X_t, M_{t-1}) (a blurred, occluded or badly
-    # boxed crop disagrees with the memory and can be let in less). The step's estimate
-    # stays the paper's (the next frame); an object last seen k frames ago is expected to look
-    # like the readout w_k X_hat + (1 - w_k) M (unit vectors, :meth:`Polycepta.read_memory`),
-    # w_k = sigmoid(r_0 + r_1 log k + r_2 cos(X_hat, M)): one estimate cannot serve every gap
-    # (the last crop is best one frame ahead, the history 15-30 frames ahead; docs/results.md).
+    # object's unit embeddings, M_t = g X_t + (1 - g) M_{t-1}, g in (0, 1) learned per object
+    # (a blurred, occluded or badly boxed crop can be let in less). The step's estimate stays
+    # the paper's; an object last seen k frames ago is expected to look like the readout
+    # w_k X_hat + (1 - w_k) M (:meth:`Polycepta.read_memory`): the last crop is best one frame
+    # ahead, the history 15-30 frames ahead (docs/results.md).
     memory: str = "none"
-    # What the memory gate reads: "agreement" (cos(X_t, M_{t-1}) alone), "state+agreement"
-    # (H_t too) or "context" (the agreement and the observation's context: score, cover by
-    # other boxes, box shape against the track's, motion's support, seconds since the last
-    # update; polycepta.tracking.observation.gate_features). The state-driven gate fits the
-    # training sequences better and froze the memory on footage it was not fitted on (median
-    # gate 0.001 on MOT16-09 left out); docs/results.md, "Leave one sequence out". The gate of
-    # the agreement alone hardly depends on it (0.033-0.054): a moving average at 0.96.
+    # What the memory gate reads: "agreement" (cos(X_t, M_{t-1})), "state+agreement" (H_t too:
+    # it froze the memory on MOT16-09 left out, docs/results.md) or "context" (the agreement
+    # and the observation's context, polycepta.tracking.observation.gate_features).
     memory_gate_inputs: str = "agreement"
     # Initial memory gate: 0.1 is the moving average (momentum 0.9) the gate starts from.
     memory_gate_init: float = 0.1
@@ -292,17 +283,12 @@ class Polycepta(nn.Module):
     # -- Public forms ------------------------------------------------------------------------
 
     def remember(
-        self,
-        x: torch.Tensor,
-        h: torch.Tensor,
-        m_prev: torch.Tensor,
+        self, x: torch.Tensor, h: torch.Tensor, m_prev: torch.Tensor,
         context: torch.Tensor | None = None,
-    ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f) -> (M_t, g (n, 1));
-        ``context`` (n, CONTEXT_WIDTH) the observation's, for the context gate (None: zeros,
-        a clean observation).
-
-        An empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
+    ) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+        """Memory update (ours): x (n, d_f), H_t (n, d_s), M_{t-1} (n, d_f), for the context gate
+        ``context`` (n, CONTEXT_WIDTH) (None: a clean observation) -> (M_t, g (n, 1)). An
+        empty memory (a new object, M = 0) takes the observation whole (g = 1)."""
         # Squared norms and one dot product, multiply-and-sum, instead of normalised copies or
         # norm operators: the step is dispatch- and memory-bound at tracking sizes, and
         # onnxruntime's ReduceL2 is slower than both sums together (bench/bench_states.py).
@@ -410,30 +396,3 @@ class Polycepta(nn.Module):
             states.append(state)
         h_all = torch.stack(states)  # (T, n, w)
         return self.estimate(x, c, h_all[..., : self.d_state]), h_all
-
-
-def without_memory(model: Polycepta) -> Polycepta:
-    """The paper's cell inside a memory cell (the same H, D, W_proj; no memory), in eval mode.
-    Its memory fields are the defaults, so a memory fitted over it again is today's memory."""
-    defaults = PolyceptaConfig().to_dict()
-    values = {k: defaults[k] if k.startswith("memory") else v
-              for k, v in model.config.to_dict().items()}  # fmt: skip
-    config = PolyceptaConfig(**values)
-    paper = Polycepta(config)
-    names = set(paper.state_dict())
-    paper.load_state_dict({k: v for k, v in model.state_dict().items() if k in names})
-    return paper.eval()
-
-
-def with_memory(model: Polycepta, **memory_options) -> Polycepta:
-    """A memory cell around a trained paper cell: its parameters copied, the memory at its
-    initial gate and readout (``memory_options``: PolyceptaConfig fields of the memory)."""
-    values = {**model.config.to_dict(), **memory_options, "memory": "gated"}
-    cell = Polycepta(PolyceptaConfig(**values))
-    try:
-        missing, unexpected = cell.load_state_dict(model.state_dict(), strict=False)
-    except RuntimeError as exc:  # shapes that differ
-        raise ValueError(f"not a paper cell of this config: {str(exc).splitlines()[-1]}") from None
-    if unexpected or any(not k.startswith("memory_") for k in missing):
-        raise ValueError(f"not a paper cell: missing {missing}, unexpected {unexpected}")
-    return cell

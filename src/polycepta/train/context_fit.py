@@ -23,7 +23,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from polycepta.appearance.model import Polycepta, with_memory, without_memory
+from polycepta.appearance.cells import with_memory, without_memory
+from polycepta.appearance.model import Polycepta
 from polycepta.data.sequences import ObjectFilter, ObjectSequence, half_split, object_sequences
 from polycepta.embedding.cache import build_cache
 from polycepta.embedding.embedder import Embedder

@@ -286,8 +286,8 @@ def add_memory_to_checkpoint(
     it back (the memory cell; its metadata gains ``memory_fit``, with ``provenance`` (where
     the objects came from) in it, and, with validation objects, ``validation_readout`` /
     ``validation_paper`` per gap). Returns the readout's report."""
+    from polycepta.appearance.cells import with_memory, without_memory
     from polycepta.appearance.checkpoint import load_polycepta, save_checkpoint
-    from polycepta.appearance.model import with_memory, without_memory
 
     trained, metadata = load_polycepta(path)
     cell = with_memory(without_memory(trained) if trained.use_memory else trained)
