@@ -33,14 +33,15 @@ from polycepta.tracking3d.config3d import Tracker3DConfig
 from polycepta.tracking3d.presets import GENERIC, PRESET_DIR, load_preset, score_rule
 
 DETECTORS = ("pointrcnn", "pvrcnn", "virconv", "second_iou")
-ROUNDS = 3
-EVIDENCE = (10.0, 20.0, 40.0)  # min_track_evidence levels of round 1 (about matched frames)
-PER_LOGIT = (0.25, 1.0)
+# Small on purpose (the machine is shared; about 11 points a detector): a first look on
+# PointRCNN's training sequences (evidence 5 / 10 / 15 / 20 / 25 / 40, weight 0 / 0.25 / 1)
+# put the peak near 20 with weight 0.25; the gate and max_age were searched by issue #17.
+ROUNDS = 2
+EVIDENCE = (15.0, 25.0)  # min_track_evidence levels of round 1 (about matched frames)
+PER_LOGIT = (0.25,)
 HIGH_STEPS = (0.0, -1.0)  # score cut steps of round 1 (logits from the current cut)
 FINE_FACTORS = (0.75, 1.33)  # evidence threshold steps after round 1
 LOW_STEPS = (-0.5, 0.5)
-GATE_STEPS = (-0.25, 0.25)
-AGES = (10, 20, 30)
 
 
 def start_settings(root: Path, detector: str, training: list[str]) -> dict:
@@ -67,7 +68,7 @@ def preset_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
                     "high_score": high,
                     "new_track_score": high,
                 }
-    groups = {"ghost": ghost, "low": {}, "high": {}, "gate": {}, "age": {}}
+    groups = {"ghost": ghost, "low": {}, "high": {}}
     if c.min_track_evidence > 0:
         groups["evidence"] = {
             f"evidence {c.min_track_evidence * f:.3g}": {
@@ -81,11 +82,6 @@ def preset_candidates(c: Tracker3DConfig) -> dict[str, dict[str, dict]]:
         high = c.high_score + step
         if high > c.low_score:
             groups["high"][f"high {high:g}"] = {"high_score": high, "new_track_score": high}
-    for step in GATE_STEPS:
-        groups["gate"][f"gate {c.dist_gate + step:g}"] = {"dist_gate": c.dist_gate + step}
-    for age in AGES:
-        if age != c.max_age:
-            groups["age"][f"max_age {age}"] = {"max_age": age}
     return {g: options for g, options in groups.items() if options}
 
 

@@ -19,14 +19,14 @@ def kp():
 def test_candidates_are_valid_and_the_evidence_steps_follow_the_ghost_pick(kp):
     config = dataclasses.replace(Tracker3DConfig(), **load_preset("pvrcnn").settings)
     groups = kp.preset_candidates(config)
-    assert "evidence" not in groups and len(groups["ghost"]) == 12
+    assert "evidence" not in groups and len(groups["ghost"]) == 4
     for options in groups.values():
         for change in options.values():
             dataclasses.replace(config, **change)  # raises on an invalid setting
     ghost = dataclasses.replace(config, **next(iter(groups["ghost"].values())))
-    assert ghost.min_hits == 1 and ghost.min_track_evidence == 10
+    assert ghost.min_hits == 1 and ghost.min_track_evidence == 15
     steps = kp.preset_candidates(ghost)["evidence"]
-    assert [c["min_track_evidence"] for c in steps.values()] == [7.5, pytest.approx(13.3)]
+    assert [c["min_track_evidence"] for c in steps.values()] == [11.25, pytest.approx(19.95)]
 
 
 def test_written_preset_holds_the_changed_fields_only(kp):

@@ -155,3 +155,23 @@ def test_preset_json_files_are_plain(tmp_path):
     for name in preset_names():
         data = json.loads(load_preset(name).path.read_text())
         assert data["chosen"] and data["detector"]
+
+
+def test_confirmed_track_reported_with_the_confirming_2d_box():
+    from polycepta.tracking3d.boxes import FrameView
+    from polycepta.tracking3d.config3d import Fusion2DConfig
+    from test_tracker3d import P2, SIZE
+
+    view = FrameView(np.eye(4), P2, SIZE)
+    box = np.array([car(0.0, 20.0), car(6.0, 30.0)])
+    box2d, valid = view.to_image(box)
+    camera = np.array([[box2d[0, 0] + 3, box2d[0, 1], box2d[0, 2] + 3, box2d[0, 3]], [np.nan] * 4])
+    for on in (False, True):
+        config = Tracker3DConfig(min_hits=1, fusion2d=Fusion2DConfig(output_confirming_box=on))
+        frame = Frame3D(box, np.array([5.0, 5.0]), view, box2d, valid, np.array([True, False]))
+        frame.confirm_box = camera
+        out = Tracker3D(config).update(frame)
+        assert out.det_index.tolist() == [0, 1]
+        # only the confirmed detection's track carries the camera box
+        np.testing.assert_array_equal(out.box2d[0], camera[0] if on else [np.nan] * 4)
+        assert np.isnan(out.box2d[1]).all()

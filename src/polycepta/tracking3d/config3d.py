@@ -40,6 +40,10 @@ class Fusion2DConfig:
         keep_alive_iou: 2D IoU for that match.
         output_kept: also report a track kept alive this way, with the 2D box of the 2D
             detection and its predicted 3D box.
+        output_confirming_box: a track matched by a confirmed 3D detection is reported with
+            the confirming 2D detection's box instead of its projected 3D box: the camera
+            detector draws the image box more exactly than a projected LiDAR box, whose depth
+            error shifts it (KITTI scores the 2D box at IoU 0.5).
     """
 
     match_iou: float = 0.5
@@ -49,6 +53,7 @@ class Fusion2DConfig:
     keep_alive: bool = True
     keep_alive_iou: float = 0.5
     output_kept: bool = True
+    output_confirming_box: bool = False
 
     def __post_init__(self) -> None:
         for name in ("match_iou", "min_score_2d", "keep_alive_iou"):

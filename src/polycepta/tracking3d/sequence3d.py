@@ -93,13 +93,16 @@ def load_sequence3d(
 
 def _fuse_2d(box2d, valid, det2d_boxes, config: Tracker3DConfig):
     """Second setting: one-to-one 2D IoU matching of projected 3D detections (n, 4) and 2D
-    detections (k, 4) -> confirmed (n,) bool and the unmatched 2D boxes (j, 4)."""
+    detections (k, 4) -> confirmed (n,) bool, the confirming 2D box of each (n, 4; NaN rows
+    where none) and the unmatched 2D boxes (j, 4)."""
     cost = 1.0 - iou_matrix(box2d, det2d_boxes)
     cost[~valid] = np.inf
     matches, _, free = linear_assignment(cost, 1.0 - config.fusion2d.match_iou)
     confirmed = np.zeros(len(box2d), bool)
     confirmed[matches[:, 0]] = True
-    return confirmed, det2d_boxes[free]
+    confirm_box = np.full((len(box2d), 4), np.nan)
+    confirm_box[matches[:, 0]] = det2d_boxes[matches[:, 1]]
+    return confirmed, confirm_box, det2d_boxes[free]
 
 
 def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool = False):
@@ -118,7 +121,7 @@ def prepare_frames(seq: Sequence3D, config: Tracker3DConfig, load_images: bool =
         if seq.det2d is not None:
             lo, hi = np.searchsorted(seq.det2d[0], [f, f + 1])
             keep = seq.det2d[2][lo:hi] >= config.fusion2d.min_score_2d
-            frame.confirmed, frame.free_2d = _fuse_2d(
+            frame.confirmed, frame.confirm_box, frame.free_2d = _fuse_2d(
                 box2d, valid, seq.det2d[1][lo:hi][keep], config
             )
         if load_images and seq.image_dir is not None and len(rows):

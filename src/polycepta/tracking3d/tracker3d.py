@@ -52,6 +52,7 @@ class Frame3D:
         box2d: (n, 4) projected detection boxes for appearance crops, or None.
         box2d_valid: (n,) bool, the projection lies in the image.
         confirmed: (n,) bool, a 2D detection confirms the 3D one (second setting), or None.
+        confirm_box: (n, 4) that 2D detection's box (NaN rows where none), or None.
         free_2d: (k, 4) 2D detections that confirm no 3D detection, or None.
         image: (H, W, 3) uint8 RGB, only when the appearance cue needs pixels.
         image_path: where that image is, for a frame prepared before it is decoded.
@@ -63,6 +64,7 @@ class Frame3D:
     box2d: np.ndarray | None = None
     box2d_valid: np.ndarray | None = None
     confirmed: np.ndarray | None = None
+    confirm_box: np.ndarray | None = None
     free_2d: np.ndarray | None = None
     image: np.ndarray | None = None
     image_path: Path | None = None
@@ -76,7 +78,8 @@ class Output3D:
         track_id: (k,) int64. boxes: (k, 7) tracking-frame boxes. score: (k,) score of the
         last matched detection. det_index: (k,) row of the matched 3D detection, -1 when only
         a 2D detection kept the track or it coasts (predicted box). box2d: (k, 4) that 2D
-        detection's box, NaN otherwise.
+        detection's box, or the 2D box that confirmed the matched 3D detection
+        (``fusion2d.output_confirming_box``), NaN otherwise.
     """
 
     track_id: np.ndarray
@@ -297,6 +300,9 @@ class Tracker3D:
         self.appearance.on_matched(self._id[t_high], det_emb[h_high], det_valid[h_high])
         unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
         kept = self._keep_alive(frame, unmatched, now)
+        confirm_box = frame.confirm_box if cfg.fusion2d.output_confirming_box else None
+        if confirm_box is not None:
+            kept[matched] = confirm_box[matched_det]  # NaN where none confirmed
 
         removed = now - self._seen > self._age_limit()
         self._drop(removed)
@@ -313,7 +319,8 @@ class Tracker3D:
             taken[np.concatenate([matched_det, high[new]])] = True
             self._leftover = boxes[usable & (scores > cfg.low_score) & ~taken]
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
-        kept = np.concatenate([kept, np.full((len(self._id) - n_old, 4), np.nan)])
+        born = np.full((len(new), 4), np.nan) if confirm_box is None else confirm_box[high[new]]
+        kept = np.concatenate([kept, born])
         return self._output(boxes, kept, now)
 
     def _measurement_scale(self, scores: np.ndarray) -> np.ndarray | None:
