@@ -21,7 +21,6 @@ and the features-only file (``0.*`` keys, index 0 of ``nn.Sequential(features, .
 
 from __future__ import annotations
 
-import hashlib
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -29,6 +28,7 @@ from typing import Any
 
 import torch
 
+from polycepta.io.files import file_sha256
 from polycepta.structures import InputError, PolyceptaError
 
 ENV_WEIGHTS = "POLYCEPTA_BACKBONE_WEIGHTS"
@@ -38,7 +38,6 @@ TORCHVISION_FILE_NAME = "mobilenet_v3_small-047dcff4.pth"
 TORCHVISION_URL = f"https://download.pytorch.org/models/{TORCHVISION_FILE_NAME}"
 # torchvision names its checkpoints by the first hex digits of their sha256.
 TORCHVISION_HASH_PREFIX = "047dcff4"
-_HASH_CHUNK_BYTES = 1 << 20
 BACKBONE_FORMAT = "polycepta-backbone"
 # The person-ReID backbone shipped in the package (card: models/REID_BACKBONE.md).
 SHIPPED_BACKBONE = Path(__file__).resolve().parent.parent / "models" / "reid_mobilenetv3_small.pt"
@@ -158,11 +157,7 @@ def download_weights(folder: Path | None = None) -> Path:
 
 def weights_sha256(path: str | Path) -> str:
     """Hex sha256 of a file."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(_HASH_CHUNK_BYTES):
-            digest.update(chunk)
-    return digest.hexdigest()
+    return file_sha256(path)
 
 
 def load_state_file(path: str | Path):

@@ -2,7 +2,8 @@
 
 One JSON object per line in ``<out>/polycepta-finished.jsonl``, appended by the driver (one
 writer, flushed to disk) after each input's files are in place:
-``{"name", "settings", "input", "output", "sha256"}``. An input is skipped when its latest
+``{"name", "settings", "input", "output", "sha256"}`` and what the run measured (frames,
+seconds; for information only). An input is skipped when its latest
 line has the same settings digest (everything that changes the result: tracker config,
 appearance options, model files, score rule, ...), the same input digest (its detections and
 frames' description) and its output file still has that sha256. Anything else re-tracks it:
@@ -18,7 +19,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from polycepta.embedding.weights import weights_sha256
+from polycepta.io.files import file_sha256
 
 LEDGER_NAME = "polycepta-finished.jsonl"
 
@@ -31,7 +32,7 @@ def digest(value) -> str:
 
 def file_digest(path: str | Path | None) -> str | None:
     """sha256 of a file's bytes, None for no file (a setting's model or weights file)."""
-    return None if path is None else weights_sha256(path)
+    return None if path is None else file_sha256(path)
 
 
 @dataclass(frozen=True)
@@ -49,7 +50,7 @@ class Finished:
         if (self.settings, self.input) != (settings, input_digest):
             return False
         path = Path(self.output)
-        return path.is_file() and weights_sha256(path) == self.sha256
+        return path.is_file() and file_sha256(path) == self.sha256
 
 
 class Ledger:
@@ -68,16 +69,17 @@ class Ledger:
         entry = self.entries.get(name)
         return entry is not None and entry.still_valid(settings, input_digest)
 
-    def record(self, name: str, settings: str, input_digest: str, output: Path) -> None:
-        """Append that ``name`` finished (its output written), durably."""
-        entry = Finished(name, settings, input_digest, str(output), weights_sha256(output))
+    def record(self, name: str, settings: str, input_digest: str, output: Path, **measured) -> None:
+        """Append that ``name`` finished (its output written), durably; ``measured``: JSON
+        values written beside it (frames, seconds)."""
+        entry = Finished(name, settings, input_digest, str(output), file_sha256(output))
         self.entries[name] = entry
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a+b") as handle:
             # After a line cut short by a kill, start a new one (else both lines are lost).
             handle.seek(0, os.SEEK_END)
             torn = handle.tell() > 0 and _last_byte(handle) != b"\n"
-            line = json.dumps(entry.__dict__, sort_keys=True) + "\n"
+            line = json.dumps({**measured, **entry.__dict__}, sort_keys=True) + "\n"
             handle.write((("\n" if torn else "") + line).encode())
             handle.flush()
             os.fsync(handle.fileno())
