@@ -12,21 +12,23 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'polycepta[ray]')")
 
+from helpers.runs import result_files, serial_files, tasks_for, temporary_files  # noqa: E402
 from polycepta.cli import main  # noqa: E402
+from polycepta.commands.track_many import InputWorker, track_many  # noqa: E402
 from polycepta.data.synthetic import SyntheticConfig, write_sequence  # noqa: E402
 from polycepta.io.files import atomic_write  # noqa: E402
 from polycepta.runs.engine import PoolConfig, run_tasks  # noqa: E402
 from polycepta.runs.ledger import LEDGER_NAME  # noqa: E402
-from polycepta.runs.tracking import InputWorker, track_many  # noqa: E402
 
 NAMES = ("SYN-A", "SYN-B", "SYN-C", "SYN-D")
 
 
 @pytest.fixture(scope="module")
 def ray_instance():
-    """One local Ray instance for the module (starting one takes seconds); the workers find
-    this module's classes by value, as they cannot import the tests folder."""
-    import cloudpickle
+    """One local Ray instance for the module (starting one takes seconds; the command then
+    uses it and leaves it running). Workers get this module's classes by value: they cannot
+    import the tests folder."""
+    from ray import cloudpickle
 
     cloudpickle.register_pickle_by_value(sys.modules[__name__])
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, logging_level="ERROR")
@@ -38,38 +40,38 @@ def ray_instance():
 def dataset(tmp_path_factory):
     root = tmp_path_factory.mktemp("dataset")
     for seed, name in enumerate(NAMES):
-        write_sequence(root, SyntheticConfig(name=name, n_frames=25, width=320, height=240, seed=seed))
+        config = SyntheticConfig(name=name, n_frames=25, width=320, height=240, seed=seed)
+        write_sequence(root, config)
     return root
 
 
-def _files(folder):
-    return {p.name: p.read_bytes() for p in sorted(folder.glob("*.txt"))}
+class Square:
+    def __call__(self, x):
+        return x * x, os.getpid()
 
 
-def test_square_on_two_workers_in_any_order(ray_instance):
-    class Square:
-        def __call__(self, x):
-            return x * x, os.getpid()
-
+def test_tasks_run_on_two_other_processes(ray_instance):
     results = dict(run_tasks(Square, list(range(8)), PoolConfig(workers=2)))
     assert {i: r[0] for i, r in results.items()} == {i: i * i for i in range(8)}
-    assert len({r[1] for r in results.values()} - {os.getpid()}) >= 1  # not in this process
+    assert os.getpid() not in {r[1] for r in results.values()}
 
 
 @pytest.mark.parametrize("cue", ["none", "reid"])
-def test_two_workers_write_the_serial_runs_files(ray_instance, dataset, tmp_path, cue, random_backbone):
+def test_two_workers_write_the_serial_runs_files(
+    ray_instance, dataset, tmp_path, cue, random_backbone
+):
     serial, parallel = tmp_path / "serial", tmp_path / "parallel"
     common = ["track", str(dataset), "--cue", cue, "--quiet"]
     assert main([*common, "--out", str(serial)]) == 0
     assert main([*common, "--out", str(parallel), "--workers", "2"]) == 0
-    assert _files(serial).keys() == {f"{n}.txt" for n in NAMES}
-    assert _files(parallel) == _files(serial)
-    assert not list(parallel.glob(".*.tmp"))
+    assert result_files(serial).keys() == {f"{n}.txt" for n in NAMES}
+    assert result_files(parallel) == result_files(serial)
+    assert not temporary_files(parallel)
 
 
 class KillOnce(InputWorker):
     """A worker whose process dies in the middle of writing SYN-B's results, the first time
-    (the marker file remembers across the restart)."""
+    (the marker file remembers it across the restart)."""
 
     def __init__(self, marker, *args):
         super().__init__(*args)
@@ -85,8 +87,6 @@ class KillOnce(InputWorker):
 
 
 def test_a_killed_worker_is_retried_and_leaves_no_partial_file(ray_instance, dataset, tmp_path):
-    from tracking_tasks import serial_files, tasks_for
-
     expected = serial_files(dataset, tmp_path / "serial")
     out = tmp_path / "parallel"
     tasks, config, options, run_options, settings = tasks_for(dataset, out)
@@ -95,6 +95,6 @@ def test_a_killed_worker_is_retried_and_leaves_no_partial_file(ray_instance, dat
     outcomes = track_many(tasks, make, PoolConfig(workers=2), settings, progress=False)
     assert marker.exists(), "the worker was never killed"
     assert sorted(o.name for o in outcomes) == list(NAMES)
-    assert _files(out) == expected
-    assert not list(out.glob(".*.tmp"))
+    assert result_files(out) == expected
+    assert not temporary_files(out)
     assert len((out / LEDGER_NAME).read_text().splitlines()) == len(NAMES)

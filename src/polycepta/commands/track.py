@@ -2,7 +2,8 @@
 
 Everything the user gave is checked (output paths, --tracker-config, model files, the inputs
 and their detections) before the backbone or any model is loaded; then each input is tracked
-by :func:`polycepta.commands.track_one.track_input`.
+by :func:`polycepta.commands.track_one.track_input`, here or on Ray workers
+(:mod:`polycepta.commands.track_many`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from polycepta.commands.track_args import (
     score_rule_from,
     tracker_config_from,
 )
+from polycepta.devices import add_device_arg
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.config import parse_cue
 
@@ -33,22 +35,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "detections are matched to tracks by box overlap fused with an appearance cue "
             "(--cue). Writes MOTChallenge result files (frame,id,left,top,width,height,score,"
             "-1,-1,-1). SEQ_OR_DATASET is a sequence folder, a dataset root (every folder with "
-            "a seqinfo.ini below it) or a video file (with --det or --detector)."
+            "a seqinfo.ini below it) or a video file (with --det or --detector); give several, "
+            "or a --manifest, and --workers N tracks them in parallel on Ray."
         ),
     )
     p.add_argument(
         "source",
         type=Path,
+        nargs="*",
         metavar="SEQ_OR_DATASET",
-        help="a MOTChallenge sequence folder (seqinfo.ini, img1/, det/det.txt), a dataset root "
-        "(every sequence below it) or a video file (.mp4, .avi, .mov, .mkv, ... or any "
-        "format OpenCV reads)",
+        help="MOTChallenge sequence folders (seqinfo.ini, img1/, det/det.txt), dataset roots "
+        "(every sequence below them) or video files (.mp4, .avi, .mov, .mkv, ... or any "
+        "format OpenCV reads); one or more, or none with --manifest",
+    )
+    p.add_argument(
+        "--manifest",
+        type=Path,
+        metavar="FILE",
+        help="a text file of inputs, one per line: SOURCE [DET [NAME]] (a video or sequence "
+        "folder, its detections file or - for its own, the results' file stem; paths relative "
+        "to the file, # comments)",
     )
     p.add_argument(
         "--det",
         type=Path,
-        help="detections file in MOTChallenge det.txt rows (default: each sequence's "
-        "det/det.txt)",
+        help="detections file in MOTChallenge det.txt rows (default: each sequence's det/det.txt)",
     )
     p.add_argument(
         "--detector",
@@ -83,36 +94,127 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "in [0, 1]); for a dataset: a folder, one SEQUENCE.csv per sequence",
     )
     add_common_tracking_args(p)
+    add_device_arg(p, "the backbone embeds the crops (torch, or onnxruntime's CUDA provider)")
+    _add_run_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)
 
 
+def _add_run_args(p: argparse.ArgumentParser) -> None:
+    """Many inputs: workers, a Ray cluster, resuming."""
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help="track N inputs at once, each worker a process that loads the backbone and model "
+        "once, on a local Ray instance started for the run (default 1: one after another in "
+        "this process, without Ray; needs pip install 'polycepta[ray]')",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="run the workers on an existing Ray cluster (auto, HOST:6379 or "
+        "ray://HOST:10001) instead of a local instance; inputs and --out must be on a file "
+        "system every machine sees (default: none)",
+    )
+    p.add_argument(
+        "--skip-existing",
+        action="store_true",
+        help="skip inputs already finished in --out with the same settings, detections and "
+        "result file (recorded in OUT/polycepta-finished.jsonl after each input); a changed "
+        "setting re-tracks",
+    )
+
+
 def run(args: argparse.Namespace) -> int:
-    from polycepta.commands.track_one import RunOptions, track_input
+    from polycepta.commands.track_one import RunOptions
 
     # Cheap checks first: torch and the models load only once every input is known good.
     config = tracker_config_from(args)
     check_model_files(args)
     _check_outputs(args)
+    pool = _pool_from(args)
     inputs = _load_inputs(args, parse_cue(args.cue)[0])
     plans = _output_plans(args, [item.name for item in inputs])
     options = appearance_options_from(args)
-    from polycepta.tracking.build import TrackerFactory  # torch: after the input checks
-
-    factory = TrackerFactory(config, options)  # loads the backbone and the model once
+    one_here = len(inputs) == 1 and not pool.uses_ray
     run_options = RunOptions(
-        progress=not args.quiet,
+        progress=not args.quiet and one_here,  # else one bar over all inputs
         decode_reduce=None if args.decode_reduce == "auto" else int(args.decode_reduce),
         label=f"polycepta ({args.cue})",
     )
-    for item, plan in zip(inputs, plans, strict=True):
-        track_input(item, factory, plan, run_options)
+    return _track(args, inputs, plans, config, options, run_options, pool)
+
+
+def _track(args, inputs, plans, config, options, run_options, pool) -> int:
+    import dataclasses
+    import time
+
+    from polycepta.commands.track_many import (
+        settings_digest,
+        summary_line,
+        tasks_of,
+        track_many,
+        worker_factory,
+    )
+    from polycepta.devices import resolve_device
+
+    if pool.address is None:
+        resolve_device(args.device)  # a missing GPU: one line, before any model loads
+    options = dataclasses.replace(options, device=args.device)
+    if pool.uses_ray:
+        options = dataclasses.replace(options, threads=_worker_threads(pool, options))
+        pool = dataclasses.replace(pool, cpus_per_worker=options.threads)
+    tasks = tasks_of(inputs, plans)
+    many = len(tasks) > 1 or pool.uses_ray  # one bar over all inputs, and a summary
+    started = time.perf_counter()
+    outcomes = track_many(
+        tasks,
+        worker_factory(config, options, run_options, live=not pool.uses_ray),
+        pool,
+        settings_digest(config, options, run_options),
+        skip_existing=args.skip_existing,
+        progress=not args.quiet and many,
+    )
+    if many:
+        print(summary_line(outcomes, time.perf_counter() - started))
     return 0
 
 
+def _worker_threads(pool, options) -> int:
+    """Threads per worker: the local machine's cores shared out, else the options' own (a
+    cluster's machines are not this one). Results do not depend on it."""
+    import os
+
+    if pool.address is not None:
+        return options.threads or 1
+    return max(1, (os.cpu_count() or 1) // pool.workers)
+
+
+def _pool_from(args: argparse.Namespace):
+    """The pool of --workers / --ray-address; Ray is checked for before anything loads."""
+    from polycepta.runs.engine import PoolConfig, require_ray
+
+    pool = PoolConfig(workers=args.workers, address=args.ray_address)
+    if pool.uses_ray:
+        require_ray()
+    return pool
+
+
 def _load_inputs(args: argparse.Namespace, cue: str) -> list:
+    """The inputs of every SEQ_OR_DATASET and --manifest line, their names unique."""
+    import dataclasses
+
     from polycepta.commands.track_inputs import InputOptions, load_inputs
 
+    if not args.source and args.manifest is None:
+        raise PolyceptaError("name what to track: SEQ_OR_DATASET ... or --manifest FILE")
+    if args.det is not None and len(args.source) + (args.manifest is not None) > 1:
+        raise PolyceptaError(
+            "--det names one detections file: give one input (a manifest gives each line its "
+            "own DET)"
+        )
     options = InputOptions(
         det=args.det,
         detector=args.detector,
@@ -121,7 +223,44 @@ def _load_inputs(args: argparse.Namespace, cue: str) -> list:
         needs_frames=cue != "none",
         render=args.render is not None,
     )
-    return load_inputs(args.source, options)
+    inputs = [item for source in args.source for item in load_inputs(source, options)]
+    if args.manifest is not None:
+        from polycepta.runs.manifest import read_manifest
+
+        for entry in read_manifest(args.manifest):
+            entry_options = dataclasses.replace(options, det=entry.det)
+            for item in _manifest_inputs(args.manifest, entry, entry_options, load_inputs):
+                inputs.append(item)
+    _check_unique_names(inputs)
+    return inputs
+
+
+def _manifest_inputs(manifest: Path, entry, options, load_inputs) -> list:
+    """A manifest line's input, named as the line says; errors without a file of their own
+    name the line."""
+    from polycepta.structures import InputError
+
+    try:
+        items = load_inputs(entry.source, options)
+    except InputError:
+        raise
+    except PolyceptaError as exc:
+        raise InputError(manifest, str(exc), entry.line) from None
+    for item in items:
+        item.name = entry.name or item.name
+    return items
+
+
+def _check_unique_names(inputs: list) -> None:
+    seen: dict[str, object] = {}
+    for item in inputs:
+        where = item.video.path if item.video is not None else item.sequence.root
+        if item.name in seen:
+            raise PolyceptaError(
+                f"two inputs would both write {item.name}.txt ({seen[item.name]} and {where}): "
+                "name them in a --manifest (SOURCE DET NAME)"
+            )
+        seen[item.name] = where
 
 
 def _output_plans(args: argparse.Namespace, names: list[str]) -> list:

@@ -5,7 +5,9 @@ Modules:
     engine    the pool: serial in this process, or Ray actors (local or a cluster)
     ledger    what finished with which settings (``--skip-existing``)
     manifest  a file of inputs, one video or sequence per line
-    tracking  `polycepta track` over many inputs on the pool
+
+`polycepta track` drives them (commands/track_many.py); so do bench/tune_tracker.py's grid
+points and `polycepta study`'s rows.
 
 Ray is an optional dependency (``pip install 'polycepta[ray]'``); everything serial runs
 without it."""

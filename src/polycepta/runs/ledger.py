@@ -45,11 +45,12 @@ class Finished:
     output: str
     sha256: str
 
-    def still_valid(self, settings: str, input_digest: str) -> bool:
-        """Same settings and input, and the output file is still the one written."""
+    def still_valid(self, settings: str, input_digest: str, folder: Path) -> bool:
+        """Same settings and input, and the output file (``output`` is relative to the
+        ledger's ``folder``) is still the one written."""
         if (self.settings, self.input) != (settings, input_digest):
             return False
-        path = Path(self.output)
+        path = folder / self.output
         return path.is_file() and file_sha256(path) == self.sha256
 
 
@@ -67,12 +68,14 @@ class Ledger:
 
     def is_done(self, name: str, settings: str, input_digest: str) -> bool:
         entry = self.entries.get(name)
-        return entry is not None and entry.still_valid(settings, input_digest)
+        return entry is not None and entry.still_valid(settings, input_digest, self.path.parent)
 
     def record(self, name: str, settings: str, input_digest: str, output: Path, **measured) -> None:
         """Append that ``name`` finished (its output written), durably; ``measured``: JSON
         values written beside it (frames, seconds)."""
-        entry = Finished(name, settings, input_digest, str(output), file_sha256(output))
+        # Relative to the ledger: the folder may be named another way (or moved) next time.
+        relative = os.path.relpath(Path(output).resolve(), self.path.parent.resolve())
+        entry = Finished(name, settings, input_digest, relative, file_sha256(output))
         self.entries[name] = entry
         self.path.parent.mkdir(parents=True, exist_ok=True)
         with open(self.path, "a+b") as handle:

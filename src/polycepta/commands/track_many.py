@@ -50,21 +50,26 @@ class TaskOutcome:
 
 class InputWorker:
     """A worker of a many-input run: the tracker factory (backbone, model, cue) built once,
-    then one input per call."""
+    then one input per call. ``live``: print its lines as they come (a worker in the
+    command's own process), else return them with the outcome (a Ray worker's output is
+    not the user's terminal)."""
 
-    def __init__(self, config, options, run_options: RunOptions):
+    def __init__(self, config, options, run_options: RunOptions, live: bool = False):
         started = time.perf_counter()
         from polycepta.tracking.build import TrackerFactory
 
         self.factory = TrackerFactory(config, options)
-        self.run_options = run_options
+        self.run_options, self.live = run_options, live
         self.startup = time.perf_counter() - started  # reported once, with the first input
 
     def __call__(self, task: TrackTask) -> TaskOutcome:
+        from tqdm import tqdm
+
         remove_partial_files(task.plan)  # of an attempt whose worker was killed
         lines: list[str] = []
         started = time.perf_counter()
-        rows = track_input(task.item, self.factory, task.plan, self.run_options, lines.append)
+        log = tqdm.write if self.live else lines.append
+        rows = track_input(task.item, self.factory, task.plan, self.run_options, log)
         seconds = time.perf_counter() - started
         frames = task.item.sequence.info.length
         startup, self.startup = self.startup, 0.0
@@ -101,7 +106,8 @@ def settings_digest(config, options, run_options: RunOptions, extra: dict | None
         {
             "version": polycepta.__version__,
             "config": dataclasses.asdict(config),
-            "options": dataclasses.asdict(options),
+            # Threads only change the speed (embeddings are bit-identical on 1 and 2 threads).
+            "options": {**dataclasses.asdict(options), "threads": None},
             "files": files,
             "decode_reduce": run_options.decode_reduce,
             "extra": extra or {},
@@ -136,7 +142,8 @@ def input_digest(item: TrackInput, plan: OutputPlan) -> str:
             "score_rule": str(seq.score_rule),
             "video": video,
             "detector": detector,
-            "plan": dataclasses.asdict(plan),
+            # The results file by name (the ledger is its folder's); the other files as given.
+            "plan": [plan.results.name, plan.render, plan.diagnostics],
         }
     )
 
@@ -195,6 +202,26 @@ def track_many(
     return outcomes
 
 
-def worker_factory(config, options, run_options: RunOptions):
+def tasks_of(inputs: list[TrackInput], plans: list[OutputPlan]) -> list[TrackTask]:
+    """One task per input, with the digest that identifies it in the ledger."""
+    return [TrackTask(i, p, input_digest(i, p)) for i, p in zip(inputs, plans, strict=True)]
+
+
+def worker_factory(config, options, run_options: RunOptions, live: bool = False):
     """The picklable ``make_worker`` of :func:`track_many` for these settings."""
-    return functools.partial(InputWorker, config, options, run_options)
+    return functools.partial(InputWorker, config, options, run_options, live)
+
+
+def summary_line(outcomes: list[TaskOutcome], seconds: float) -> str:
+    """Inputs, frames and frames/s of a run over ``seconds`` of wall time, and the slowest
+    worker start-up (loading the backbone and model)."""
+    frames = sum(o.frames for o in outcomes)
+    startups = [o.startup for o in outcomes if o.startup > 0]
+    started = ""
+    if startups:
+        workers = f"{len(startups)} worker{'s' if len(startups) > 1 else ''}"
+        started = f"; {workers} started in {max(startups):.1f} s at most"
+    return (
+        f"{len(outcomes)} inputs, {frames} frames in {seconds:.1f} s: "
+        f"{frames / max(seconds, 1e-9):.1f} frames/s overall{started}"
+    )
