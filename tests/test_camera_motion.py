@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -45,6 +47,22 @@ def test_shift_is_given_in_box_pixels_for_a_reduced_frame():
     motion.estimate(before, frame_scale=0.5)
     affine = motion.estimate(after, frame_scale=0.5)  # frames at half the boxes' size
     np.testing.assert_allclose(affine[:, 2], [12.0, 8.0], atol=0.6)
+
+
+def test_sparse_flow_recovers_the_synthetic_pan():
+    """The generator's panning camera says exactly what the estimate should recover."""
+    from polycepta.data.synthetic import render_sequence
+    from polycepta.data.synthetic_config import camera_offset, panning_scenario
+
+    config = dataclasses.replace(panning_scenario(0), n_frames=40)
+    frames, _, _ = render_sequence(config)
+    motion = SparseFlowMotion()
+    shifts = np.array([motion.estimate(image)[0, 2] for _, image in frames])[1:]
+    offset = camera_offset(config)
+    truth = offset[:-1] - offset[1:]
+    assert np.abs(truth).max() > 5  # the camera does move
+    assert np.median(np.abs(shifts - truth)) < 0.3
+    assert np.abs(shifts - truth).max() < 1.5
 
 
 def test_flat_frames_are_not_moved():

@@ -209,3 +209,40 @@ def detection_rate(gt, det) -> float:
         area_d = np.prod(d[:, 2:] - d[:, :2], axis=1)[None, :]
         hits += int(((inter / (area_g + area_d - inter)) > 0.5).any(axis=1).sum())
     return hits / len(gt)
+
+
+def test_panning_camera_moves_the_scene_against_the_camera():
+    import dataclasses
+
+    from polycepta.data.synthetic import render_sequence
+    from polycepta.data.synthetic_config import SyntheticConfig, camera_offset
+
+    still = SyntheticConfig(
+        n_frames=30,
+        n_objects=1,
+        enter_rate=0.0,
+        fp_rate=0.0,
+        leave_rate=0.0,
+        seed=3,
+        speed=1.0,
+        pixel_noise_std=0.0,
+    )
+    panned = dataclasses.replace(still, pan_amplitude=40.0, pan_period=40.0)
+    offset = camera_offset(panned)
+    assert offset[0] == 0 and offset[10] == 40 and offset[20] == 0 and offset[29] == -40
+    a, b = render_sequence(still), render_sequence(panned)
+    both = np.intersect1d(a.gt.frame, b.gt.frame)
+    assert len(both) >= 10
+    for frame in both:
+        box_a, box_b = a.gt.box[a.gt.frame == frame][0], b.gt.box[b.gt.frame == frame][0]
+        np.testing.assert_allclose(box_b[[0, 2]], box_a[[0, 2]] - offset[frame - 1])
+        np.testing.assert_allclose(box_b[[1, 3]], box_a[[1, 3]])
+    # The background pans with the camera: frame 11 shows frame 1's columns moved 40 px left.
+    empty = dataclasses.replace(panned, n_objects=0)
+    frames = render_sequence(empty).frames
+    np.testing.assert_array_equal(frames.render(11)[:, :-40], frames.render(1)[:, 40:])
+    # Without a pan the sequence is what it always was.
+    np.testing.assert_array_equal(
+        render_sequence(dataclasses.replace(still, pan_period=7.0)).frames.render(5),
+        a.frames.render(5),
+    )

@@ -39,6 +39,7 @@ from polycepta.data.synthetic_config import (
     STREAM_DETECTIONS,
     STREAM_PIXELS,
     SyntheticConfig,
+    camera_offset,
     crossing_scenario,
     stream_rng,
 )
@@ -91,6 +92,7 @@ class SyntheticFrames:
         self.background = background
         self.info = config.sequence_info()
         self._draw_order = np.argsort(objects.depth, kind="stable")
+        self._view_left = pan_margin(config) + camera_offset(config)  # (T,) background column
 
     def __len__(self) -> int:
         return self.config.n_frames
@@ -102,7 +104,8 @@ class SyntheticFrames:
     def render(self, frame: int) -> np.ndarray:
         """The (H, W, 3) uint8 RGB image of one 1-based frame."""
         t = frame - 1
-        image = self.background.copy()
+        left = self._view_left[t]
+        image = self.background[:, left : left + self.config.width].copy()
         alive = self.objects.alive[t]
         for k in self._draw_order[alive[self._draw_order]]:
             _paste(image, self.objects.textures[k], self.objects.masks[k], self.objects.box[t, k])
@@ -170,14 +173,21 @@ def _paste(image: np.ndarray, texture: np.ndarray, mask: np.ndarray, box: np.nda
         target[mask[inside]] = texture[inside][mask[inside]]
 
 
+def pan_margin(config: SyntheticConfig) -> int:
+    """Columns of background beyond each side of the view, for the camera to pan over."""
+    return int(np.ceil(config.pan_amplitude))
+
+
 def render_background(config: SyntheticConfig) -> np.ndarray:
-    """(H, W, 3) uint8 static background: a smooth colour field with a fine fixed texture."""
+    """(H, W + 2 pan margin, 3) uint8 static background: a smooth colour field with a fine
+    fixed texture, wide enough for the camera's pan."""
     rng = stream_rng(config.seed, STREAM_BACKGROUND)
+    width = config.width + 2 * pan_margin(config)
     coarse = rng.uniform(*BACKGROUND_LEVELS, (*BACKGROUND_GRID, 3)).astype(np.float32)
     grey = coarse.mean(axis=2, keepdims=True)
     coarse = grey + config.background_saturation * (coarse - grey)
-    smooth = cv2.resize(coarse, (config.width, config.height), interpolation=cv2.INTER_CUBIC)
-    grain = rng.normal(0, BACKGROUND_GRAIN_STD, (config.height, config.width, 1))
+    smooth = cv2.resize(coarse, (width, config.height), interpolation=cv2.INTER_CUBIC)
+    grain = rng.normal(0, BACKGROUND_GRAIN_STD, (config.height, width, 1))
     grain = grain.astype(np.float32)
     return np.clip(smooth + grain, 0, 255).astype(np.uint8)
 

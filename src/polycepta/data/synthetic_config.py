@@ -57,6 +57,9 @@ class SyntheticConfig:
     background_saturation: float = 1.0  # 0: grey like pavement, 1: full random colours
     pixel_noise_std: float = 3.0  # per-frame sensor noise, grey levels
     jpeg_quality: int = 90
+    # camera: a pan back and forth, the view's left edge at A sin(2 pi t / period) px
+    pan_amplitude: float = 0.0
+    pan_period: float = 100.0
 
     def __post_init__(self) -> None:
         positive = ("n_frames", "width", "height", "frame_rate", "speed", "aspect")
@@ -71,6 +74,8 @@ class SyntheticConfig:
                 raise ValueError(f"SyntheticConfig.{name} must lie in [0, 1]")
         if min(self.n_objects, self.crossings, self.enter_rate, self.fp_rate) < 0:
             raise ValueError("SyntheticConfig counts and rates must be >= 0")
+        if not (self.pan_amplitude >= 0 and self.pan_period > 0):
+            raise ValueError("SyntheticConfig needs pan_amplitude >= 0 and pan_period > 0")
         if self.figure not in FIGURES:
             raise ValueError(f"SyntheticConfig.figure must be one of {', '.join(FIGURES)}")
 
@@ -84,6 +89,33 @@ class SyntheticConfig:
             image_dir=image_dir,
             image_ext=".jpg",
         )
+
+
+def camera_offset(config: SyntheticConfig) -> np.ndarray:
+    """(T,) int64: how far right of its rest position the camera looks in each 0-based frame,
+    in pixels; the scene moves left in the image by as much (the ground truth of camera-motion
+    compensation: frame t to t + 1 is a shift of ``offset[t] - offset[t + 1]``)."""
+    t = np.arange(config.n_frames)
+    return np.round(config.pan_amplitude * np.sin(2 * np.pi * t / config.pan_period)).astype(
+        np.int64
+    )
+
+
+def panning_scenario(seed: int = 0) -> SyntheticConfig:
+    """People walking past a camera that pans back and forth 120 px each way every 4 s at
+    25 fps (up to 7.5 px a frame, about a walker's speed): motion in image space alone
+    mispredicts every box by the camera's motion."""
+    return SyntheticConfig(
+        name=f"SYN-PAN-{seed}",
+        n_frames=200,
+        seed=seed,
+        n_objects=8,
+        enter_rate=0.05,
+        figure="person",
+        miss_rate=0.2,
+        pan_amplitude=120.0,
+        pan_period=100.0,
+    )
 
 
 def crossing_scenario(seed: int = 0) -> SyntheticConfig:

@@ -7,7 +7,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from polycepta.data.figures import block_looks, object_texture, person_figure, random_looks
-from polycepta.data.synthetic_config import STREAM_LOOK, STREAM_MOTION, SyntheticConfig, stream_rng
+from polycepta.data.synthetic_config import (
+    STREAM_LOOK,
+    STREAM_MOTION,
+    SyntheticConfig,
+    camera_offset,
+    stream_rng,
+)
 
 OFF_SCREEN = -1e6  # a position no box near it meets the image
 # Speed limits relative to the mean speed, so random acceleration never stalls or launches one.
@@ -55,6 +61,7 @@ def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
     free = _free_objects(config, rng)
     pairs = _crossing_pairs(config, rng)
     centre = np.concatenate([free["centre"], pairs["centre"]], axis=1)  # (T, K, 2)
+    centre[..., 0] -= camera_offset(config)[:, None]  # the world seen from a panning camera
     size = np.concatenate([free["size"], pairs["size"]])  # (K, 2) w, h
     born = np.concatenate([free["born"], pairs["born"]])  # (K,)
     meet = np.concatenate([np.full(len(free["born"]), -1), pairs["meet"]])

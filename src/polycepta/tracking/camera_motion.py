@@ -32,13 +32,16 @@ class CameraMotionConfig:
         width: frames are reduced to about this many pixels wide before features are found
             (BoT-SORT reduces by 2; a fixed width keeps the cost the same for any frame size).
         max_corners: at most this many corner features per frame.
-        quality: ``goodFeaturesToTrack``'s quality level (relative to the best corner).
+        quality: ``goodFeaturesToTrack``'s quality level (relative to the best corner). On
+            the synthetic pan, 0.01 (BoT-SORT's) and 600 corners missed the shift by a median
+            0.9 px (up to 9 px) on its smooth background; 0.001 and 1000 by 0.1 px (at most
+            0.6; ``tests/test_camera_motion.py``).
         min_inliers: fewer RANSAC inliers than this and the frame counts as not moved.
     """
 
     width: int = 480
-    max_corners: int = 600
-    quality: float = 0.01
+    max_corners: int = 1000
+    quality: float = 0.001
     min_inliers: int = 12
 
     def __post_init__(self) -> None:
