@@ -15,8 +15,11 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from paths import data_root
 from polycepta.appearance.reading import DEFAULT_READ
@@ -24,6 +27,7 @@ from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
 from polycepta.eval.metrics import evaluate
+from polycepta.io.frames import auto_decode_reduce, read_image
 from polycepta.io.mot import (
     ScoreRule,
     apply_score_rule,
@@ -39,6 +43,7 @@ from polycepta.tracking.build import (
     build_embedder,
     build_tracker,
 )
+from polycepta.tracking.camera_motion import PrecomputedMotion, SparseFlowMotion
 from polycepta.tracking.config import (
     RETIRED_FUSION_FIELDS,
     FusionConfig,
@@ -67,6 +72,32 @@ def halves(data: Path, out: Path, part: str) -> list[Path]:
         window = first if part == "train" else second
         folders.append(write_frame_window(folder, *window, out / part))
     return folders
+
+
+def camera_affines(seq, cache: dict) -> np.ndarray:
+    """(T, 2, 3) frame-to-frame camera motion of a sequence, measured once from its images
+    as ``track`` measures it (decoded at the same reduction), kept beside its folder."""
+    info = seq.info
+    path = Path(seq.root) / "camera_motion_masked.npy"
+    if info.name not in cache:
+        if path.is_file():
+            cache[info.name] = np.load(path)
+        else:
+            reduce = auto_decode_reduce(info.height)
+            motion = SparseFlowMotion()
+            cache[info.name] = np.stack(
+                [
+                    motion.estimate(
+                        read_image(info.image_path(f), reduce),
+                        1.0 / reduce,
+                        seq.det.detections(f)[:, :4],
+                    )
+                    for f in range(1, info.length + 1)
+                ]
+            )
+            if os.access(path.parent, os.W_OK):
+                np.save(path, cache[info.name])
+    return cache[info.name]
 
 
 def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
@@ -113,6 +144,7 @@ def main() -> None:
         # Raw scores: each grid point applies its own score rule ("score_rule", default auto).
         sequences.append((folder, load_sequence(folder, with_gt=False, score_rule=None)))
     precomputed: dict[str, list[PrecomputedEmbedder]] = {}
+    affines: dict[str, np.ndarray] = {}
 
     def embedders_for(options: AppearanceOptions) -> list[PrecomputedEmbedder]:
         """Each half's detection embeddings by the backbone the cue runs (a Polycepta model
@@ -143,6 +175,8 @@ def main() -> None:
                 rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)
                 seq = dataclasses.replace(raw, det=apply_score_rule(raw.det, rule))
                 tracker = build_tracker(config, options, seq.info.frame_rate, embedder=pre)
+                if config.camera_motion != "none":
+                    tracker.camera_motion = PrecomputedMotion(camera_affines(seq, affines))
                 write_results(
                     result_dir / f"{seq.info.name}.txt",
                     track_sequence(seq, tracker, progress=False),

@@ -32,7 +32,7 @@ def textured(height=240, width=320, seed=0) -> np.ndarray:
 def test_sparse_flow_recovers_a_known_shift():
     image = textured(260, 360)
     before, after = image[10:250, 10:330], image[10 - 4 : 250 - 4, 10 - 6 : 330 - 6]
-    motion = SparseFlowMotion(CameraMotionConfig(width=320))
+    motion = SparseFlowMotion(CameraMotionConfig(width=320, max_corners=600))
     np.testing.assert_array_equal(motion.estimate(before), np.eye(2, 3))  # first frame
     affine = motion.estimate(after)
     # Content moved right by 6 and down by 4 pixels.
@@ -43,7 +43,7 @@ def test_sparse_flow_recovers_a_known_shift():
 def test_shift_is_given_in_box_pixels_for_a_reduced_frame():
     image = textured(260, 360)
     before, after = image[10:250, 10:330], image[6:246, 4:324]
-    motion = SparseFlowMotion(CameraMotionConfig(width=320))
+    motion = SparseFlowMotion(CameraMotionConfig(width=320, max_corners=600))
     motion.estimate(before, frame_scale=0.5)
     affine = motion.estimate(after, frame_scale=0.5)  # frames at half the boxes' size
     np.testing.assert_allclose(affine[:, 2], [12.0, 8.0], atol=0.6)
@@ -55,14 +55,26 @@ def test_sparse_flow_recovers_the_synthetic_pan():
     from polycepta.data.synthetic_config import camera_offset, panning_scenario
 
     config = dataclasses.replace(panning_scenario(0), n_frames=40)
-    frames, _, _ = render_sequence(config)
+    frames, _, det = render_sequence(config)
     motion = SparseFlowMotion()
-    shifts = np.array([motion.estimate(image)[0, 2] for _, image in frames])[1:]
+    shifts = [motion.estimate(image, 1.0, det.detections(f)[:, :4]) for f, image in frames]
+    shifts = np.array(shifts)[1:, 0, 2]
     offset = camera_offset(config)
     truth = offset[:-1] - offset[1:]
     assert np.abs(truth).max() > 5  # the camera does move
     assert np.median(np.abs(shifts - truth)) < 0.3
     assert np.abs(shifts - truth).max() < 1.5
+
+
+def test_features_inside_detections_are_not_used():
+    """A box covering the moving part of the image: the background alone says 'still'."""
+    image = textured(240, 320)
+    moved = image.copy()
+    moved[40:200, 60:260] = np.roll(image[40:200, 60:260], 5, axis=1)  # an object moves
+    boxes = np.array([[50.0, 30.0, 270.0, 210.0]])
+    motion = SparseFlowMotion(CameraMotionConfig(width=320, max_corners=600))
+    motion.estimate(image, 1.0, boxes)
+    np.testing.assert_allclose(motion.estimate(moved, 1.0, boxes)[:, 2], [0.0, 0.0], atol=0.2)
 
 
 def test_flat_frames_are_not_moved():

@@ -135,3 +135,46 @@ def test_appearance_distance_is_botsorts():
 def test_bad_rule_settings_are_refused(field, value):
     with pytest.raises(PolyceptaError, match=field.split("_")[0]):
         FusionConfig(**{field: value})
+
+
+def _ids_per_frame(config, frames):
+    from polycepta.tracking.tracker import Tracker
+
+    tracker = Tracker(config, frame_rate=10.0)
+    return [
+        sorted(tracker.update(np.array(rows, float).reshape(-1, 5))[:, 4].astype(int))
+        for rows in frames
+    ]
+
+
+def test_recovery_by_last_observed_box_keeps_a_stopped_person():
+    """Walking right 10 px a frame, hidden for 3 frames, found where last seen: the Kalman
+    prediction has run 40 px ahead (no overlap), the last observed box has not."""
+    from polycepta.tracking.config import TrackerConfig
+
+    walk = [[[10.0 * t, 0, 10.0 * t + 20, 50, 0.9]] for t in range(6)]
+    frames = [*walk, [], [], [], [[50.0, 0, 70, 50, 0.9]], [[50.0, 0, 70, 50, 0.9]]]
+    plain = _ids_per_frame(TrackerConfig(), frames)
+    recovered = _ids_per_frame(TrackerConfig(recover_iou=0.3), frames)
+    assert plain[-1] != [1] and recovered[-2:] == [[1], [1]]
+
+
+def test_cascade_gives_a_detection_to_the_followed_track_before_a_lost_one():
+    from polycepta.tracking.config import TrackerConfig
+
+    a, b = [0.0, 0, 40, 80, 0.9], [30.0, 0, 70, 80, 0.9]
+    frames = [[a, b]] * 3 + [[a]] * 2 + [[[20.0, 0, 60, 80, 0.9]]]
+    together = _ids_per_frame(TrackerConfig(), frames)
+    cascade = _ids_per_frame(TrackerConfig(cascade_seconds=0.0), frames)
+    assert together[-1] == [2]  # the lost track, whose prediction overlaps more
+    assert cascade[-1] == [1]  # the followed track first
+    # A track lost for less than the cascade's seconds still competes with the others.
+    assert _ids_per_frame(TrackerConfig(cascade_seconds=0.5), frames)[-1] == [2]
+
+
+@pytest.mark.parametrize("field, value", [("cascade_seconds", -1.0), ("recover_iou", 0.0)])
+def test_bad_stage_one_settings_are_refused(field, value):
+    from polycepta.tracking.config import TrackerConfig
+
+    with pytest.raises(PolyceptaError, match=field):
+        TrackerConfig(**{field: value})

@@ -15,6 +15,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from polycepta.boxes import iou_matrix
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking.cost import (
     FORBIDDEN,
@@ -24,7 +25,7 @@ from polycepta.tracking.cost import (
 )
 from polycepta.tracking.frame import STAGE_HIGH, FrameContext, stage_records
 from polycepta.tracking.fusion import PairEvidence, fused_cost
-from polycepta.tracking.lifecycle import LOST, TENTATIVE, TRACKED
+from polycepta.tracking.lifecycle import LOST, TENTATIVE
 
 if TYPE_CHECKING:
     from polycepta.tracking.tracker import Tracker
@@ -42,38 +43,64 @@ def score_weights(tracker: Tracker, scores: np.ndarray) -> np.ndarray | None:
 
 def match_confirmed(tracker: Tracker, ctx: FrameContext):
     """Stage 1: confirmed tracks vs high-score detections, fused cost; tracked and lost
-    tracks together, or with ``lost_cascade`` the tracked ones first and the lost ones on
-    the detections left (DeepSORT's matching cascade in two steps: a lost track, whose
-    prediction has drifted, cannot take a detection its followed neighbour explains).
+    tracks together, or with ``cascade_seconds`` the tracks lost for longer than that
+    matched only to the detections the others left (DeepSORT's matching cascade in two
+    steps: a track whose prediction has drifted for long cannot take a detection its
+    followed neighbour explains); then, with ``recover_iou``, :func:`recover`.
 
     Returns track rows (k,), positions in ``high`` (k,), unmatched track rows,
     unmatched positions in ``high``, and the stage's Association columns.
     """
     everything = np.arange(len(ctx.high))
-    if not tracker.config.lost_cascade:
-        return match_fused(tracker, ctx, np.flatnonzero(tracker._state != TENTATIVE), everything)
-    t1, p1, u1, left, r1 = match_fused(
-        tracker, ctx, np.flatnonzero(tracker._state == TRACKED), everything
-    )
-    t2, p2, u2, left, r2 = match_fused(tracker, ctx, np.flatnonzero(tracker._state == LOST), left)
-    record = tuple(np.concatenate(cols) for cols in zip(r1, r2, strict=True))
+    confirmed = tracker._state != TENTATIVE
+    if tracker.config.cascade_seconds is None:
+        steps = [np.flatnonzero(confirmed)]
+    else:
+        lost_for = (ctx.now - tracker._last) / tracker.frame_rate
+        late = confirmed & (tracker._state == LOST) & (lost_for > tracker.config.cascade_seconds)
+        steps = [np.flatnonzero(confirmed & ~late), np.flatnonzero(late)]
+    left, results = everything, []
+    for pool in steps:
+        results.append(match_fused(tracker, ctx, pool, left))
+        left = results[-1][3]
+    if tracker.config.recover_iou is not None:
+        unmatched = np.concatenate([r[2] for r in results])
+        results = [
+            *((*r[:2], r[2][:0], *r[3:]) for r in results),
+            recover(tracker, ctx, unmatched, left),
+        ]
+        left = results[-1][3]
+    record = tuple(np.concatenate(cols) for cols in zip(*(r[4] for r in results), strict=True))
     return (
-        np.concatenate([t1, t2]),
-        np.concatenate([p1, p2]),
-        np.concatenate([u1, u2]),
+        np.concatenate([r[0] for r in results]),
+        np.concatenate([r[1] for r in results]),
+        np.concatenate([r[2] for r in results]),
         left,
         record,
     )
 
 
-def match_fused(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray):
+def recover(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray):
+    """OC-SORT's observation-centric recovery: tracks left unmatched by stage 1 against the
+    detections left, with the IoU of each track's last *observed* box instead of its
+    prediction (a prediction that drifted through an occlusion no longer overlaps the person
+    it lost), fused with appearance by the same rule; pairs under ``recover_iou`` are not
+    considered."""
+    observed = iou_matrix(tracker._observed[pool], ctx.boxes[ctx.high[cand]])
+    observed = np.where(observed >= tracker.config.recover_iou, observed, 0.0)
+    return match_fused(tracker, ctx, pool, cand, iou=observed)
+
+
+def match_fused(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray, iou=None):
     """Tracks ``pool`` (rows) vs the high detections at positions ``cand``, fused cost:
     matched rows (k,), their positions in ``high`` (k,), unmatched rows, unmatched
-    positions in ``high``, and the Association columns."""
+    positions in ``high``, and the Association columns. ``iou`` (len(pool), len(cand)):
+    the overlap to use instead of the predicted boxes' (:func:`recover`)."""
     cfg = tracker.config
     scores, cls, high = ctx.scores, ctx.cls, ctx.high[cand]
     det_emb, det_valid, now = ctx.det_emb[cand], ctx.det_valid[cand], ctx.now
-    iou = ctx.iou_high[np.ix_(pool, cand)]
+    if iou is None:
+        iou = ctx.iou_high[np.ix_(pool, cand)]
     cost_k = motion_cost_from_iou(iou, score_weights(tracker, scores[high]))
     if cfg.motion_valid_frames is None:
         motion_valid = np.ones(len(pool), dtype=bool)

@@ -32,15 +32,16 @@ class CameraMotionConfig:
         width: frames are reduced to about this many pixels wide before features are found
             (BoT-SORT reduces by 2; a fixed width keeps the cost the same for any frame size).
         max_corners: at most this many corner features per frame.
-        quality: ``goodFeaturesToTrack``'s quality level (relative to the best corner). On
-            the synthetic pan, 0.01 (BoT-SORT's) and 600 corners missed the shift by a median
-            0.9 px (up to 9 px) on its smooth background; 0.001 and 1000 by 0.1 px (at most
-            0.6; ``tests/test_camera_motion.py``).
+        quality: ``goodFeaturesToTrack``'s quality level (relative to the best corner).
+            On the synthetic pan (``panning_scenario``, detections masked out), 0.01
+            (BoT-SORT's) with 600 corners at 480 px missed the shift by a median 0.9 px (up
+            to 9 px) on its smooth background; 0.001 with 300 corners at 320 px by 0.13 px
+            (at most 0.9), and the optical flow of 1,000 corners cost 3x as much.
         min_inliers: fewer RANSAC inliers than this and the frame counts as not moved.
     """
 
-    width: int = 480
-    max_corners: int = 1000
+    width: int = 320
+    max_corners: int = 300
     quality: float = 0.001
     min_inliers: int = 12
 
@@ -58,8 +59,11 @@ class CameraMotion(Protocol):
 
     needs_image: bool
 
-    def estimate(self, image: np.ndarray | None, frame_scale: float = 1.0) -> np.ndarray:
-        """-> affine (2, 3) from the previous frame to this one, in box pixels."""
+    def estimate(
+        self, image: np.ndarray | None, frame_scale: float = 1.0, boxes: np.ndarray | None = None
+    ) -> np.ndarray:
+        """-> affine (2, 3) from the previous frame to this one, in box pixels; ``boxes``
+        (n, 4): this frame's detections, whose pixels move with the objects, not the camera."""
 
     def reset(self) -> None: ...
 
@@ -77,10 +81,13 @@ class SparseFlowMotion:
         self._previous = None  # reduced grey image of the previous frame
         self._points = None  # its corner features (p, 1, 2) float32
 
-    def estimate(self, image: np.ndarray | None, frame_scale: float = 1.0) -> np.ndarray:
+    def estimate(
+        self, image: np.ndarray | None, frame_scale: float = 1.0, boxes: np.ndarray | None = None
+    ) -> np.ndarray:
         """image (H, W, 3) uint8 RGB (the frame at ``frame_scale`` of the boxes' size) ->
         affine (2, 3) from the previous frame to this one, in box pixels; identity for the
-        first frame, a missing image, or too few consistent features."""
+        first frame, a missing image, or too few consistent features. Features are taken
+        outside ``boxes`` (n, 4, box pixels), on the background."""
         import cv2
 
         if image is None:
@@ -100,7 +107,12 @@ class SparseFlowMotion:
                 affine[:, 2] *= reduce / frame_scale
         self._previous = grey
         self._points = cv2.goodFeaturesToTrack(
-            grey, self.config.max_corners, self.config.quality, 3.0, blockSize=3
+            grey,
+            self.config.max_corners,
+            self.config.quality,
+            3.0,
+            mask=background_mask(grey.shape, boxes, frame_scale / reduce),
+            blockSize=3,
         )
         return affine
 
@@ -119,6 +131,19 @@ class SparseFlowMotion:
         return affine.astype(np.float64)
 
 
+def background_mask(shape, boxes: np.ndarray | None, scale: float) -> np.ndarray | None:
+    """(H, W) uint8, 255 outside every box (n, 4, scaled by ``scale`` to the image), 0 inside;
+    None without boxes."""
+    if boxes is None or len(boxes) == 0:
+        return None
+    mask = np.full(shape[:2], 255, np.uint8)
+    scaled = np.round(np.asarray(boxes, dtype=np.float64) * scale).astype(np.int64)
+    scaled = np.clip(scaled, 0, [shape[1], shape[0], shape[1], shape[0]])
+    for x1, y1, x2, y2 in scaled:
+        mask[y1:y2, x1:x2] = 0
+    return mask
+
+
 class PrecomputedMotion:
     """Affines measured beforehand, one per frame in order (sweeps that replay a sequence
     without decoding it): ``affines (T, 2, 3)``; frames past the end are not moved."""
@@ -132,7 +157,7 @@ class PrecomputedMotion:
     def reset(self) -> None:
         self._frame = 0
 
-    def estimate(self, image=None, frame_scale: float = 1.0) -> np.ndarray:
+    def estimate(self, image=None, frame_scale: float = 1.0, boxes=None) -> np.ndarray:
         self._frame += 1
         if self._frame > len(self.affines):
             return IDENTITY.copy()

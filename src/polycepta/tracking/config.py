@@ -207,9 +207,13 @@ class TrackerConfig:
             ``CMC_METHODS``: "none", or "sparse" (the frame-to-frame similarity from sparse
             optical flow applied to every track's Kalman state,
             :mod:`polycepta.tracking.camera_motion`); it needs every frame's image.
-        lost_cascade: stage 1 matches the tracked tracks first and the lost ones only to the
-            high detections left (DeepSORT's matching cascade, in two steps); False: both
-            together (ByteTrack).
+        cascade_seconds: stage 1 first matches the tracked tracks and those lost for at most
+            this many seconds, then the longer-lost ones to the high detections left
+            (DeepSORT's matching cascade, in two steps); None: all together (ByteTrack).
+        recover_iou: after stage 1, the confirmed tracks it left unmatched are matched to the
+            high detections left by the IoU of their last observed box (OC-SORT's
+            observation-centric recovery), fused with appearance by the same rule; pairs
+            overlapping less than this do not count. None: no recovery step.
     """
 
     high_thresh: float = 0.5
@@ -238,9 +242,14 @@ class TrackerConfig:
     refresh_frames: int = 10
     learn_max_overlap: float | None = None
     camera_motion: str = "none"
-    lost_cascade: bool = False
+    cascade_seconds: float | None = None
+    recover_iou: float | None = None
 
     def __post_init__(self) -> None:
+        if self.cascade_seconds is not None and not 0.0 <= self.cascade_seconds < math.inf:
+            raise PolyceptaError(f"cascade_seconds must be finite, >= 0: {self.cascade_seconds}")
+        if self.recover_iou is not None and not 0.0 < self.recover_iou <= 1.0:
+            raise PolyceptaError(f"recover_iou must be in (0, 1], got {self.recover_iou}")
         if self.camera_motion not in CMC_METHODS:
             raise PolyceptaError(
                 f"camera_motion must be one of {', '.join(CMC_METHODS)}, got {self.camera_motion!r}"

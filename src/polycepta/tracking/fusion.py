@@ -12,11 +12,14 @@ pairs at or below ``match_thresh_high``. Rules (``FusionConfig.rule``):
   distance ``(1 - cos) / 2`` counts only for pairs inside an IoU gate and under an appearance
   threshold, and the pair's cost is the smaller of it and the motion cost. Appearance can
   then only lower a cost, never raise a good overlap's.
-- ``evidence`` (ours): ``min``'s form, with the appearance term weighed by what it is worth for
-  this pair: how long ago the track's appearance was last taught, in seconds (an old
-  estimate is trusted less), and how clearly the pair's similarity stands above the other
-  candidates of its row and its column (an appearance that fits two detections equally well
-  says nothing about which is which).
+- ``elapsed`` (ours): the paper's weighted fusion with the motion weight of each track set
+  from the seconds since its box was last measured (:func:`elapsed_alpha`): a track followed
+  frame by frame gets the frame-rate weight, a lost one leans on appearance as a low frame
+  rate would. The frame rate enters as time, not as a switch between two settings.
+- ``evidence`` (ours): ``elapsed`` with each pair's appearance weighed by what it is worth
+  (:func:`pair_reliability`): how clearly its similarity stands above the other candidates
+  of its row and column (an appearance that fits two detections equally well says nothing
+  about which is which) and how long ago the track's appearance was taught, in seconds.
 """
 
 from __future__ import annotations

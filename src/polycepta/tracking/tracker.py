@@ -75,6 +75,7 @@ class Tracker:
         self._next_id = 1
         self._mean = np.zeros((0, 8))
         self._cov = np.zeros((0, 8, 8))
+        self._observed = np.zeros((0, 4))  # box of its last matched detection
         self._id = np.zeros(0, np.int64)
         self._state = np.zeros(0, np.int64)
         self._hits = np.zeros(0, np.int64)
@@ -198,7 +199,7 @@ class Tracker:
             self._mean[self._state == LOST, _VELOCITY_H] = 0.0
             self._mean, self._cov = self.kalman.predict(self._mean, self._cov)
         if self.camera_motion is not None:
-            affine = self.camera_motion.estimate(frame, frame_scale)
+            affine = self.camera_motion.estimate(frame, frame_scale, boxes[usable])
             self._mean, self._cov = warp_states(self._mean, self._cov, affine)
         track_boxes = xyah_to_xyxy(self._mean)
         high = np.flatnonzero(usable & (scores > cfg.high_thresh))
@@ -226,6 +227,7 @@ class Tracker:
             )
             self._hits[matched] += 1
             self._last[matched] = ctx.now
+            self._observed[matched] = ctx.boxes[matched_det]
             self._score[matched] = ctx.scores[matched_det]
             self._det[matched] = matched_det
         self._state[np.concatenate([t1, t2])] = TRACKED
@@ -275,6 +277,7 @@ class Tracker:
         self._next_id += k
         self._mean = np.concatenate([self._mean, mean])
         self._cov = np.concatenate([self._cov, cov])
+        self._observed = np.concatenate([self._observed, boxes[det_idx]])
         self._id = np.concatenate([self._id, ids])
         self._state = np.concatenate([self._state, np.full(k, TRACKED if confirmed else TENTATIVE)])
         self._hits = np.concatenate([self._hits, np.ones(k, np.int64)])
@@ -292,6 +295,7 @@ class Tracker:
         for name in (
             "_mean",
             "_cov",
+            "_observed",
             "_id",
             "_state",
             "_hits",
