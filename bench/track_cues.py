@@ -50,22 +50,34 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.sequences:
             seqs = [args.data / rel for rel in SEQUENCES[name]]
-            outs = {}
-            for label, options in settings:
-                out = Path(tmp) / f"{name}-{len(outs)}".replace(" ", "_")
-                for seq in seqs:
-                    argv = ["track", str(seq), *shlex.split(options), "--out", str(out), "--quiet"]
-                    if cli(argv) != 0:
-                        raise SystemExit(f"polycepta {' '.join(argv)} failed")
-                outs[label] = out
+            options = {label: lambda i, o=o: shlex.split(o) for label, o in settings}
+            outs = track_all(seqs, options, Path(tmp), name)
             result = evaluate(seqs, outs)
             for label in outs:
-                c = result.combined(label)
-                cells = [f"{c[k]:.1f}" if k != "IDSW" else f"{c[k]}" for k in COLUMNS]
-                lines.append(f"| {name} | {label} | " + " | ".join(cells) + " |")
+                lines.append(f"| {name} | {label} | " + " | ".join(cells(result, label)) + " |")
                 print(lines[-1], flush=True)
     if args.markdown:
         args.markdown.write_text("\n".join(lines) + "\n")
+
+
+def track_all(seqs: list[Path], settings: dict, work: Path, name: str) -> dict[str, Path]:
+    """`polycepta track` of every sequence (index i) with each setting's options
+    ``settings[label](i)``: {label: results folder under ``work``}."""
+    outs = {}
+    for label, options in settings.items():
+        out = work / f"{name}-{len(outs)}".replace(" ", "_")
+        for i, seq in enumerate(seqs):
+            argv = ["track", str(seq), *options(i), "--out", str(out), "--quiet"]
+            if cli(argv) != 0:
+                raise SystemExit(f"polycepta {' '.join(argv)} failed")
+        outs[label] = out
+    return outs
+
+
+def cells(result, label: str) -> list[str]:
+    """The COLUMNS of a result set's combined scores, as table cells."""
+    c = result.combined(label)
+    return [f"{c[k]:.1f}" if k != "IDSW" else f"{c[k]}" for k in COLUMNS]
 
 
 if __name__ == "__main__":

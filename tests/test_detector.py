@@ -106,9 +106,57 @@ def test_track_video_with_a_detector(tmp_path, capsys):
     np.testing.assert_allclose(results.box[0], A_IN_FRAME)  # the first box is the detection
 
 
-def test_track_video_without_detections_says_what_to_pass(tmp_path, capsys):
+def test_track_video_without_a_detector_says_what_to_pass(tmp_path, capsys, monkeypatch):
+    import polycepta.detection.load as load
+
+    monkeypatch.setattr(load, "shipped_detector_path", lambda: None)  # an install without it
     video = _video(tmp_path / "clip.avi")
     assert main(["track", str(video), "--cue", "none", "--out", str(tmp_path / "r")]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1
     assert "--det FILE" in err and "--detector FILE.onnx" in err
+
+
+def yolox_raw_output() -> np.ndarray:
+    """A raw YOLOX head on a 64 x 64 input: 8x8 + 4x4 + 2x2 = 84 cells; one person in the
+    stride-8 cell at column 4, row 2: centre (32, 16), 16 x 16 (log 2 cells)."""
+    rows = np.zeros((84, 7), np.float32)
+    rows[:, 2:4] = -1.0  # small boxes everywhere else, as raw logs are
+    a = 2 * 8 + 4
+    rows[a] = [0.0, 0.0, np.log(2.0), np.log(2.0), 0.9, 1.0, 0.0]
+    return rows[None]
+
+
+def yolox_decoded_output() -> np.ndarray:
+    rows = yolox_raw_output()[0].copy()
+    rows[:, 2:4] = 8.0  # decoded: pixel sizes, all positive
+    rows[2 * 8 + 4, :4] = [32, 16, 16, 16]
+    return rows[None]
+
+
+@pytest.mark.parametrize("make_output", [yolox_raw_output, yolox_decoded_output])
+def test_yolox_outputs_decoded_or_not(make_output):
+    from polycepta.detection.yolo_onnx import resolve_layout
+
+    expected = "yolox-raw" if make_output is yolox_raw_output else "yolox"
+    assert resolve_layout(make_output(), YoloConfig(), (64, 64)) == expected
+    boxes, scores, _ = decode(make_output(), YoloConfig(), (64, 64))
+    np.testing.assert_allclose(boxes, [[24, 8, 40, 24]], rtol=1e-6)
+    np.testing.assert_allclose(scores, [0.9], rtol=1e-6)
+
+
+def test_yolox_is_fed_bgr_0_255_padded_at_the_bottom_right():
+    image = np.zeros((FRAME_H, FRAME_W, 3), np.uint8)
+    image[..., 0] = 200  # red
+    tensor, scale, pad = letterbox(image, (64, 64), yolox=True)
+    assert scale == 0.5 and list(pad) == [0, 0]
+    np.testing.assert_allclose(tensor[0, 2, :32], 200)  # red is the last channel (BGR)
+    np.testing.assert_allclose(tensor[0, 0, :32], 0)
+    np.testing.assert_allclose(tensor[0, :, 32:], 114)  # padding below
+
+
+def test_exported_yolox_detector_maps_boxes_to_the_frame(tmp_path):
+    detector = YoloOnnxDetector(export(tmp_path / "yolox.onnx", yolox_raw_output()), threads=1)
+    assert detector.yolox
+    rows = detector(np.zeros((FRAME_H, FRAME_W, 3), np.uint8))
+    np.testing.assert_allclose(rows, [[48, 16, 80, 48, 0.9, 0]], rtol=1e-6)

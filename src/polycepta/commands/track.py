@@ -35,8 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
             "detections are matched to tracks by box overlap fused with an appearance cue "
             "(--cue). Writes MOTChallenge result files (frame,id,left,top,width,height,score,"
             "-1,-1,-1). SEQ_OR_DATASET is a sequence folder, a dataset root (every folder with "
-            "a seqinfo.ini below it) or a video file (with --det or --detector); give several, "
-            "or a --manifest, and --workers N tracks them in parallel on Ray."
+            "a seqinfo.ini below it) or a video file (its people found by the person detector "
+            "shipped with the package unless --det or --detector is given); give several, or a "
+            "--manifest, and --workers N tracks them in parallel on Ray."
         ),
     )
     p.add_argument(
@@ -59,14 +60,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--det",
         type=Path,
-        help="detections file in MOTChallenge det.txt rows (default: each sequence's det/det.txt)",
+        help="detections file in MOTChallenge det.txt rows (default: each sequence's "
+        "det/det.txt; for a video: the shipped person detector's, see --detector)",
     )
     p.add_argument(
         "--detector",
         type=Path,
         metavar="FILE.onnx",
         help="for a video without --det: an ONNX detector run on every frame, persons (COCO "
-        "class 0) kept; YOLOv8/v11 (1, 4+nc, N) or YOLOv5/v7 (1, N, 5+nc) outputs",
+        "class 0) kept: YOLOv8/v11 (1, 4+nc, N), YOLOv5/v7 (1, N, 5+nc), YOLOX (1, N, 5+nc), "
+        "grid-decoded or not, or a TF Object Detection API SSD (default: the shipped one, "
+        "SSDLite-MobileNetV2 COCO, see src/polycepta/models/PERSON_DETECTOR.md)",
     )
     p.add_argument(
         "--detector-min-score",

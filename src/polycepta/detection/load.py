@@ -4,7 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-SHIPPED_DETECTOR = "person_detector.onnx"  # in polycepta/models/, with its card
+from polycepta.structures import InputError
+
+SHIPPED_DETECTOR = "person_detector.onnx"  # in polycepta/models/, with PERSON_DETECTOR.md
 
 
 def shipped_detector_path() -> Path | None:
@@ -14,12 +16,25 @@ def shipped_detector_path() -> Path | None:
 
 
 def load_detector(path: Path, min_score: float = 0.25, threads: int = 2):
-    """The detector of the ONNX file ``path``: ``detector(image (H, W, 3) uint8 RGB) ->
-    (n, 6)`` x1, y1, x2, y2, score, class rows in frame pixels. Every error names the file."""
+    """The detector of the ONNX file ``path``: a TF Object Detection API SSD (as shipped) or a
+    YOLO-layout export; ``detector(image (H, W, 3) uint8 RGB) -> (n, 6)`` x1, y1, x2, y2,
+    score, class rows in frame pixels. Every error names the file."""
+    from polycepta.detection.ssd_onnx import SsdOnnxDetector, is_ssd_session
     from polycepta.detection.yolo_onnx import YoloConfig, YoloOnnxDetector
-    from polycepta.structures import InputError
 
     path = Path(path)
     if not path.is_file():
         raise InputError(path, "--detector: no such file")
+    try:
+        from polycepta.embedding.embedder import onnx_session
+
+        session = onnx_session(path, threads)
+    except ImportError:
+        raise InputError(
+            path, "running an ONNX detector needs onnxruntime: pip install 'polycepta[onnx]'"
+        ) from None
+    except Exception as exc:  # onnxruntime raises its own types for unreadable models
+        raise InputError(path, f"not a readable ONNX model ({exc})") from None
+    if is_ssd_session(session):
+        return SsdOnnxDetector(path, session, min_score)
     return YoloOnnxDetector(path, YoloConfig(min_score=min_score), threads)
