@@ -37,3 +37,16 @@ def test_every_option_with_a_default_states_it():
             if "default" not in help_text.lower() and text not in help_text:
                 missing.append(f"{name} {action.option_strings[0]} (default {default!r})")
     assert not missing, missing
+
+
+def test_track_help_speaks_a_tracker_users_words():
+    """Issue 28: no option needs the paper to be understood, one spelling per option."""
+    parser = dict(_commands())["track"]
+    text = " ".join([parser.description, *(a.help or "" for a in parser._actions)])
+    options = {o for a in parser._actions for o in a.option_strings}
+    assert "--reid-mode" not in options  # folded into --cue reid-last | reid-ema
+    assert "SEQ_OR_DATASET is" in text and "SOURCE" not in text
+    assert "`polycepta train-reid`" in text and "`polycepta train`" in text  # who makes the files
+    assert "high_thresh" in text and "max_age" in text and "alpha" in text  # --tracker-config
+    assert "mean update gate U" not in text and "scores measured level" not in text
+    assert "1 / (1 + exp(-score / scale))" in text  # --score-map's logistic, written out
