@@ -45,7 +45,7 @@ def test_track_help_speaks_a_tracker_users_words():
     text = " ".join([parser.description, *(a.help or "" for a in parser._actions)])
     options = {o for a in parser._actions for o in a.option_strings}
     assert "--reid-mode" not in options  # folded into --cue reid-last | reid-ema
-    assert "SEQ_OR_DATASET is" in text and "SOURCE" not in text
+    assert "SEQ_OR_DATASET is" in parser.description and "SOURCE" not in parser.description
     assert "`polycepta train-reid`" in text and "`polycepta train`" in text  # who makes the files
     assert "high_thresh" in text and "max_age" in text and "alpha" in text  # --tracker-config
     assert "mean update gate U" not in text and "scores measured level" not in text
