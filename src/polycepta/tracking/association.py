@@ -88,19 +88,22 @@ def recover(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndar
     considered."""
     observed = iou_matrix(tracker._observed[pool], ctx.boxes[ctx.high[cand]])
     observed = np.where(observed >= tracker.config.recover_iou, observed, 0.0)
-    return match_fused(tracker, ctx, pool, cand, iou=observed)
+    return match_fused(tracker, ctx, pool, cand, recovering=observed)
 
 
-def match_fused(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray, iou=None):
+def match_fused(
+    tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray, recovering=None
+):
     """Tracks ``pool`` (rows) vs the high detections at positions ``cand``, fused cost:
     matched rows (k,), their positions in ``high`` (k,), unmatched rows, unmatched
-    positions in ``high``, and the Association columns. ``iou`` (len(pool), len(cand)):
-    the overlap to use instead of the predicted boxes' (:func:`recover`)."""
+    positions in ``high``, and the Association columns. ``recovering`` (len(pool),
+    len(cand)): the overlap to use instead of the predicted boxes' (:func:`recover`). With
+    a calibration (``FusionConfig.calibrate``), the rule sees each cosine as the probability
+    of the same person in this sequence, and the frame's pairs teach the calibration."""
     cfg = tracker.config
     scores, cls, high = ctx.scores, ctx.cls, ctx.high[cand]
     det_emb, det_valid, now = ctx.det_emb[cand], ctx.det_valid[cand], ctx.now
-    if iou is None:
-        iou = ctx.iou_high[np.ix_(pool, cand)]
+    iou = ctx.iou_high[np.ix_(pool, cand)] if recovering is None else recovering
     cost_k = motion_cost_from_iou(iou, score_weights(tracker, scores[high]))
     if cfg.motion_valid_frames is None:
         motion_valid = np.ones(len(pool), dtype=bool)
@@ -116,10 +119,16 @@ def match_fused(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.
             track_exists = track_exists & (tracker._state[pool] == LOST)
         if track_exists.any():
             sim = appearance_similarity(track_emb, det_emb)
+    weighed = sim
+    if sim is not None and tracker.calibration is not None:
+        weighed = tracker.calibration.probability(sim)
+        if recovering is None:
+            valid = track_exists[:, None] & det_valid[None, :]
+            tracker.calibration.observe(sim, iou, valid)
     evidence = PairEvidence(
         motion_cost=cost_k,
         iou=iou,
-        similarity=np.zeros_like(cost_k) if sim is None else sim,
+        similarity=np.zeros_like(cost_k) if weighed is None else weighed,
         motion_valid=motion_valid,
         track_has_appearance=track_exists,
         det_has_appearance=det_valid,

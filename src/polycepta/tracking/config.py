@@ -69,6 +69,9 @@ class FusionConfig:
         margin: ``evidence``: a pair's appearance counts fully when its similarity exceeds every
             rival's in its row and column by this much, linearly less below.
         age_seconds: ``evidence``: appearance taught this many seconds ago counts exp(-1).
+        calibrate: every rule sees each cosine as the probability that the pair is one
+            person, from this sequence's own cosines so far
+            (:mod:`polycepta.tracking.calibration`), instead of the cosine itself.
     """
 
     alpha: float = 0.3
@@ -82,6 +85,7 @@ class FusionConfig:
     appearance_thresh: float = 0.25
     margin: float = 0.1
     age_seconds: float = 2.0
+    calibrate: bool = False
 
     def __post_init__(self) -> None:
         if self.rule not in FUSION_RULES:

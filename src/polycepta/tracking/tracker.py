@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from polycepta.tracking.association import match_confirmed, match_iou
+from polycepta.tracking.calibration import SimilarityCalibration
 from polycepta.tracking.camera_motion import CameraMotion, SparseFlowMotion, warp_states
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import clear_by_motion, iou_matrix
@@ -62,6 +63,7 @@ class Tracker:
         if camera_motion is None and self.config.camera_motion != "none":
             camera_motion = SparseFlowMotion()
         self.camera_motion = camera_motion
+        self.calibration = SimilarityCalibration() if self.config.fusion.calibrate else None
         self.kalman = KalmanFilter(self.config.std_weight_position, self.config.std_weight_velocity)
         self.reset(frame_rate)
 
@@ -88,6 +90,8 @@ class Tracker:
         self.appearance.reset()
         if self.camera_motion is not None:
             self.camera_motion.reset()
+        if self.calibration is not None:
+            self.calibration.reset()
 
     @property
     def needs_image(self) -> bool:
