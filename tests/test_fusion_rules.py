@@ -178,3 +178,29 @@ def test_bad_stage_one_settings_are_refused(field, value):
 
     with pytest.raises(PolyceptaError, match=field):
         TrackerConfig(**{field: value})
+
+
+def test_buffered_iou_widens_both_boxes_by_the_seconds_unchecked():
+    from polycepta.tracking.association import buffered_iou
+    from polycepta.tracking.config import TrackerConfig
+    from polycepta.tracking.frame import FrameContext
+    from polycepta.tracking.tracker import Tracker
+
+    tracker = Tracker(TrackerConfig(iou_buffer=0.5, iou_buffer_per_second=1.0), frame_rate=10.0)
+    tracker._last = np.array([9, 5])  # tracks last measured 1 and 5 frames ago
+    boxes = np.array([[20.0, 0.0, 30.0, 10.0]])
+    ctx = FrameContext(
+        now=10,
+        track_boxes=np.array([[0.0, 0.0, 10.0, 10.0], [0.0, 0.0, 10.0, 10.0]]),
+        iou_high=np.zeros((2, 1)),
+        boxes=boxes,
+        scores=np.array([0.9]),
+        cls=np.array([-1]),
+        high=np.array([0]),
+        det_emb=np.zeros((1, 0)),
+        det_valid=np.zeros(1, bool),
+    )
+    iou = buffered_iou(tracker, ctx, np.array([0, 1]), np.array([0]))
+    # Track 0: buffer 0.6 -> boxes [-6, 16] and [14, 36] in x, [-6, 16] in y: 2 x 22 shared.
+    # Track 1: buffer 1.0 -> [-10, 20] and [10, 40]: 10 x 30 of 900 + 900 - 300.
+    np.testing.assert_allclose(iou[:, 0], [44 / (2 * 484 - 44), 300 / 1500])

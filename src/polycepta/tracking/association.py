@@ -80,6 +80,32 @@ def match_confirmed(tracker: Tracker, ctx: FrameContext):
     )
 
 
+def buffered_iou(tracker: Tracker, ctx: FrameContext, pool, cand) -> np.ndarray:
+    """(len(pool), len(cand)) IoU of boxes widened by ``b`` of their size on every side
+    (C-BIoU, Yang et al. 2023), ``b = iou_buffer + iou_buffer_per_second * seconds since the
+    track's box was last measured``: the longer a prediction has gone unchecked, and the
+    lower the frame rate, the farther the person may be from it."""
+    cfg = tracker.config
+    seconds = (ctx.now - tracker._last[pool]) / tracker.frame_rate
+    buffer = (cfg.iou_buffer + cfg.iou_buffer_per_second * seconds)[:, None, None]
+    tracks = _widen(ctx.track_boxes[pool][:, None, :], buffer)  # (m, 1, 4)
+    dets = ctx.boxes[ctx.high[cand]]
+    dets = _widen(np.broadcast_to(dets[None], (len(pool), *dets.shape)), buffer)  # (m, n, 4)
+    lo, hi = np.maximum(tracks[..., :2], dets[..., :2]), np.minimum(tracks[..., 2:], dets[..., 2:])
+    inter = np.prod(np.clip(hi - lo, 0.0, None), axis=-1)
+    area_t = np.prod(tracks[..., 2:] - tracks[..., :2], axis=-1)
+    area_d = np.prod(dets[..., 2:] - dets[..., :2], axis=-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.nan_to_num(inter / (area_t + area_d - inter))
+
+
+def _widen(boxes: np.ndarray, buffer: np.ndarray) -> np.ndarray:
+    """(..., 4) x1y1x2y2 boxes grown by ``buffer`` (broadcast) of their width and height."""
+    size = boxes[..., 2:] - boxes[..., :2]
+    grow = np.concatenate([size, size], axis=-1) * buffer * np.array([-1, -1, 1, 1])
+    return boxes + grow
+
+
 def recover(tracker: Tracker, ctx: FrameContext, pool: np.ndarray, cand: np.ndarray):
     """OC-SORT's observation-centric recovery: tracks left unmatched by stage 1 against the
     detections left, with the IoU of each track's last *observed* box instead of its
@@ -103,7 +129,12 @@ def match_fused(
     cfg = tracker.config
     scores, cls, high = ctx.scores, ctx.cls, ctx.high[cand]
     det_emb, det_valid, now = ctx.det_emb[cand], ctx.det_valid[cand], ctx.now
-    iou = ctx.iou_high[np.ix_(pool, cand)] if recovering is None else recovering
+    if recovering is not None:
+        iou = recovering
+    elif cfg.iou_buffer > 0 or cfg.iou_buffer_per_second > 0:
+        iou = buffered_iou(tracker, ctx, pool, cand)
+    else:
+        iou = ctx.iou_high[np.ix_(pool, cand)]
     cost_k = motion_cost_from_iou(iou, score_weights(tracker, scores[high]))
     if cfg.motion_valid_frames is None:
         motion_valid = np.ones(len(pool), dtype=bool)

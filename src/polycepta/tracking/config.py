@@ -218,6 +218,9 @@ class TrackerConfig:
             high detections left by the IoU of their last observed box (OC-SORT's
             observation-centric recovery), fused with appearance by the same rule; pairs
             overlapping less than this do not count. None: no recovery step.
+        iou_buffer, iou_buffer_per_second: stage 1 compares boxes widened on every side by
+            ``iou_buffer + iou_buffer_per_second * seconds since the track's last box`` of
+            their size (buffered IoU, C-BIoU); 0 and 0: plain IoU.
     """
 
     high_thresh: float = 0.5
@@ -248,10 +251,14 @@ class TrackerConfig:
     camera_motion: str = "none"
     cascade_seconds: float | None = None
     recover_iou: float | None = None
+    iou_buffer: float = 0.0
+    iou_buffer_per_second: float = 0.0
 
     def __post_init__(self) -> None:
         if self.cascade_seconds is not None and not 0.0 <= self.cascade_seconds < math.inf:
             raise PolyceptaError(f"cascade_seconds must be finite, >= 0: {self.cascade_seconds}")
+        if not (0.0 <= self.iou_buffer < math.inf and 0.0 <= self.iou_buffer_per_second < math.inf):
+            raise PolyceptaError("iou_buffer and iou_buffer_per_second must be finite and >= 0")
         if self.recover_iou is not None and not 0.0 < self.recover_iou <= 1.0:
             raise PolyceptaError(f"recover_iou must be in (0, 1], got {self.recover_iou}")
         if self.camera_motion not in CMC_METHODS:
