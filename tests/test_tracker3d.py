@@ -199,7 +199,9 @@ def test_appearance_path_with_images(tmp_path):
 def test_track3d_command_writes_kitti_results(tmp_path, capsys):
     root = write_kitti_root(tmp_path / "kitti")
     out = tmp_path / "out"
-    code = main(["track3d", str(root), "--det3d", str(root / "det"), "--out", str(out)])
+    # four frames: too short for the generic preset's ghost removal, switched off here
+    argv = ["track3d", str(root), "--det3d", str(root / "det"), "--min-track-evidence", "0"]
+    code = main([*argv, "--out", str(out)])
     assert code == 0
     lines = (out / "data" / "0000.txt").read_text().splitlines()
     fields = lines[0].split()
@@ -239,7 +241,8 @@ def test_end_to_end_on_a_kitti_val_sequence(shared_data, tmp_path):
 def test_eval_scores_track3d_results_with_a_seqmap(tmp_path, capsys):
     root = write_kitti_root(tmp_path / "kitti")
     out = tmp_path / "out"
-    assert main(["track3d", str(root), "--det3d", str(root / "det"), "--out", str(out)]) == 0
+    argv = ["track3d", str(root), "--det3d", str(root / "det"), "--min-track-evidence", "0"]
+    assert main([*argv, "--out", str(out)]) == 0
     results = (out / "data" / "0000.txt").read_text().splitlines()
     labels = root / "gt" / "label_02"
     labels.mkdir()

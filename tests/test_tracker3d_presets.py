@@ -61,8 +61,8 @@ def test_a_folder_name_hints_at_its_preset(tmp_path):
 
 
 def test_score_rule_median_and_tenth_percentile():
-    scores = np.arange(11.0)  # 0 .. 10: median 5, 10th percentile 1
-    assert score_rule(scores) == {"high_score": 5.0, "new_track_score": 5.0, "low_score": 1.0}
+    scores = np.arange(11.0)  # 0 .. 10: 40th percentile 4, 20th percentile 2
+    assert score_rule(scores) == {"high_score": 4.0, "new_track_score": 4.0, "low_score": 2.0}
     same = score_rule(np.full(4, 0.7))  # no spread: every detection is high
     assert same["high_score"] < 0.7 and same["low_score"] < 0.7
     assert score_rule(np.array([np.nan])) == {}
@@ -85,13 +85,13 @@ def test_preset_printed_and_overridden_by_one_option(tmp_path):
 
 def test_without_preset_the_score_rule_and_a_hint(tmp_path):
     config, notes = resolved(["root", "--det3d", str(tmp_path / "virconv")])
-    assert (config.high_score, config.new_track_score, config.low_score) == (5.0, 5.0, 1.0)
+    assert (config.high_score, config.new_track_score, config.low_score) == (4.0, 4.0, 2.0)
     assert (
         config.measurement_position_std == load_preset(GENERIC).settings["measurement_position_std"]
     )
     assert notes[-1] == f"hint: --preset virconv was chosen for detections like {tmp_path}/virconv"
     config, _ = resolved(["root", "--det3d", "x", "--high-score", "7"])
-    assert (config.high_score, config.new_track_score) == (7.0, 5.0)  # the option wins
+    assert (config.high_score, config.new_track_score) == (7.0, 4.0)  # the option wins
 
 
 def test_track3d_prints_the_preset(tmp_path, capsys):
@@ -175,3 +175,35 @@ def test_confirmed_track_reported_with_the_confirming_2d_box():
         # only the confirmed detection's track carries the camera box
         np.testing.assert_array_equal(out.box2d[0], camera[0] if on else [np.nan] * 4)
         assert np.isnan(out.box2d[1]).all()
+
+
+def test_with_det2d_settings_apply_only_when_2d_detections_are_fused(tmp_path, monkeypatch):
+    import polycepta.tracking3d.presets as presets
+
+    text = {
+        "settings": {"high_score": 1.0, "max_age": 7},
+        "fusion2d": {"output_confirming_box": True},
+        "with_det2d": {"high_score": 2.5},
+    }
+    (tmp_path / "mine.json").write_text(json.dumps(text))
+    mine = load_preset("mine", tmp_path)
+    assert "high_score=2.5" in mine.describe(det2d=True) and "high_score=1" in mine.describe()
+    monkeypatch.setattr(presets, "load_preset", lambda name: mine)
+    fused, _ = resolved(["root", "--det3d", "d", "--preset", "pvrcnn", "--det2d", "d2"])
+    alone, _ = resolved(["root", "--det3d", "d", "--preset", "pvrcnn"])
+    assert (fused.high_score, fused.max_age, fused.fusion2d.output_confirming_box) == (2.5, 7, True)
+    assert (alone.high_score, alone.max_age) == (1.0, 7)
+    bad = {"settings": {}, "with_det2d": {"fusion2d": {}}}
+    (tmp_path / "bad.json").write_text(json.dumps(bad))
+    with pytest.raises(InputError, match="'fusion2d' is not a Tracker3DConfig field"):
+        load_preset("bad", tmp_path)
+
+
+def test_generic_preset_drops_a_four_frame_sequence_as_ghosts(tmp_path, capsys):
+    # the same two cars as test_track3d_command_writes_kitti_results: 4 matched frames each,
+    # evidence about 4 < the generic preset's 15, so nothing is written
+    root = write_kitti_root(tmp_path / "kitti")
+    argv = ["track3d", str(root), "--det3d", str(root / "det"), "--out", str(tmp_path / "o")]
+    assert main([*argv, "--quiet"]) == 0
+    assert (tmp_path / "o" / "data" / "0000.txt").read_text() == ""
+    assert "min_track_evidence=15" in capsys.readouterr().out

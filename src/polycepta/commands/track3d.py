@@ -133,7 +133,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="settings chosen for a detector on the KITTI training sequences "
         f"(src/polycepta/tracking3d/presets/NAME.json), printed when used; any option "
         f"overrides one of them. Default: the {GENERIC} preset with score cuts from the "
-        "run's score distribution (median: high and new-track cut, 10th percentile: low cut)",
+        "run's score distribution (40th percentile: high and new-track cut, 20th: low cut)",
     )
     add_backbone_args(p)
     _config_options(p, Tracker3DConfig)
@@ -174,12 +174,14 @@ def resolve_config(args: argparse.Namespace, scores):
     from polycepta.tracking3d.presets import GENERIC, load_preset, preset_for_folder, score_rule
 
     preset = load_preset(args.preset or GENERIC)
-    settings, notes = dict(preset.settings), [preset.describe()]
+    fused = args.det2d is not None
+    settings = preset.settings | preset.with_det2d if fused else dict(preset.settings)
+    notes = [preset.describe(fused)]
     if args.preset is None:
         rule = score_rule(scores)
         settings |= rule
         cuts = ", ".join(f"{k}={v:.3g}" for k, v in rule.items())
-        notes.append(f"score cuts from this run's scores (median / 10th percentile): {cuts}")
+        notes.append(f"score cuts from this run's scores (40th / 20th percentile): {cuts}")
         fits = preset_for_folder(args.det3d)
         if fits is not None:
             notes.append(f"hint: --preset {fits} was chosen for detections like {args.det3d}")

@@ -4,7 +4,11 @@ unknown detector.
 A preset is a JSON file in ``presets/`` beside this module, readable as is::
 
     {"detector": "...", "folders": ["pointrcnn", ...], "chosen": "how and on what",
-     "settings": {Tracker3DConfig field: value, ...}, "fusion2d": {Fusion2DConfig field: ...}}
+     "settings": {Tracker3DConfig field: value, ...}, "fusion2d": {Fusion2DConfig field: ...},
+     "with_det2d": {Tracker3DConfig field: value, ...}}
+
+``with_det2d`` (optional) replaces some settings when 2D detections are fused (``--det2d``):
+a camera box confirming a LiDAR box changes which score cut pays.
 
 Every preset was chosen on the ten KITTI training sequences outside val (docs/kitti3d.md).
 ``folders`` are detection-folder names the preset fits (a hint when ``--preset`` is not given).
@@ -27,16 +31,19 @@ from polycepta.structures import InputError
 
 PRESET_DIR = Path(__file__).with_name("presets")
 GENERIC = "generic"  # the preset of an unknown detector (its score cuts: score_rule)
-_KEYS = {"detector", "folders", "chosen", "settings", "fusion2d"}
-# The unknown-detector rule (score_rule): quantiles of all detection scores of the run.
-HIGH_QUANTILE = 0.5  # above: the first stage, and new tracks
-LOW_QUANTILE = 0.1  # at or below: dropped
+_KEYS = {"detector", "folders", "chosen", "settings", "fusion2d", "with_det2d"}
+# The unknown-detector rule (score_rule): quantiles of all detection scores of the run, the
+# best mean rank of 0.3 / 0.4 / 0.5 x 0.1 / 0.2 over the four detectors' training sequences
+# (bench/kitti3d_rule.py); the presets' own cuts lie at the 18th to 50th percentile.
+HIGH_QUANTILE = 0.4  # above: the first stage, and new tracks
+LOW_QUANTILE = 0.2  # at or below: dropped
 
 
 @dataclass(frozen=True)
 class Preset:
     """One preset file. settings / fusion2d: field -> value of Tracker3DConfig /
-    Fusion2DConfig (fields not named keep their defaults)."""
+    Fusion2DConfig (fields not named keep their defaults); with_det2d: the settings that
+    differ when 2D detections are fused."""
 
     name: str
     path: Path
@@ -45,10 +52,13 @@ class Preset:
     folders: tuple[str, ...]
     settings: dict
     fusion2d: dict
+    with_det2d: dict = dataclasses.field(default_factory=dict)
 
-    def describe(self) -> str:
-        """One line for the terminal: name, file, every setting."""
-        items = [*self.settings.items(), *(("fusion2d_" + k, v) for k, v in self.fusion2d.items())]
+    def describe(self, det2d: bool = False) -> str:
+        """One line for the terminal: name, file, every setting (``det2d``: as fused)."""
+        settings = self.settings | self.with_det2d if det2d else self.settings
+        fusion = self.fusion2d if det2d else {}
+        items = [*settings.items(), *(("fusion2d_" + k, v) for k, v in fusion.items())]
         values = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in items)
         return f"preset {self.name} ({self.path}): {values}"
 
@@ -95,6 +105,7 @@ def load_preset(name: str, folder: Path = PRESET_DIR) -> Preset:
         tuple(str(f).lower() for f in data.get("folders", [name])),
         _checked_fields(path, data["settings"], Tracker3DConfig),
         _checked_fields(path, data.get("fusion2d", {}), Fusion2DConfig),
+        _checked_fields(path, data.get("with_det2d", {}), Tracker3DConfig),
     )
 
 
@@ -110,8 +121,8 @@ def preset_for_folder(det_folder: Path) -> str | None:
 
 def score_rule(scores: np.ndarray) -> dict[str, float]:
     """Score cuts for an unknown detector from its scores (n,) over the whole run:
-    ``high_score`` = ``new_track_score`` = their median (:data:`HIGH_QUANTILE`), ``low_score``
-    = their 10th percentile (:data:`LOW_QUANTILE`). Scale-free: it reads logits and
+    ``high_score`` = ``new_track_score`` = their 40th percentile (:data:`HIGH_QUANTILE`),
+    ``low_score`` = their 20th (:data:`LOW_QUANTILE`). Scale-free: it reads logits and
     probabilities alike. Scores that do not spread (one value) are all high; no scores: {}
     (the dataclass defaults)."""
     scores = np.asarray(scores, dtype=np.float64)
