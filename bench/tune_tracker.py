@@ -7,13 +7,15 @@ second half (validation, reported only). Detection embeddings are computed once 
 through the embedding cache, so a sweep only re-runs the tracker. Each grid point is a dict of
 TrackerConfig / FusionConfig fields plus "cue" (none, reid-last, reid-ema, polycepta) and
 optionally "model", "polycepta_read" and "reid_momentum"; the table prints combined HOTA /
-IDF1 / IDSW per point over the halves.
+IDF1 / IDSW per point over the halves. ``--workers N`` (``--ray-address``) scores N points at
+once on Ray, one task per point; each worker builds the embeddings once.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import tempfile
@@ -23,6 +25,7 @@ import numpy as np
 
 from paths import data_root
 from polycepta.appearance.reading import DEFAULT_READ
+from polycepta.commands.common import add_pool_args, pool_from
 from polycepta.data.sequences import half_split
 from polycepta.data.split import write_frame_window
 from polycepta.embedding.cache import build_cache
@@ -37,6 +40,7 @@ from polycepta.io.mot import (
     read_seqinfo,
     write_results,
 )
+from polycepta.runs.engine import run_tasks
 from polycepta.tracking.build import (
     AppearanceOptions,
     PrecomputedEmbedder,
@@ -137,46 +141,72 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path, default=None)
     parser.add_argument("--halves-dir", type=Path, default=Path(tempfile.gettempdir()) / "halves")
     parser.add_argument("--json", type=Path, help="write the table as JSON lines")
+    add_pool_args(parser, "grid point")
     args = parser.parse_args()
+    pool = pool_from(args)
 
     sequences = []
     for folder in halves(args.data, args.halves_dir, args.split):
         # Raw scores: each grid point applies its own score rule ("score_rule", default auto).
         sequences.append((folder, load_sequence(folder, with_gt=False, score_rule=None)))
-    precomputed: dict[str, list[PrecomputedEmbedder]] = {}
-    affines: dict[str, np.ndarray] = {}
+    grid = json.loads(args.grid.read_text())
+    print(f"{len(sequences)} {args.split} halves; {len(grid)} grid points")
+    make = functools.partial(PointScorer, sequences, args.weights, args.cache_dir)
+    rows = [None] * len(grid)
+    for index, row in run_tasks(make, grid, pool):
+        rows[index] = row
+        c, point = row, row["point"]
+        main_seqs = {k: v for k, v in row["per_sequence"].items() if k in MAIN_SEQUENCES}
+        print(
+            f"{json.dumps(point):70s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f} "
+            f"MOTA {c['MOTA']:5.1f} IDSW {c['IDSW']:4d}  "
+            + " ".join(
+                f"{k[:8]}:{v['HOTA']:.1f}/{v['IDF1']:.1f}/{v['IDSW']}" for k, v in main_seqs.items()
+            ),
+            flush=True,
+        )
+    if args.json:
+        args.json.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
-    def embedders_for(options: AppearanceOptions) -> list[PrecomputedEmbedder]:
+
+class PointScorer:
+    """Scores one grid point per call (a worker of ``run_tasks``): the halves tracked with the
+    point's settings, then TrackEval over them."""
+
+    def __init__(self, sequences, weights: Path | None, cache_dir: Path | None):
+        self.sequences, self.weights, self.cache_dir = sequences, weights, cache_dir
+        self.precomputed: dict[str, list[PrecomputedEmbedder]] = {}
+        self.affines: dict[str, np.ndarray] = {}
+
+    def embedders_for(self, options: AppearanceOptions) -> list[PrecomputedEmbedder]:
         """Each half's detection embeddings by the backbone the cue runs (a Polycepta model
         trained with --finetune-backbone brings its own), computed once through the cache."""
         key = f"polycepta:{options.model}" if options.cue == "polycepta" else ""
-        if key not in precomputed:
-            embedder = build_embedder(dataclasses.replace(options, weights=args.weights))
-            precomputed[key] = []
-            for _folder, seq in sequences:
+        if key not in self.precomputed:
+            embedder = build_embedder(dataclasses.replace(options, weights=self.weights))
+            self.precomputed[key] = []
+            for _folder, seq in self.sequences:
                 cached = build_cache(
-                    seq, embedder, args.cache_dir, include_det=True, progress=False
+                    seq, embedder, self.cache_dir, include_det=True, progress=False
                 )
-                precomputed[key].append(
+                self.precomputed[key].append(
                     PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
                 )
-        return precomputed[key]
+        return self.precomputed[key]
 
-    grid = json.loads(args.grid.read_text())
-    print(f"{len(sequences)} {args.split} halves; {len(grid)} grid points")
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for index, point in enumerate(grid):
+    def __call__(self, point: dict) -> dict:
+        sequences = self.sequences
+        with tempfile.TemporaryDirectory() as tmp:
             config, options = config_of(point)
-            result_dir = Path(tmp) / f"p{index}"
-            pres = embedders_for(options) if options.cue != "none" else [None] * len(sequences)
+            result_dir = Path(tmp) / "p"
+            pres = self.embedders_for(options) if options.cue != "none" else [None] * len(sequences)
             for (_folder, raw), pre in zip(sequences, pres, strict=True):
                 rule = point.get("score_rule", "auto")
                 rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)
                 seq = dataclasses.replace(raw, det=apply_score_rule(raw.det, rule))
                 tracker = build_tracker(config, options, seq.info.frame_rate, embedder=pre)
                 if config.camera_motion != "none":
-                    tracker.camera_motion = PrecomputedMotion(camera_affines(seq, affines))
+                    tracker.camera_motion = PrecomputedMotion(camera_affines(seq, self.affines))
                 write_results(
                     result_dir / f"{seq.info.name}.txt",
                     track_sequence(seq, tracker, progress=False),
@@ -188,7 +218,7 @@ def main() -> None:
                 if s != "COMBINED"
             }
             c = res.combined("p")
-            row = {
+            return {
                 "point": point,
                 "HOTA": c["HOTA"],
                 "IDF1": c["IDF1"],
@@ -196,19 +226,6 @@ def main() -> None:
                 "IDSW": c["IDSW"],
                 "per_sequence": per,
             }
-            rows.append(row)
-            main_seqs = {k: v for k, v in per.items() if k in MAIN_SEQUENCES}
-            print(
-                f"{json.dumps(point):70s} HOTA {c['HOTA']:5.1f} IDF1 {c['IDF1']:5.1f} "
-                f"MOTA {c['MOTA']:5.1f} IDSW {c['IDSW']:4d}  "
-                + " ".join(
-                    f"{k[:8]}:{v['HOTA']:.1f}/{v['IDF1']:.1f}/{v['IDSW']}"
-                    for k, v in main_seqs.items()
-                ),
-                flush=True,
-            )
-    if args.json:
-        args.json.write_text("".join(json.dumps(r) + "\n" for r in rows))
 
 
 if __name__ == "__main__":

@@ -98,3 +98,29 @@ def test_a_killed_worker_is_retried_and_leaves_no_partial_file(ray_instance, dat
     assert result_files(out) == expected
     assert not temporary_files(out)
     assert len((out / LEDGER_NAME).read_text().splitlines()) == len(NAMES)
+
+
+def test_study_rows_on_two_workers_score_as_the_serial_study(ray_instance, tmp_path):
+    """One task per study row: the rows train from the same seed on other processes and
+    give the serial run's figures, in the table's order."""
+    from helpers.objects import fake_objects
+    from polycepta.study.metrics import Windows
+    from polycepta.study.table import StudyConfig, run_study
+    from polycepta.train.loop import TrainConfig
+
+    train, validation = fake_objects(6, 20, seed=1), fake_objects(6, 20, seed=2)
+    config = StudyConfig(
+        gaps=(1, 3), windows=Windows(3, 10), train=TrainConfig(epochs=1, seed=5),
+        rows=("raw", "reid", "full"),
+    )  # fmt: skip
+
+    def figures(result):
+        return [(r.key, {g: m.similarity for g, m in r.gaps.items()}) for r in result.rows]
+
+    serial = run_study(train, validation, config, tmp_path / "a", progress=False)
+    parallel = run_study(
+        train, validation, config, tmp_path / "b", progress=False, pool=PoolConfig(workers=2)
+    )
+    assert [k for k, _ in figures(parallel)] == ["raw", "reid", "full"]
+    assert figures(parallel) == figures(serial)
+    assert sorted(parallel.models) == ["full", "reid"]

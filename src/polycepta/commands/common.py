@@ -40,6 +40,37 @@ def add_embedding_args(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_pool_args(p: argparse.ArgumentParser, task: str) -> None:
+    """--workers and --ray-address: ``task`` (one input, one row) per worker at a time."""
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        metavar="N",
+        help=f"run N at once, one {task} per task, each worker a process that loads what the "
+        "tasks share once, on a local Ray instance started for the run (default 1: one after "
+        "another in this process, without Ray; more needs pip install 'polycepta[ray]')",
+    )
+    p.add_argument(
+        "--ray-address",
+        metavar="ADDRESS",
+        help="run the workers on an existing Ray cluster (auto, HOST:6379 or "
+        "ray://HOST:10001) instead of a local instance; the data and outputs must be on a "
+        "file system every machine sees (default: none)",
+    )
+
+
+def pool_from(args: argparse.Namespace):
+    """The :class:`~polycepta.runs.engine.PoolConfig` of --workers / --ray-address; a missing
+    Ray is a one-line error here, before anything loads."""
+    from polycepta.runs.engine import PoolConfig, require_ray
+
+    pool = PoolConfig(workers=args.workers, address=args.ray_address)
+    if pool.uses_ray:
+        require_ray()
+    return pool
+
+
 def check_output_folder(path: Path, what: str = "--out") -> None:
     """Fail before any work when ``path`` cannot become a folder we can write in: it is a
     file, or it (or the nearest existing parent) is not writable."""

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from polycepta.commands.common import add_embedding_args
+from polycepta.commands.common import add_embedding_args, add_pool_args, pool_from
 
 ROWS_HELP = (
     "comma-separated rows or groups: raw, ema, reid, plain, vrr, gate, full, no_orth, "
@@ -103,6 +103,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         default=1,
         help="torch threads for training (1: the cell's ops are too small to share)",
     )
+    add_pool_args(p, "row (trained and evaluated)")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)
 
@@ -122,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     from polycepta.train.loop import TrainConfig
 
     check_output_folder(args.out)
+    pool = pool_from(args)
     try:
         windows = Windows(args.start_lifetime, args.end_lifetime, not args.all_objects)
     except ValueError as exc:
@@ -144,6 +146,7 @@ def run(args: argparse.Namespace) -> int:
         cache_dir=args.cache_dir,
         progress=not args.quiet,
         threads=args.threads,
+        pool=pool,
     )
     started = time.perf_counter()
     embedder = make_embedder(

@@ -11,7 +11,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from polycepta.commands.common import check_output_file, check_output_folder
+from polycepta.commands.common import (
+    add_pool_args,
+    check_output_file,
+    check_output_folder,
+    pool_from,
+)
 from polycepta.commands.track_args import (
     add_common_tracking_args,
     appearance_options_from,
@@ -106,22 +111,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def _add_run_args(p: argparse.ArgumentParser) -> None:
     """Many inputs: workers, a Ray cluster, resuming."""
-    p.add_argument(
-        "--workers",
-        type=int,
-        default=1,
-        metavar="N",
-        help="track N inputs at once, each worker a process that loads the backbone and model "
-        "once, on a local Ray instance started for the run (default 1: one after another in "
-        "this process, without Ray; needs pip install 'polycepta[ray]')",
-    )
-    p.add_argument(
-        "--ray-address",
-        metavar="ADDRESS",
-        help="run the workers on an existing Ray cluster (auto, HOST:6379 or "
-        "ray://HOST:10001) instead of a local instance; inputs and --out must be on a file "
-        "system every machine sees (default: none)",
-    )
+    add_pool_args(p, "input (video or sequence)")
     p.add_argument(
         "--skip-existing",
         action="store_true",
@@ -138,7 +128,7 @@ def run(args: argparse.Namespace) -> int:
     config = tracker_config_from(args)
     check_model_files(args)
     _check_outputs(args)
-    pool = _pool_from(args)
+    pool = pool_from(args)
     inputs = _load_inputs(args, parse_cue(args.cue)[0])
     plans = _output_plans(args, [item.name for item in inputs])
     options = appearance_options_from(args)
@@ -168,7 +158,7 @@ def _track(args, inputs, plans, config, options, run_options, pool) -> int:
         resolve_device(args.device)  # a missing GPU: one line, before any model loads
     options = dataclasses.replace(options, device=args.device)
     if pool.uses_ray:
-        options = dataclasses.replace(options, threads=_worker_threads(pool, options))
+        options = dataclasses.replace(options, threads=_worker_threads(pool))
         pool = dataclasses.replace(pool, cpus_per_worker=options.threads)
     tasks = tasks_of(inputs, plans)
     many = len(tasks) > 1 or pool.uses_ray  # one bar over all inputs, and a summary
@@ -186,24 +176,15 @@ def _track(args, inputs, plans, config, options, run_options, pool) -> int:
     return 0
 
 
-def _worker_threads(pool, options) -> int:
-    """Threads per worker: the local machine's cores shared out, else the options' own (a
-    cluster's machines are not this one). Results do not depend on it."""
+def _worker_threads(pool) -> int:
+    """Threads (and CPUs reserved) per worker: this machine's cores shared out, or 1 on a
+    cluster (whose machines are not this one: start a worker per CPU). Results do not
+    depend on it (embeddings are bit-identical on 1 and 2 threads)."""
     import os
 
     if pool.address is not None:
-        return options.threads or 1
+        return 1
     return max(1, (os.cpu_count() or 1) // pool.workers)
-
-
-def _pool_from(args: argparse.Namespace):
-    """The pool of --workers / --ray-address; Ray is checked for before anything loads."""
-    from polycepta.runs.engine import PoolConfig, require_ray
-
-    pool = PoolConfig(workers=args.workers, address=args.ray_address)
-    if pool.uses_ray:
-        require_ray()
-    return pool
 
 
 def _load_inputs(args: argparse.Namespace, cue: str) -> list:

@@ -37,8 +37,10 @@ class TrackTask:
 @dataclass(frozen=True)
 class TaskOutcome:
     """What a worker reports for a finished input: its frames, result rows, seconds spent
-    (start-up excluded), the lines it would have printed, and with a worker's first input the
-    seconds the worker took to start (loading the backbone and model; else 0)."""
+    (start-up excluded) and CPU seconds of its process in that time (every thread: what the
+    input cost, whatever else ran on the machine), the lines it would have printed, and with
+    a worker's first input the seconds the worker took to start (loading the backbone and
+    model; else 0)."""
 
     name: str
     frames: int
@@ -46,6 +48,7 @@ class TaskOutcome:
     seconds: float
     log: tuple[str, ...]
     startup: float = 0.0
+    cpu_seconds: float = 0.0
 
 
 class InputWorker:
@@ -67,13 +70,14 @@ class InputWorker:
 
         remove_partial_files(task.plan)  # of an attempt whose worker was killed
         lines: list[str] = []
-        started = time.perf_counter()
+        started, cpu = time.perf_counter(), time.process_time()
         log = tqdm.write if self.live else lines.append
         rows = track_input(task.item, self.factory, task.plan, self.run_options, log)
-        seconds = time.perf_counter() - started
+        seconds, cpu = time.perf_counter() - started, time.process_time() - cpu
         frames = task.item.sequence.info.length
         startup, self.startup = self.startup, 0.0
-        return TaskOutcome(task.item.name, frames, rows, seconds, tuple(lines), startup)
+        name = task.item.name
+        return TaskOutcome(name, frames, rows, seconds, tuple(lines), startup, cpu)
 
 
 def remove_partial_files(plan: OutputPlan) -> None:
@@ -188,6 +192,7 @@ def track_many(
                 frames=outcome.frames,
                 seconds=round(outcome.seconds, 3),
                 startup=round(outcome.startup, 3),
+                cpu_seconds=round(outcome.cpu_seconds, 3),
             )
             outcomes.append(outcome)
             frames += outcome.frames

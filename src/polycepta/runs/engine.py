@@ -55,12 +55,7 @@ class PoolConfig:
         return self.workers > 1 or self.address is not None
 
 
-def ray_available() -> bool:
-    try:
-        import ray  # noqa: F401
-    except ImportError:
-        return False
-    return True
+SERIAL = PoolConfig()  # the default: every task here, one after another
 
 
 def require_ray():
@@ -81,7 +76,7 @@ class WorkerDied(PolyceptaError):
 def run_tasks(
     make_worker: Callable[[], Callable[[Any], Any]],
     items: Sequence,
-    pool: PoolConfig = PoolConfig(),
+    pool: PoolConfig = SERIAL,
 ) -> Iterator[tuple[int, Any]]:
     """Yield ``(index, worker(items[index]))`` for every item, in the order they finish.
 
@@ -173,8 +168,15 @@ def _start_ray(ray, pool: PoolConfig) -> bool:
         cpus = math.ceil(pool.workers * pool.cpus_per_worker)
         options["num_cpus"] = max(os.cpu_count() or 1, cpus)
     try:
-        ray.init(address=pool.address, **options)
+        # "local": a new instance even where a cluster runs here (which --ray-address names).
+        ray.init(address=pool.address or "local", **options)
     except (ConnectionError, ValueError, RuntimeError) as exc:
         where = pool.address or "a local Ray instance"
-        raise PolyceptaError(f"cannot start or reach {where}: {exc}") from None
+        hint = (
+            " (a cluster with token authentication needs RAY_AUTH_MODE=token and its token "
+            "here too, as any Ray client)"
+            if pool.address
+            else ""
+        )
+        raise PolyceptaError(f"cannot start or reach {where}: {exc}{hint}") from None
     return True

@@ -11,6 +11,7 @@ import torch
 
 from polycepta.data.sequences import ObjectFilter
 from polycepta.embedding.embedder import Embedder
+from polycepta.runs.engine import SERIAL, PoolConfig
 from polycepta.study.cross import (
     CategoryData,
     CrossCategoryConfig,
@@ -52,6 +53,7 @@ class StudyRequest:
     # machine 2 threads made an epoch 15x slower than 1 (spin-waiting OpenMP workers).
     # None leaves torch's setting alone.
     threads: int | None = 1
+    pool: PoolConfig = SERIAL  # where the rows train: one task per row
 
 
 @dataclass
@@ -108,6 +110,7 @@ def _run(request, embedder, data, counts, trainers, say) -> StudyOutcome:
         trainers=trainers,
         progress=request.progress,
         log=say,
+        pool=request.pool,
     )
     cross = None
     if request.cross is not None:

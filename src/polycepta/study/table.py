@@ -20,6 +20,7 @@ experiment in :mod:`.study_cross`, tables in :mod:`.study_report`, figures in
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -44,6 +45,7 @@ from polycepta.data.quality import (
     recurrent_estimates,
 )
 from polycepta.data.sequences import ObjectSequence
+from polycepta.runs.engine import SERIAL, PoolConfig, run_tasks
 from polycepta.structures import PolyceptaError
 from polycepta.study.metrics import (
     CopresentPairs,
@@ -309,11 +311,14 @@ def run_study(
     trainers: Trainers | None = None,
     progress: bool = True,
     log: Callable[[str], None] | None = None,
+    pool: PoolConfig = SERIAL,
 ) -> StudyResult:
     """Train (or load) and evaluate every selected row; checkpoints go to ``workdir``.
 
     train, validation: objects of the training and the held-out parts (e.g. the two halves).
     preloaded: row key -> checkpoint to evaluate instead of training that row.
+    pool: where the rows run, one task per row (:mod:`polycepta.runs.engine`; rows are
+        independent: each trains from the same seeded initialisation).
     """
     if not validation:
         raise PolyceptaError("the study needs held-out objects: none in the validation halves")
@@ -325,37 +330,51 @@ def run_study(
             meta = read_checkpoint(path)["metadata"]
             label = f"{ROW_BY_KEY[key].label} ({path})"
             check_model_backbone(meta, config.backbone_fingerprint, what=label)
-    pairs = copresent_pairs(validation)
-    rows, models = [], {}
     specs = select_rows(config.rows)
-    for number, spec in enumerate(specs, 1):
-        model, info = None, None
-        if spec.key in preloaded:
-            model, info = load_row_model(spec, preloaded[spec.key])  # checked above
-            say(f"[{number}/{len(specs)}] {spec.label}: loaded {preloaded[spec.key]}")
-        elif spec.trained:
-            say(f"[{number}/{len(specs)}] {spec.label}: training {config.train.epochs} epochs")
-            model, info = train_row(
-                spec,
-                train,
-                validation,
-                config,
-                Path(workdir) / f"{spec.key}.pt",
-                trainers,
-                progress,
-            )
-            say(f"    {info.seconds:.0f} s, evaluating epoch {info.evaluated_epoch}")
-        row = evaluate_estimates(
-            spec,
-            validation,
-            method_estimates(spec, model, validation, evaluated_gaps(config)),
-            config,
-            pairs,
-        )
-        row.train = info
-        rows.append(row)
-        if model is not None:
-            models[spec.key] = model
+    live = None if pool.uses_ray else say  # a Ray worker's lines come back with its row
+    make = functools.partial(
+        RowWorker, train, validation, config, workdir, preloaded, trainers, progress, live
+    )
+    done = {}
+    for index, (row, model, lines) in run_tasks(make, list(enumerate(specs, 1)), pool):
+        for line in lines:
+            say(line)
+        done[index] = (row, model)
+    rows = [done[i][0] for i in range(len(specs))]
+    models = {spec.key: done[i][1] for i, spec in enumerate(specs) if done[i][1] is not None}
     return StudyResult(
         config, rows, len(train), len(validation), time.perf_counter() - started, models
     )
+
+
+class RowWorker:
+    """Loads or trains one row per call, ``(number, spec) -> (row, model or None, lines)``,
+    and evaluates it on the validation objects; ``log`` None: its lines are returned."""
+
+    def __init__(self, train, validation, config, workdir, preloaded, trainers, progress, log):
+        self.train, self.validation, self.config = train, validation, config
+        self.workdir, self.preloaded = Path(workdir), preloaded
+        self.trainers, self.progress, self.log = trainers, progress, log
+        self.pairs = copresent_pairs(validation)
+
+    def __call__(self, numbered: tuple[int, RowSpec]):
+        number, spec = numbered
+        lines: list[str] = []
+        say = self.log or lines.append
+        total, config = len(select_rows(self.config.rows)), self.config
+        model, info = None, None
+        if spec.key in self.preloaded:
+            model, info = load_row_model(spec, self.preloaded[spec.key])  # checked above
+            say(f"[{number}/{total}] {spec.label}: loaded {self.preloaded[spec.key]}")
+        elif spec.trained:
+            say(f"[{number}/{total}] {spec.label}: training {config.train.epochs} epochs")
+            checkpoint = self.workdir / f"{spec.key}.pt"
+            model, info = train_row(
+                spec, self.train, self.validation, config, checkpoint, self.trainers,
+                self.progress,
+            )  # fmt: skip
+            say(f"    {info.seconds:.0f} s, evaluating epoch {info.evaluated_epoch}")
+        estimates = method_estimates(spec, model, self.validation, evaluated_gaps(config))
+        row = evaluate_estimates(spec, self.validation, estimates, config, self.pairs)
+        row.train = info
+        return row, model, lines
