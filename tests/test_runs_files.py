@@ -103,3 +103,12 @@ def test_a_line_cut_short_by_a_kill_costs_only_that_input(tmp_path):
     assert ledger.is_done("A", "s", "i") and not ledger.is_done("B", "s", "i")
     ledger.record("B", "s", "i", b)
     assert Ledger(tmp_path).is_done("B", "s", "i") and Ledger(tmp_path).is_done("A", "s", "i")
+
+
+def test_an_input_error_survives_the_trip_back_from_a_worker_process():
+    import pickle
+
+    from polycepta.structures import InputError
+
+    error = pickle.loads(pickle.dumps(InputError("det.txt", "bad row", 7)))
+    assert (str(error), error.line, error.path.name) == ("det.txt:7: bad row", 7, "det.txt")

@@ -19,6 +19,7 @@ from polycepta.data.synthetic import SyntheticConfig, write_sequence  # noqa: E4
 from polycepta.io.files import atomic_write  # noqa: E402
 from polycepta.runs.engine import PoolConfig, run_tasks  # noqa: E402
 from polycepta.runs.ledger import LEDGER_NAME  # noqa: E402
+from polycepta.structures import InputError  # noqa: E402
 
 NAMES = ("SYN-A", "SYN-B", "SYN-C", "SYN-D")
 
@@ -57,6 +58,19 @@ def test_tasks_run_on_two_other_processes(ray_instance):
     results = dict(run_tasks(Square, list(range(8)), PoolConfig(workers=2)))
     assert {i: r[0] for i, r in results.items()} == {i: i * i for i in range(8)}
     assert os.getpid() not in {r[1] for r in results.values()}
+
+
+class Refuses:
+    def __call__(self, x):
+        if x == 3:
+            raise InputError("det.txt", "bad row", 7)
+        return x
+
+
+def test_a_tasks_error_arrives_as_itself_not_wrapped_by_ray(ray_instance):
+    with pytest.raises(InputError) as caught:
+        list(run_tasks(Refuses, list(range(6)), PoolConfig(workers=2)))
+    assert str(caught.value) == "det.txt:7: bad row"  # the one-line message, no traceback
 
 
 @pytest.mark.parametrize("cue", ["none", "reid"])

@@ -30,6 +30,11 @@ class InputError(PolyceptaError):
         super().__init__(f"{where}: {message}")
         self.path = Path(path)
         self.line = line
+        self.message = message
+
+    def __reduce__(self):
+        # Pickled with its own arguments (a worker process sends it back to the command).
+        return type(self), (self.path, self.message, self.line)
 
 
 @dataclass(frozen=True)

@@ -46,5 +46,3 @@ def serial_files(dataset: Path, out: Path, *extra: str) -> dict[str, bytes]:
 
 def temporary_files(folder: Path) -> list[Path]:
     return sorted(Path(folder).glob(".*.tmp"))
-
-

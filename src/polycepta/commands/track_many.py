@@ -10,6 +10,7 @@ same code, the same threads), in whatever order the inputs finish.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
 import hashlib
@@ -181,30 +182,37 @@ def track_many(
     outcomes: list[TaskOutcome] = []
     bar = tqdm(total=len(todo), unit="video", desc="tracking", disable=not progress)
     started, frames = time.perf_counter(), 0
+    # closing: an interrupt between two results stops the workers before the clean-up below.
+    results = contextlib.closing(run_tasks(make_worker, todo, pool))
     try:
-        for index, outcome in run_tasks(make_worker, todo, pool):
-            task = todo[index]
-            ledger_of(task).record(
-                task.item.name,
-                settings,
-                task.input_digest,
-                task.plan.results,
-                frames=outcome.frames,
-                seconds=round(outcome.seconds, 3),
-                startup=round(outcome.startup, 3),
-                cpu_seconds=round(outcome.cpu_seconds, 3),
-            )
-            outcomes.append(outcome)
-            frames += outcome.frames
-            for line in outcome.log:
-                (tqdm.write if progress else log)(line)
-            bar.update(1)
-            bar.set_postfix_str(f"{frames / (time.perf_counter() - started):.1f} frames/s")
+        with results as finished:
+            for index, outcome in finished:
+                _finished(ledger_of(todo[index]), todo[index], outcome, settings)
+                outcomes.append(outcome)
+                frames += outcome.frames
+                for line in outcome.log:
+                    (tqdm.write if progress else log)(line)
+                bar.update(1)
+                bar.set_postfix_str(f"{frames / (time.perf_counter() - started):.1f} frames/s")
     finally:
         bar.close()
         for task in todo:
             remove_partial_files(task.plan)
     return outcomes
+
+
+def _finished(ledger: Ledger, task: TrackTask, outcome: TaskOutcome, settings: str) -> None:
+    """Record a finished input, with what its worker measured."""
+    ledger.record(
+        task.item.name,
+        settings,
+        task.input_digest,
+        task.plan.results,
+        frames=outcome.frames,
+        seconds=round(outcome.seconds, 3),
+        startup=round(outcome.startup, 3),
+        cpu_seconds=round(outcome.cpu_seconds, 3),
+    )
 
 
 def tasks_of(inputs: list[TrackInput], plans: list[OutputPlan]) -> list[TrackTask]:

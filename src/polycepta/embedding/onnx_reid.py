@@ -12,6 +12,12 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from polycepta.devices import (
+    DEFAULT_DEVICE,
+    onnx_cuda_available,
+    onnx_providers,
+    resolve_device,
+)
 from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import embed_boxes, onnx_session
 from polycepta.embedding.weights import weights_sha256
@@ -21,13 +27,22 @@ from polycepta.structures import InputError
 class OnnxReidEmbedder:
     """An external ONNX ReID model. Attributes as :class:`~polycepta.embedding.embedder.Embedder`:
     ``dim`` is the model's output width, ``crop`` its input size, ``fingerprint`` the file's
-    sha256."""
+    sha256. ``device``: ``cpu``, ``cuda`` or ``auto`` (a GPU through onnxruntime's CUDA
+    provider)."""
 
     def __init__(
-        self, onnx_path: str | Path, threads: int | None = None, crop: CropConfig | None = None
+        self,
+        onnx_path: str | Path,
+        threads: int | None = None,
+        crop: CropConfig | None = None,
+        device: str = DEFAULT_DEVICE,
     ):
+        # auto: the GPU only where onnxruntime can use one (no torch fallback for this file).
+        if device == "auto" and not onnx_cuda_available():
+            device = "cpu"
+        providers = onnx_providers(resolve_device(device))  # refused before the file is read
         try:
-            self.session = onnx_session(onnx_path, threads)
+            self.session = onnx_session(onnx_path, threads, providers)
         except Exception as exc:  # onnxruntime raises its own, unexported exception types
             raise InputError(onnx_path, f"cannot be loaded as an ONNX model: {exc}") from None
         model_input = self.session.get_inputs()[0]

@@ -172,7 +172,7 @@ def _load_embedder(options: AppearanceOptions, checkpoint: _Checkpoint | None) -
     if options.reid_onnx is not None:
         from polycepta.embedding.onnx_reid import OnnxReidEmbedder
 
-        return OnnxReidEmbedder(options.reid_onnx, options.threads, options.crop)
+        return OnnxReidEmbedder(options.reid_onnx, options.threads, options.crop, options.device)
     return make_embedder(
         options.backend,
         options.weights,
