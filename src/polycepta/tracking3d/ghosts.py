@@ -34,12 +34,10 @@ def remove_ghosts(outputs: list[Output3D], config: Tracker3DConfig) -> list[Outp
         return outputs
     evidence = track_evidence(outputs, config)
     kept = np.array([i for i, e in evidence.items() if e >= config.min_track_evidence], np.int64)
-    filtered = []
-    for o in outputs:
-        keep = np.isin(o.track_id, kept)
-        filtered.append(
-            Output3D(
-                o.track_id[keep], o.boxes[keep], o.score[keep], o.det_index[keep], o.box2d[keep]
-            )
-        )
-    return filtered
+    # one membership test over every frame's rows, then split back into frames
+    keep = np.isin(np.concatenate([o.track_id for o in outputs] or [np.zeros(0, np.int64)]), kept)
+    masks = np.split(keep, np.cumsum([len(o.track_id) for o in outputs])[:-1])
+    return [
+        Output3D(o.track_id[m], o.boxes[m], o.score[m], o.det_index[m], o.box2d[m])
+        for o, m in zip(outputs, masks, strict=True)
+    ]

@@ -298,7 +298,9 @@ class Tracker3D:
             self._det[matched] = matched_det
         self._state[self._hits >= cfg.min_hits] = CONFIRMED
         self.appearance.on_matched(self._id[t_high], det_emb[h_high], det_valid[h_high])
-        unmatched = np.setdiff1d(np.arange(len(self._id)), matched)
+        left = np.ones(len(self._id), bool)  # a mask, not setdiff1d: this runs every frame
+        left[matched] = False
+        unmatched = np.flatnonzero(left)
         kept = self._keep_alive(frame, unmatched, now)
         confirm_box = frame.confirm_box if cfg.fusion2d.output_confirming_box else None
         if confirm_box is not None:
