@@ -17,7 +17,6 @@ import argparse
 import dataclasses
 import functools
 import json
-import os
 import tempfile
 from pathlib import Path
 
@@ -78,11 +77,12 @@ def halves(data: Path, out: Path, part: str) -> list[Path]:
     return folders
 
 
-def camera_affines(seq, cache: dict) -> np.ndarray:
+def camera_affines(seq, store: Path, cache: dict) -> np.ndarray:
     """(T, 2, 3) frame-to-frame camera motion of a sequence, measured once from its images
-    as ``track`` measures it (decoded at the same reduction), kept beside its folder."""
+    as ``track`` measures it (decoded at the same reduction), kept in ``store`` (never beside
+    the data, which may be shared)."""
     info = seq.info
-    path = Path(seq.root) / "camera_motion_masked.npy"
+    path = store / f"{info.name}-{info.length}.npy"
     if info.name not in cache:
         if path.is_file():
             cache[info.name] = np.load(path)
@@ -99,8 +99,8 @@ def camera_affines(seq, cache: dict) -> np.ndarray:
                     for f in range(1, info.length + 1)
                 ]
             )
-            if os.access(path.parent, os.W_OK):
-                np.save(path, cache[info.name])
+            store.mkdir(parents=True, exist_ok=True)
+            np.save(path, cache[info.name])
     return cache[info.name]
 
 
@@ -151,7 +151,8 @@ def main() -> None:
         sequences.append((folder, load_sequence(folder, with_gt=False, score_rule=None)))
     grid = json.loads(args.grid.read_text())
     print(f"{len(sequences)} {args.split} halves; {len(grid)} grid points")
-    make = functools.partial(PointScorer, sequences, args.weights, args.cache_dir)
+    motion_store = args.halves_dir / "camera_motion" / args.split
+    make = functools.partial(PointScorer, sequences, args.weights, args.cache_dir, motion_store)
     rows = [None] * len(grid)
     for index, row in run_tasks(make, grid, pool):
         rows[index] = row
@@ -173,8 +174,9 @@ class PointScorer:
     """Scores one grid point per call (a worker of ``run_tasks``): the halves tracked with the
     point's settings, then TrackEval over them."""
 
-    def __init__(self, sequences, weights: Path | None, cache_dir: Path | None):
+    def __init__(self, sequences, weights: Path | None, cache_dir: Path | None, motion_store: Path):
         self.sequences, self.weights, self.cache_dir = sequences, weights, cache_dir
+        self.motion_store = motion_store  # camera motion measured once per sequence
         self.precomputed: dict[str, list[PrecomputedEmbedder]] = {}
         self.affines: dict[str, np.ndarray] = {}
 
@@ -206,7 +208,8 @@ class PointScorer:
                 seq = dataclasses.replace(raw, det=apply_score_rule(raw.det, rule))
                 tracker = build_tracker(config, options, seq.info.frame_rate, embedder=pre)
                 if config.camera_motion != "none":
-                    tracker.camera_motion = PrecomputedMotion(camera_affines(seq, self.affines))
+                    affines = camera_affines(seq, self.motion_store, self.affines)
+                    tracker.camera_motion = PrecomputedMotion(affines)
                 write_results(
                     result_dir / f"{seq.info.name}.txt",
                     track_sequence(seq, tracker, progress=False),

@@ -140,3 +140,15 @@ def test_bad_camera_motion_settings_are_refused():
         TrackerConfig(camera_motion="ecc2")
     with pytest.raises(PolyceptaError, match="quality"):
         CameraMotionConfig(quality=1.5)
+
+
+def test_a_static_cameras_wander_counts_as_no_motion():
+    from polycepta.tracking.camera_motion import largest_shift
+
+    image = textured(240, 320)
+    motion = SparseFlowMotion(CameraMotionConfig(width=320, max_corners=600))
+    motion.estimate(image)
+    still = motion.estimate(np.clip(image.astype(int) + 1, 0, 255).astype(np.uint8))
+    np.testing.assert_array_equal(still, np.eye(2, 3))
+    rotation = np.array([[np.cos(1e-3), -np.sin(1e-3), 0.0], [np.sin(1e-3), np.cos(1e-3), 0.0]])
+    assert largest_shift(rotation, np.array([400.0, 300.0])) == pytest.approx(0.5, abs=0.01)

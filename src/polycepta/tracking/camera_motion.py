@@ -38,18 +38,26 @@ class CameraMotionConfig:
             to 9 px) on its smooth background; 0.001 with 300 corners at 320 px by 0.13 px
             (at most 0.9), and the optical flow of 1,000 corners cost 3x as much.
         min_inliers: fewer RANSAC inliers than this and the frame counts as not moved.
+        min_shift: a motion that moves no corner of the frame by more than this fraction of
+            the frame's diagonal counts as none. A static camera's estimate wanders (corner
+            shift at most 0.56 px on TUD-Campus, 0.32 on TUD-Stadtmitte, 2.25 on 1080p
+            MOT16-09: 0.07-0.10 % of the diagonal; a moving cut such as MOT16-10 moves a
+            median 10.8 px a frame), and on short sequences even that flips associations.
     """
 
     width: int = 320
     max_corners: int = 300
     quality: float = 0.001
     min_inliers: int = 12
+    min_shift: float = 0.0015
 
     def __post_init__(self) -> None:
         if self.width < 32 or self.max_corners < 4 or self.min_inliers < 3:
             raise PolyceptaError(
                 "camera motion: need width >= 32, max_corners >= 4 and min_inliers >= 3"
             )
+        if not 0.0 <= self.min_shift < 1.0:
+            raise PolyceptaError(f"camera motion min_shift must be in [0, 1), got {self.min_shift}")
         if not 0.0 < self.quality < 1.0:
             raise PolyceptaError(f"camera motion quality must be in (0, 1), got {self.quality}")
 
@@ -105,6 +113,9 @@ class SparseFlowMotion:
                 affine = found
                 # Reduced pixels -> box pixels: the linear part is unchanged, the shift grows.
                 affine[:, 2] *= reduce / frame_scale
+                size = np.array(image.shape[1::-1]) / frame_scale
+                if largest_shift(affine, size) <= self.config.min_shift * np.hypot(*size):
+                    affine = IDENTITY.copy()
         self._previous = grey
         self._points = cv2.goodFeaturesToTrack(
             grey,
@@ -129,6 +140,14 @@ class SparseFlowMotion:
         if affine is None or inliers is None or inliers.sum() < self.config.min_inliers:
             return None
         return affine.astype(np.float64)
+
+
+def largest_shift(affine: np.ndarray, size: np.ndarray) -> float:
+    """How far (pixels) ``affine`` moves the farthest corner of a frame of ``size`` (W, H)."""
+    w, h = size
+    corners = np.array([[0.0, 0.0], [w, 0.0], [0.0, h], [w, h]])
+    moved = corners @ affine[:, :2].T + affine[:, 2]
+    return float(np.linalg.norm(moved - corners, axis=1).max())
 
 
 def background_mask(shape, boxes: np.ndarray | None, scale: float) -> np.ndarray | None:
