@@ -62,6 +62,13 @@ def test_bank_writes_the_context_before_the_step_and_keeps_it():
     gates = bank.last_memory_gate(np.array([1, 2]))
     np.testing.assert_allclose(gates, [0.5, 1 / (1 + math.exp(4.0))], rtol=1e-5)
     np.testing.assert_array_equal(bank.states(np.array([1, 2]))[:, -CONTEXT_WIDTH:], context)
+    memory, has = bank.predict(np.array([1, 2]), np.array([1, 30]))  # the memory alone
+    assert has.all() and memory.shape == (2, 576)
+    np.testing.assert_array_equal(memory, bank.states(np.array([1, 2]))[:, 24:600])
+    readout = AppearanceStateBank(cell, runtime="eager", read="readout")
+    readout.add(np.array([3]))
+    readout.update(np.array([3]), rng.normal(size=(1, 576)).astype(np.float32), context[:1])
+    assert readout.predict(np.array([3]), np.array([5]))[0].shape == (1, 576)
 
 
 def test_a_cue_whose_gate_hardly_moves_says_it_is_a_moving_average():

@@ -101,7 +101,8 @@ def run_demo(config: DemoConfig) -> dict:
     result_dirs, tables = _track_cues(config, test, embedder, cache_dir, model_path)
 
     _log("[4/5] evaluating with TrackEval")
-    result = _evaluate_cues(config, test_folder, result_dirs)
+    same = same_results({n: d / f"{test.info.name}.txt" for n, d in result_dirs.items()})
+    result = _evaluate_cues(config, test_folder, result_dirs, same)
 
     if config.render:
         _log("[5/5] rendering")
@@ -162,16 +163,31 @@ def _track_cues(config: DemoConfig, test, embedder, cache_dir: Path, model_path:
     return result_dirs, tables
 
 
-def _evaluate_cues(config: DemoConfig, test_folder: Path, result_dirs: dict):
+def same_results(files: dict[str, Path]) -> dict[str, str]:
+    """{cue: the earlier cue whose result file is byte for byte the same} for every cue that
+    tracked exactly as another (``files``: each cue's results, in the table's order)."""
+    seen: dict[bytes, str] = {}
+    same = {}
+    for name, path in files.items():
+        content = Path(path).read_bytes()
+        if content in seen:
+            same[name] = seen[content]
+        else:
+            seen[content] = name
+    return same
+
+
+def _evaluate_cues(config: DemoConfig, test_folder: Path, result_dirs: dict, same: dict):
     """TrackEval over every cue's results; writes metrics.csv and metrics.png and logs the
-    tables."""
+    tables (``same``: :func:`same_results`)."""
     result = evaluate([test_folder], result_dirs)
     table = format_table(result)
     write_csv(result, config.out / "metrics.csv")
     _plot(result, config.out / "metrics.png")
     if config.progress:
         _log(table)
-    for line in cue_table(result) + reading_guide(config.render, synthetic=config.data is None):
+    lines = cue_table(result, same) + reading_guide(config.render, synthetic=config.data is None)
+    for line in lines:
         _log(line)
     return result
 
@@ -190,9 +206,11 @@ def _render(config: DemoConfig, test, tables: dict) -> None:
     )
 
 
-def cue_table(result) -> list[str]:
+def cue_table(result, same: dict[str, str] | None = None) -> list[str]:
     """One row per cue: HOTA, IDF1, identity switches and, in words, what it did against
-    motion only (the full TrackEval table is in metrics.csv)."""
+    motion only, or that it tracked exactly as another cue (``same``: :func:`same_results`;
+    the full TrackEval table is in metrics.csv)."""
+    same = same or {}
     base = result.combined("none")
     lines = [
         "",
@@ -209,6 +227,8 @@ def cue_table(result) -> list[str]:
                 f"HOTA {d_hota:+.1f} ({effect}), {abs(d_sw)} identity switches "
                 f"{'fewer' if d_sw <= 0 else 'more'}; {CUE_WORDS.get(name, name)}"
             )
+        if name in same:
+            words = f"the very same tracks as {same[name]} (no better, no worse); " + words
         lines.append(f"{name:<11} {c['HOTA']:5.1f} {c['IDF1']:5.1f} {c['IDSW']:4d}  {words}")
     return lines
 

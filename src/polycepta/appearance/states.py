@@ -205,16 +205,23 @@ class AppearanceStateBank:
         rows = self._held_rows(track_ids)
         x_hat = self._estimates[rows]  # (k, d_f), a copy
         if gaps is not None and self.model.use_memory and self.read == "memory":
-            return self._states[rows, self.model.d_state :], self._has_estimate[rows].copy()
+            return self._states[rows, self._memory_columns], self._has_estimate[rows].copy()
         if gaps is not None and self.model.use_memory:
-            memory = torch.from_numpy(self._states[rows, self.model.d_state :])
+            memory = torch.from_numpy(self._states[rows, self._memory_columns])
             gap = torch.as_tensor(np.asarray(gaps, dtype=np.float32).reshape(len(rows)))
             with torch.inference_mode():
                 x_hat = self.model.read_memory(torch.from_numpy(x_hat), memory, gap).numpy()
         return x_hat, self._has_estimate[rows].copy()
 
+    @property
+    def _memory_columns(self) -> slice:
+        """The memory M's columns of a state row (a context gate's context follows them)."""
+        d_s = self.model.d_state
+        return slice(d_s, d_s + self.model.config.d_feature)
+
     def states(self, track_ids: np.ndarray) -> np.ndarray:
-        """Appearance states, (k, w) float32: H (d_s), then the memory M (d_f) if any."""
+        """Appearance states, (k, w) float32: H (d_s), then the memory M (d_f) if any, then
+        the context of the last update for a context gate."""
         return self._states[self._held_rows(track_ids)]
 
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray:

@@ -246,17 +246,24 @@ def fit_memory(
 
 
 def memory_readouts(
-    model: Polycepta, objects: list[ObjectSequence], gaps: tuple[int, ...]
+    model: Polycepta,
+    objects: list[ObjectSequence],
+    gaps: tuple[int, ...],
+    contexts: dict | None = None,
+    read: str = "readout",
 ) -> dict[int, np.ndarray]:
     """What a tracker expects of each object ``k`` frames after each appearance, for every
-    gap k of ``gaps``: {k: (E, d_f)}; the readout for the memory cell (the recursion runs
-    once for all gaps), the step's estimate for the paper's cell."""
-    padded = _pad(objects)
+    gap k of ``gaps``: {k: (E, d)}; the readout for the memory cell (the recursion runs once
+    for all gaps; ``read="memory"``: the memory alone, for every gap; ``contexts`` as for
+    :func:`fit_memory`), the step's estimate for the paper's cell."""
+    padded = _pad(objects, contexts if model.gate_from_context else None)
     with torch.no_grad():
         if not model.use_memory:
             x_hat = padded.flat(model.forward_sequence(padded.x)[0]).numpy()
             return dict.fromkeys(gaps, x_hat)
         x_hat, memory = _memories(model, padded)
+        if read == "memory":
+            return dict.fromkeys(gaps, memory.numpy())
         return {
             gap: model.read_memory(x_hat, memory, torch.tensor(float(gap))).numpy() for gap in gaps
         }
@@ -267,10 +274,13 @@ def memory_estimates(model: Polycepta, objects: list[ObjectSequence], gap: int) 
     return memory_readouts(model, objects, (gap,))[gap]
 
 
-def memory_report(model: Polycepta, objects: list[ObjectSequence], gaps) -> dict:
+def memory_report(
+    model: Polycepta, objects: list[ObjectSequence], gaps, contexts=None, read="readout"
+) -> dict:
     """Mean similarity, margin, switches and pairs per gap (keyed "gap{k}", as
-    :func:`polycepta.data.quality.quality_report`) of the readout made for that gap."""
-    readouts = memory_readouts(model, objects, tuple(gaps))
+    :func:`polycepta.data.quality.quality_report`) of the estimate made for that gap
+    (``contexts``, ``read``: as for :func:`memory_readouts`)."""
+    readouts = memory_readouts(model, objects, tuple(gaps), contexts, read)
     return {f"gap{k}": gap_quality(objects, est, k).summary() for k, est in readouts.items()}
 
 
