@@ -151,19 +151,14 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|---|")
     floor = floor_step()
-    cells = (("none", "agreement"), ("gated", "agreement"), ("gated", "context"))
-    for memory, gate_inputs in cells:
+    cells = {}
+    kinds = (("none", "agreement"), ("gated", "agreement"), ("gated", "context"))
+    for memory, gate_inputs in kinds:
         model = Polycepta(PolyceptaConfig(memory=memory, memory_gate_inputs=gate_inputs)).eval()
         name = memory if gate_inputs == "agreement" else f"{memory}, context gate"
-        fused, equations = _onnx_step(model), equations_step(model)
-        variants = {
-            "eager": model.step_with_gate,
-            "torchscript": _scripted_step(model),
-            "equations": lambda x, h, run=equations: run(x.numpy(), h.numpy()),
-            "fused": lambda x, h, run=fused: run(x.numpy(), h.numpy()),
-            "floor": lambda x, h: floor(x.numpy(), None),
-        }
-        for n in SIZES:
+        cells[name] = (model, _variants(model, floor))
+    for n in SIZES:  # the cells side by side at each size: a busy machine slows them alike
+        for name, (model, variants) in cells.items():
             x, h = torch.randn(n, 576), torch.randn(n, model.config.state_width)
             rates = {k: steps_per_second(f, x, h, args.seconds) for k, f in variants.items()}
             print(
@@ -172,6 +167,18 @@ def main() -> None:
                 f"{rates['fused'] / rates['equations']:.2f} | {rates['floor']:,.0f} |",
                 flush=True,
             )
+
+
+def _variants(model: Polycepta, floor) -> dict:
+    """Every runtime of ``model``'s step, and the floor, as (x, h) -> outputs."""
+    fused, equations = _onnx_step(model), equations_step(model)
+    return {
+        "eager": model.step_with_gate,
+        "torchscript": _scripted_step(model),
+        "equations": lambda x, h, run=equations: run(x.numpy(), h.numpy()),
+        "fused": lambda x, h, run=fused: run(x.numpy(), h.numpy()),
+        "floor": lambda x, h: floor(x.numpy(), None),
+    }
 
 
 if __name__ == "__main__":

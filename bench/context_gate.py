@@ -78,7 +78,15 @@ def main() -> None:
     parser.add_argument("--leave-out", help="a sequence whose objects do not train")
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--steps", type=int, default=MemoryFitConfig.steps)
+    parser.add_argument("--gaps", type=int, nargs="+", default=list(MemoryFitConfig.gaps),
+                        help="frames ahead the memory must still pick its object out")  # fmt: skip
     parser.add_argument("--plot", type=Path, help="write the gate's plot here (PNG)")
+    parser.add_argument("--context-only", action="store_true",
+                        help="fit the context's weights alone over the cell's gate of the "
+                        "agreement (its rate and agreement weight stay)")  # fmt: skip
+    parser.add_argument("--clean-targets", type=float, metavar="COVER",
+                        help="compare the memory only with later crops covered less than "
+                        "COVER by other detections (its object's clean views)")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(1)
     started = time.perf_counter()
@@ -88,11 +96,19 @@ def main() -> None:
     objects, contexts = detection_objects(folders, embedder, "train", cache_dir=args.cache_dir)
     print(f"{len(objects)} detector-crop objects, {sum(map(len, objects))} appearances")
     cell = context_cell(model)
-    config = MemoryFitConfig(steps=args.steps)
-    losses = fit_memory(cell, objects, config, contexts=contexts, read="memory")
-    fit = {"steps": args.steps, "first_loss": losses[:1], "last_loss": losses[-1:],
-           "objects": len(objects), "boxes": "det", "read": "memory",
-           "left_out": args.leave_out, "gate": gate_table(cell)}  # fmt: skip
+    if args.context_only:  # zero gradients: Adam leaves the rate and agreement weight alone
+        cell.memory_gate.bias.register_hook(torch.zeros_like)
+        cell.memory_gate.weight.register_hook(lambda g: torch.cat([0 * g[:, :1], g[:, 1:]], 1))
+    targets = None
+    if args.clean_targets is not None:
+        cover = GATE_FEATURES.index("coverage")
+        targets = {key: c[:, cover] < args.clean_targets for key, c in contexts.items()}
+    config = MemoryFitConfig(steps=args.steps, gaps=tuple(args.gaps))
+    losses = fit_memory(cell, objects, config, contexts=contexts, read="memory", targets=targets)
+    fit = {"steps": args.steps, "gaps": args.gaps, "first_loss": losses[:1],
+           "last_loss": losses[-1:], "objects": len(objects), "boxes": "det", "read": "memory",
+           "left_out": args.leave_out, "gate": gate_table(cell),
+           "context_only": args.context_only, "clean_targets": args.clean_targets}  # fmt: skip
     save_checkpoint(args.out, cell, **{**meta, "memory_fit": fit})
     print(f"fitted in {time.perf_counter() - started:.0f} s; loss {losses[0]:.4f} -> "
           f"{losses[-1]:.4f}")  # fmt: skip

@@ -161,10 +161,26 @@ class _Bucket:
     cell: tuple | None = None
 
     @classmethod
-    def of(cls, objects: list[ObjectSequence], gaps, contexts=None) -> _Bucket:
+    def of(cls, objects: list[ObjectSequence], gaps, contexts=None, targets=None) -> _Bucket:
+        """``targets``: {(scene, track_id): (L,) bool} the appearances a readout must pick
+        its object out at (None: all)."""
         padded = _pad(objects, contexts)
         truth = F.normalize(padded.flat(padded.x), dim=-1)
-        return cls(padded, truth, {k: copresent_pairs(objects, k) for k in gaps})
+        pairs = {k: copresent_pairs(objects, k) for k in gaps}
+        if targets is not None:
+            ok = torch.from_numpy(np.concatenate([targets[o.scene, o.track_id] for o in objects]))
+            pairs = {k: _only_targets(p, ok) for k, p in pairs.items()}
+        return cls(padded, truth, pairs)
+
+
+def _only_targets(pairs: tuple, ok: torch.Tensor) -> tuple:
+    """The co-present pairs whose truth row ``ok`` (E,) allows, columns numbered again."""
+    est, target, column, same, _ = pairs
+    keep = ok[target]
+    if not keep.any():
+        return est[:0], target[:0], column[:0], same[:0], 0
+    kept, column = torch.unique(column[keep], return_inverse=True)
+    return est[keep], target[keep], column, same[keep], len(kept)
 
 
 def _fit_step(
@@ -208,12 +224,14 @@ def fit_memory(
     bucket_cells: int = BUCKET_CELLS,
     contexts: dict | None = None,
     read: str = "readout",
+    targets: dict | None = None,
 ) -> list[float]:
     """Fit the memory gate and readout of ``model`` (a memory cell) in place on ``objects``;
     the rest of the cell is frozen (``bucket_cells``: see :data:`BUCKET_CELLS`). A context
     gate needs ``contexts`` ({(scene, track_id): (L, c) gate features}); ``read``: what the
-    association loss compares, the readout for the gap or the memory alone. Returns the loss
-    of every step."""
+    association loss compares, the readout for the gap or the memory alone; ``targets``: which
+    later appearances it is compared with (:meth:`_Bucket.of`). Returns the loss of every
+    step."""
     if not model.use_memory:
         raise PolyceptaError("fit_memory needs a cell with memory='gated'")
     if not objects:
@@ -221,7 +239,7 @@ def fit_memory(
     if model.gate_from_context and contexts is None:
         raise PolyceptaError("fit_memory: a context gate needs the objects' contexts")
     groups = buckets(objects, bucket_cells)
-    parts = [_Bucket.of(group, config.gaps, contexts) for group in groups]
+    parts = [_Bucket.of(group, config.gaps, contexts, targets) for group in groups]
     if not any(part.pairs[k][4] for part in parts for k in config.gaps):
         raise PolyceptaError("fit_memory: no co-present objects at any gap of the fit")
     params = model.memory_parameters()
