@@ -44,30 +44,33 @@ def gate_at(cell, agreement: float, **features: np.ndarray) -> np.ndarray:
         return torch.sigmoid(cell.memory_gate(inputs)).flatten().numpy()
 
 
-def plot_gate(cell, path: Path) -> None:
-    """Gate against coverage (by a box behind, by a box in front) and against the score."""
+def plot_gate(cells: dict, path: Path) -> None:
+    """Per cell (a row, titled by its key): the gate against coverage (by a box behind, by a
+    box in front) and against the detection score, at three agreements."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cover, score = np.linspace(0, 1, 21), np.linspace(0.6, 1.0, 21)
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
-    for agreement, colour in ((0.6, "C0"), (0.8, "C1"), (0.95, "C2")):
-        behind = gate_at(cell, agreement, coverage=cover)
-        front = gate_at(cell, agreement, coverage=cover, in_front=cover)
-        axes[0].plot(cover, behind, color=colour, label=f"by a box behind, cos {agreement}")
-        axes[0].plot(cover, front, "--", color=colour, label=f"by a box in front, cos {agreement}")
-        axes[1].plot(score, gate_at(cell, agreement, one_minus_score=1 - score), color=colour,
-                     label=f"cos(X_t, M) {agreement}")  # fmt: skip
-    axes[0].set_xlabel("fraction of the box another detection covers")
-    axes[1].set_xlabel("detection score")
-    axes[0].set_ylabel("memory gate g (weight of the new crop)")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+    cover, score = np.linspace(0, 1, 21), np.linspace(0.5, 1.0, 21)
+    fig, rows = plt.subplots(len(cells), 2, figsize=(9, 3.2 * len(cells)), squeeze=False)
+    for (title, cell), axes in zip(cells.items(), rows, strict=True):
+        for agreement, colour in ((0.6, "C0"), (0.8, "C1"), (0.95, "C2")):
+            behind = gate_at(cell, agreement, coverage=cover)
+            front = gate_at(cell, agreement, coverage=cover, in_front=cover)
+            axes[0].plot(cover, behind, color=colour, label=f"box behind, cos {agreement}")
+            axes[0].plot(cover, front, "--", color=colour, label=f"box in front, cos {agreement}")
+            axes[1].plot(score, gate_at(cell, agreement, one_minus_score=1 - score),
+                         color=colour, label=f"cos(X_t, M) {agreement}")  # fmt: skip
+        axes[0].set_xlabel("fraction of the box another detection covers")
+        axes[1].set_xlabel("detection score (uncovered box)")
+        axes[0].set_ylabel("memory gate g (weight of the crop)")
+        axes[0].set_title(title, fontsize=9, loc="left")
+        for ax in axes:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
 
 
 def main() -> None:
@@ -119,7 +122,7 @@ def main() -> None:
         gates = gate_at(cell, 0.8, **{feature: np.array(values, np.float32)})
         print(f"  gate at cos 0.8 by {feature} {values}: " + " ".join(f"{g:.3f}" for g in gates))
     if args.plot:
-        plot_gate(cell, args.plot)
+        plot_gate({f"gate fitted for association ({args.out.name})": cell}, args.plot)
 
 
 if __name__ == "__main__":

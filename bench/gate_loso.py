@@ -3,9 +3,9 @@
     python bench/gate_loso.py --work DIR [--cache-dir C] [--leave-out SEQ ...]
 
 For each left-out sequence S (default: MOT16-09, PETS09-S2L1, TUD-Campus, TUD-Stadtmitte):
-the context gate is fitted on the training halves of every other sequence
-(``context_gate.py --leave-out S``; the MOT16 cuts always train), the best hand-made baseline
-is chosen on those same training halves (HOTA, then fewer ID switches), and every frame of S
+the context gate is chosen on the training halves of every other sequence
+(``gate_search.py --grid --leave-out S``; the MOT16 cuts always train), the best hand-made
+baseline on those same training halves (HOTA, then fewer ID switches), and every frame of S
 is tracked with motion only, the chosen baseline, the default cue, today's shipped polycepta
 and the fold's context gate (``tune_tracker.py --split full``). Nothing of S chooses anything.
 Prints one table row per fold and the sums; the runs' JSON lines stay in DIR.
@@ -45,13 +45,17 @@ def best(rows: list[dict]) -> dict:
 
 
 def _root(work: Path, name: str, keep) -> Path:
-    """A data root of symbolic links to the sequences ``keep`` accepts."""
+    """A data root holding the sequences ``keep`` accepts, each a folder of symbolic links to
+    the sequence's files (the sequence finder does not follow a linked folder)."""
     root = work / name
-    root.mkdir(parents=True, exist_ok=True)
     for folder in find_sequences(data_root()):
-        link = root / folder.name
-        if keep(folder.name) and not link.exists():
-            link.symlink_to(folder.resolve())
+        if not keep(folder.name):
+            continue
+        (root / folder.name).mkdir(parents=True, exist_ok=True)
+        for item in folder.iterdir():
+            link = root / folder.name / item.name
+            if not link.exists():
+                link.symlink_to(item.resolve())
     return root
 
 
@@ -73,7 +77,7 @@ def fold(left: str, work: Path, cache_dir) -> dict:
     """One left-out sequence: the chosen baseline and S's rows."""
     model = work / f"context_gate_without_{left}.pt"
     if not model.exists():
-        command = [sys.executable, str(HERE / "context_gate.py"), "--out", str(model),
+        command = [sys.executable, str(HERE / "gate_search.py"), "--grid", "--out", str(model),
                    "--leave-out", left]  # fmt: skip
         if cache_dir:
             command += ["--cache-dir", str(cache_dir)]

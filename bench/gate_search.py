@@ -9,6 +9,8 @@ context features) start at the shipped gate of the agreement alone and are moved
 time, a step up or down and on in the direction that helps, keeping a move when the tracker
 on the training halves (every sequence's first half but ``--leave-out``'s) scores a higher
 HOTA - 0.05 x ID switches (a switch is worth 0.05 HOTA points). One pass over the numbers.
+``--grid``: instead the rate and one weight shared by coverage, cover from in front and
+motion's disagreement, over a 3 x 3 grid, chosen as the baselines are (HOTA, then switches).
 """
 
 from __future__ import annotations
@@ -120,6 +122,33 @@ def search(cell, scorer: Scorer, passes: int = 1) -> tuple[tuple[float, int], li
     return best, moves
 
 
+# The grid mode: the gate's rate and one weight shared by the features that say a crop shows
+# more than its person (covered, covered from in front, off motion's prediction), so that
+# less of such a crop gets in; the agreement weight 0. Chosen like the baselines' momentum.
+GRID_BIAS = (-3.0, -2.5, -2.0)  # rates 0.047, 0.076, 0.12 for a clean crop
+GRID_WEIGHT = (0.0, -3.0, -6.0)
+GRID_FEATURES = ("coverage", "in_front", "1 - motion_iou")
+
+
+def grid(cell, scorer: Scorer) -> tuple[tuple[float, int], list]:
+    """Every (rate, shared weight) of the grid; ``cell`` is left at the best (HOTA first,
+    then fewer switches, as the baselines are chosen); returns its score and every row."""
+    rows = []
+    _set(cell, "agreement", 0.0)
+    for bias in GRID_BIAS:
+        for weight in GRID_WEIGHT:
+            _set(cell, "bias", bias)
+            for name in GRID_FEATURES:
+                _set(cell, name, weight)
+            rows.append((bias, weight, scorer.score(cell)))
+            print(f"  rate bias {bias:+.1f}, weight {weight:+.1f}: {rows[-1][2]}", flush=True)
+    bias, weight, best = max(rows, key=lambda r: (r[2][0], -r[2][1]))
+    _set(cell, "bias", bias)
+    for name in GRID_FEATURES:
+        _set(cell, name, weight)
+    return best, rows
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=data_root())
@@ -128,15 +157,17 @@ def main() -> None:
     parser.add_argument("--leave-out", help="a sequence whose half does not score")
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--passes", type=int, default=1)
+    parser.add_argument("--grid", action="store_true", help="the (rate, weight) grid instead")
     args = parser.parse_args()
     torch.set_num_threads(1)
     model, meta = load_polycepta(args.model)
     cell = context_cell(model).eval()
     with tempfile.TemporaryDirectory() as tmp:
         scorer = Scorer(args.data, Path(tmp), args.leave_out, args.cache_dir)
-        best, moves = search(cell, scorer, args.passes)
+        best, moves = grid(cell, scorer) if args.grid else search(cell, scorer, args.passes)
     gate = {name: _get(cell, name) for name in NAMES}
-    fit = {"search": "coordinate, tracking on the training halves", "left_out": args.leave_out,
+    how = "grid" if args.grid else "coordinate"
+    fit = {"search": f"{how}, tracking on the training halves", "left_out": args.leave_out,
            "best_training": best, "moves": moves, "gate": gate, "runs": scorer.calls}  # fmt: skip
     save_checkpoint(args.out, cell, **{**meta, "memory_fit": fit})
     print(json.dumps(gate, indent=1))

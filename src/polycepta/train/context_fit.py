@@ -119,4 +119,4 @@ def gate_table(cell: Polycepta) -> dict[str, float]:
 
     weights = cell.memory_gate.weight.detach()[0].tolist()
     names = ("agreement", *GATE_FEATURES)
-    return {**dict(zip(names, weights, strict=True)), "bias": float(cell.memory_gate.bias)}
+    return {**dict(zip(names, weights, strict=True)), "bias": float(cell.memory_gate.bias.detach())}
