@@ -31,6 +31,7 @@ CUES = (
     ("none", "none", "ema"),
     ("reid-last", "reid", "last"),
     ("reid-ema", "reid", "ema"),
+    ("reid-adaptive", "reid", "adaptive"),
     ("polycepta", "polycepta", "ema"),
 )
 # The rendered part of the synthetic test sequence (1-based, inclusive): its first five
@@ -41,6 +42,8 @@ CUE_WORDS = {
     "none": "motion only (Kalman filter + IoU, ByteTrack's association)",
     "reid-last": "appearance: the track's last embedding",
     "reid-ema": "appearance: the moving average of the track's embeddings",
+    "reid-adaptive": "appearance: Deep OC-SORT's average, which a low-scoring (occluded) "
+    "detection barely moves",
     "polycepta": "appearance: the Polycepta state's predicted appearance",
 }
 
@@ -214,7 +217,7 @@ def cue_table(result, same: dict[str, str] | None = None) -> list[str]:
     base = result.combined("none")
     lines = [
         "",
-        f"{'cue':<11} {'HOTA':>5} {'IDF1':>5} {'IDSW':>4}  what it did (against motion only)",
+        f"{'cue':<13} {'HOTA':>5} {'IDF1':>5} {'IDSW':>4}  what it did (against motion only)",
     ]
     for name in result.result_sets:
         c = result.combined(name)
@@ -229,7 +232,7 @@ def cue_table(result, same: dict[str, str] | None = None) -> list[str]:
             )
         if name in same:
             words = f"the very same tracks as {same[name]} (no better, no worse); " + words
-        lines.append(f"{name:<11} {c['HOTA']:5.1f} {c['IDF1']:5.1f} {c['IDSW']:4d}  {words}")
+        lines.append(f"{name:<13} {c['HOTA']:5.1f} {c['IDF1']:5.1f} {c['IDSW']:4d}  {words}")
     return lines
 
 
@@ -274,7 +277,8 @@ def _plot(result, path: Path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     for ax, metric in zip(axes, ("HOTA", "IDF1", "IDSW"), strict=True):
         values = [result.combined(n)[metric] for n in names]
-        bars = ax.bar(names, values, color=["#888", "#6a9fd4", "#3a6fb0", "#d4553a"][: len(names)])
+        colours = ["#888", "#6a9fd4", "#3a6fb0", "#2a4f80", "#d4553a"][: len(names)]
+        bars = ax.bar(names, values, color=colours)
         ax.bar_label(bars, fmt="%.1f" if metric != "IDSW" else "%d", fontsize=8)
         ax.set_title(metric + (" (lower is better)" if metric == "IDSW" else ""))
         ax.tick_params(axis="x", rotation=20, labelsize=8)
