@@ -1,6 +1,6 @@
 """Tracking from the shipped person detector's own detections against the public ones.
 
-    python bench/shipped_detector.py [--data ../shared/data] [--min-scores 0.25]
+    python bench/shipped_detector.py [--data ../shared/data] [--min-scores 0.1] [--strips auto]
         [--sequences MOT16-09 PETS09-S2L1] [--out DIR] [--markdown OUT]
 
 The detector runs once over each sequence's image folder (its frames/s measured, 2 threads),
@@ -19,6 +19,7 @@ from pathlib import Path
 
 from paths import data_root
 from polycepta.detection.load import load_detector, shipped_detector_path
+from polycepta.detection.ssd_onnx import SSD_MIN_SCORE
 from polycepta.detection.yolo_onnx import detect_frames
 from polycepta.eval.metrics import evaluate
 from polycepta.io.frames import ImageFolderSource
@@ -44,11 +45,12 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=Path, default=data_root())
     parser.add_argument("--sequences", nargs="+", default=["MOT16-09", "PETS09-S2L1"])
-    parser.add_argument("--min-scores", nargs="+", type=float, default=[0.25])
+    parser.add_argument("--min-scores", nargs="+", type=float, default=[SSD_MIN_SCORE])
+    parser.add_argument("--strips", default="auto", help="the detector's strips per frame")
     parser.add_argument("--out", type=Path, help="keep the det files here (default: a temp dir)")
     parser.add_argument("--markdown", type=Path)
     args = parser.parse_args()
-    detector = load_detector(shipped_detector_path(), KEEP, threads=2)
+    detector = load_detector(shipped_detector_path(), KEEP, threads=2, strips=args.strips)
     lines = ["| sequence | detections | " + " | ".join(COLUMNS) + " | detector frames/s |",
              "|---|---|" + "---|" * 6]  # fmt: skip
     print("\n".join(lines), flush=True)

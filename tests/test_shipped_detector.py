@@ -36,7 +36,17 @@ def test_no_extra_pulls_in_the_full_opencv():
         assert "opencv-python" not in names and "trackeval" not in names, extra
 
 
-def test_shipped_detector_finds_the_nearest_person_of_a_real_frame(shared_data):
+def test_auto_strips_make_each_strip_at_most_three_quarters_as_wide_as_tall():
+    from polycepta.detection.ssd_onnx import auto_strips, strip_width
+
+    # 1920 / (3 - 2 * 0.2) = 738.5 -> 739 <= 0.75 * 1080 = 810; two strips: 1067 > 810.
+    assert auto_strips(1920, 1080) == 3 and strip_width(1920, 3) == 739
+    assert auto_strips(640, 480) == 2 and strip_width(640, 2) == 356  # <= 360
+    assert auto_strips(1080, 1920) == 1  # portrait: one strip, the whole frame
+
+
+@pytest.mark.parametrize("strips", [1, "auto"])
+def test_shipped_detector_finds_the_nearest_person_of_a_real_frame(shared_data, strips):
     from polycepta.io.frames import read_image
     from polycepta.io.mot import read_gt
     from polycepta.io.seqinfo import read_seqinfo
@@ -45,7 +55,8 @@ def test_shipped_detector_finds_the_nearest_person_of_a_real_frame(shared_data):
     info = read_seqinfo(seq / "seqinfo.ini")
     gt = read_gt(seq / "gt" / "gt.txt", info)
     people = gt.select((gt.frame == 1) & (gt.score > 0) & (gt.cls == 1))
-    rows = load_detector(shipped_detector_path(), 0.25, threads=1)(read_image(info.image_path(1)))
+    detector = load_detector(shipped_detector_path(), 0.25, threads=1, strips=strips)
+    rows = detector(read_image(info.image_path(1)))
     assert rows.shape[1] == 6 and (rows[:, 5] == 0).all()  # persons, as class 0
     assert np.all(np.diff(rows[:, 4]) <= 0) and rows[0, 4] > 0.7  # best first
     # Its best box is a person of the ground truth (x and y in the right order, frame pixels).
@@ -62,7 +73,7 @@ def test_a_bare_video_is_tracked_with_the_shipped_detector(shared_data, tmp_path
     assert main(["track", str(video), "--cue", "none", "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
     assert "clip: detecting people with the shipped person detector" in printed
-    assert "clip: detection scores: detector confidences >= 0.25" in printed
+    assert "clip: detection scores: detector confidences >= 0.1, as they are" in printed
     from polycepta.io.mot import read_results
 
     results = read_results(out)

@@ -80,8 +80,16 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--detector-min-score",
         type=float,
-        default=0.25,
-        help="for a video: drop detections the detector scores below this (default 0.25)",
+        help="for a video: drop detections the detector scores below this (default: 0.1 for "
+        "the shipped detector, chosen on the MOT16 30-frame cuts; 0.25 for a YOLO export)",
+    )
+    p.add_argument(
+        "--detector-strips",
+        choices=("auto", "1", "2", "3", "4"),
+        default="auto",
+        help="the shipped detector (an SSD) sees 300 x 300 pixels: cut each frame into this "
+        "many overlapping vertical strips, detected one by one (default auto: each strip at "
+        "most 0.75 times as wide as tall, 3 for 16:9 frames, 2 for 4:3; 1 is fastest)",
     )
     p.add_argument(
         "--out",
@@ -204,6 +212,7 @@ def _load_inputs(args: argparse.Namespace, cue: str) -> list:
         det=args.det,
         detector=args.detector,
         detector_min_score=args.detector_min_score,
+        detector_strips=args.detector_strips,
         score_rule=score_rule_from(args),
         needs_frames=cue != "none",
         render=args.render is not None,

@@ -17,20 +17,23 @@ class DetectorSpec:
 
     Attributes:
         path: the .onnx file.
-        min_score: detections scoring below this are dropped.
+        min_score: detections scoring below this are dropped (None: the detector kind's
+            default, :func:`polycepta.detection.load.load_detector`).
         shipped: the detector shipped with the package (said so in the messages).
+        strips: an SSD detector's vertical strips per frame ("auto": by the frame's shape).
     """
 
     path: Path
-    min_score: float = 0.25
+    min_score: float | None = None
     shipped: bool = False
+    strips: int | str = "auto"
 
     def load(self, threads: int = 2):
         """The detector, ``detector(image (H, W, 3) uint8 RGB) -> (n, 6)`` rows (every
         error names the file)."""
         from polycepta.detection.load import load_detector
 
-        return load_detector(self.path, self.min_score, threads)
+        return load_detector(self.path, self.min_score, threads, self.strips)
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,7 @@ class InputOptions:
         detector: for a video without ``det``: the ONNX detector to run (None: the shipped
             one).
         detector_min_score: its detections scoring below this are dropped.
+        detector_strips: an SSD detector's strips per frame (:class:`DetectorSpec`).
         score_rule: the --min-score / --score-map rule (``resolve_score_rule``'s argument).
         needs_frames: the appearance cue reads pixels (every cue but none).
         render: the tracks will be drawn on the frames.
@@ -50,7 +54,8 @@ class InputOptions:
 
     det: Path | None = None
     detector: Path | None = None
-    detector_min_score: float = 0.25
+    detector_min_score: float | None = None
+    detector_strips: int | str = "auto"
     score_rule: object = "auto"
     needs_frames: bool = True
     render: bool = False
@@ -129,9 +134,11 @@ def _video_input(path: Path, options: InputOptions, log) -> TrackInput:
         log(f"{info.name}: detection scores: {sequence.score_rule}")
         return TrackInput(sequence, info.name, video)
     if options.detector is not None:
-        detector = DetectorSpec(options.detector, options.detector_min_score)
+        detector = DetectorSpec(
+            options.detector, options.detector_min_score, strips=options.detector_strips
+        )
     else:
-        detector = shipped_detector(options.detector_min_score)
+        detector = shipped_detector(options.detector_min_score, options.detector_strips)
     if detector is None:
         raise InputError(
             path,
@@ -142,12 +149,14 @@ def _video_input(path: Path, options: InputOptions, log) -> TrackInput:
     return TrackInput(sequence, info.name, video, detector)
 
 
-def shipped_detector(min_score: float = 0.25) -> DetectorSpec | None:
+def shipped_detector(
+    min_score: float | None = None, strips: int | str = "auto"
+) -> DetectorSpec | None:
     """The person detector shipped with the package, if this installation has it."""
     from polycepta.detection.load import shipped_detector_path
 
     path = shipped_detector_path()
-    return DetectorSpec(path, min_score, shipped=True) if path is not None else None
+    return DetectorSpec(path, min_score, True, strips) if path is not None else None
 
 
 def read_det_file(path: Path, info: SequenceInfo, score_rule, beyond_length: bool = False):

@@ -92,8 +92,9 @@ def _detect(item: TrackInput, options: RunOptions, log):
     spec = item.detector
     which = "the shipped person detector" if spec.shipped else spec.path.name
     log(f"{item.sequence.info.name}: detecting people with {which}")
-    det = detect_frames(item.video, spec.load(), progress=options.progress)
-    return det, f"detector confidences >= {spec.min_score:g}, as they are"
+    detector = spec.load()
+    det = detect_frames(item.video, detector, progress=options.progress)
+    return det, f"detector confidences >= {detector.min_score:g}, as they are"
 
 
 def fusion_line(tracker) -> str:

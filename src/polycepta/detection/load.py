@@ -15,11 +15,14 @@ def shipped_detector_path() -> Path | None:
     return path if path.is_file() else None
 
 
-def load_detector(path: Path, min_score: float = 0.25, threads: int = 2):
+def load_detector(path: Path, min_score: float | None = None, threads: int = 2, strips="auto"):
     """The detector of the ONNX file ``path``: a TF Object Detection API SSD (as shipped) or a
     YOLO-layout export; ``detector(image (H, W, 3) uint8 RGB) -> (n, 6)`` x1, y1, x2, y2,
-    score, class rows in frame pixels. Every error names the file."""
-    from polycepta.detection.ssd_onnx import SsdOnnxDetector, is_ssd_session
+    score, class rows in frame pixels, scores below ``min_score`` dropped (None: the kind's
+    default, 0.1 for an SSD such as the shipped one, 0.25 for YOLO); ``strips`` (an SSD's):
+    vertical strips detected apart ("auto": :func:`polycepta.detection.ssd_onnx.auto_strips`).
+    Every error names the file."""
+    from polycepta.detection.ssd_onnx import SSD_MIN_SCORE, SsdOnnxDetector, is_ssd_session
     from polycepta.detection.yolo_onnx import YoloConfig, YoloOnnxDetector
 
     path = Path(path)
@@ -36,5 +39,7 @@ def load_detector(path: Path, min_score: float = 0.25, threads: int = 2):
     except Exception as exc:  # onnxruntime raises its own types for unreadable models
         raise InputError(path, f"not a readable ONNX model ({exc})") from None
     if is_ssd_session(session):
-        return SsdOnnxDetector(path, session, min_score)
-    return YoloOnnxDetector(path, YoloConfig(min_score=min_score), threads)
+        cut = SSD_MIN_SCORE if min_score is None else min_score
+        return SsdOnnxDetector(path, session, cut, strips=strips)
+    config = YoloConfig() if min_score is None else YoloConfig(min_score=min_score)
+    return YoloOnnxDetector(path, config, threads)

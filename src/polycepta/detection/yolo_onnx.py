@@ -197,6 +197,11 @@ class YoloOnnxDetector:
             and isinstance(shape[2], int) and shape[2] < shape[1]
         )  # fmt: skip
 
+    @property
+    def min_score(self) -> float:
+        """Detections scoring below this are dropped."""
+        return self.config.min_score
+
     def __call__(self, image: np.ndarray) -> np.ndarray:
         tensor, scale, pad = letterbox(image, self.input_size, self.yolox)
         output = self.session.run(None, {self.input_name: tensor})[0]
