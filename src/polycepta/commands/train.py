@@ -84,8 +84,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_embedding_args(p)
     add_device_arg(
         p,
-        "the backbone embeds the training crops (the cell and --finetune-backbone's blocks "
-        "train on the CPU: a few small operators per step)",
+        "the backbone embeds the training crops and, with --finetune-backbone, trains (the "
+        "cell trains on the CPU: a few small operators per step)",
     )
     add_market_args(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")
@@ -328,6 +328,7 @@ def _print_report(title: str, report: dict) -> None:
 
 def _backbone_training(args: argparse.Namespace, data, progress: bool):
     """The trainable backbone and the crops of every training and validation appearance."""
+    from polycepta.devices import resolve_device
     from polycepta.embedding.backbone import load_backbone
     from polycepta.embedding.crops import CropConfig
     from polycepta.train.finetune import BackboneTraining, TrainableBackbone, appearance_crops
@@ -336,7 +337,7 @@ def _backbone_training(args: argparse.Namespace, data, progress: bool):
     crop = CropConfig(*args.crop) if args.crop else CropConfig(*backbone.input_size)
     folders = {record["name"]: record["path"] for record in data.sequences}
     return BackboneTraining.from_crops(
-        TrainableBackbone(backbone, args.finetune_blocks),
+        TrainableBackbone(backbone.to(resolve_device(args.device)), args.finetune_blocks),
         appearance_crops(data.train, folders, crop, progress),
         appearance_crops(data.validation, folders, crop, progress),
         lr=args.backbone_lr,

@@ -39,7 +39,7 @@ def _in_batches(fn, rows: np.ndarray, progress: bool = False, desc: str = "") ->
     starts = range(0, len(rows), _EMBED_BATCH)
     with torch.no_grad():
         parts = [
-            fn(rows[s : s + _EMBED_BATCH]).numpy()
+            fn(rows[s : s + _EMBED_BATCH]).cpu().numpy()
             for s in tqdm(starts, desc=desc, unit="batch", disable=not progress)
         ]
     return np.concatenate(parts) if parts else np.zeros((0,), np.float32)
@@ -127,9 +127,16 @@ class TrainableBackbone(nn.Module):
         return [k for k in self.backbone.state_dict() if k.startswith(prefixes)]
 
     def trained_state(self) -> dict[str, torch.Tensor]:
-        """The trained blocks' tensors, what a checkpoint must carry on top of the base weights."""
+        """The trained blocks' tensors, what a checkpoint must carry on top of the base weights
+        (on the CPU, wherever the backbone trains)."""
         state = self.backbone.state_dict()
-        return {k: state[k].detach().clone() for k in self.trained_names()}
+        return {k: state[k].detach().cpu().clone() for k in self.trained_names()}
+
+    @property
+    def device(self) -> torch.device:
+        """Where the backbone runs (``backbone.to(device)`` before wrapping it); its inputs
+        go there and its embeddings come back to the CPU, where the cell trains."""
+        return next(self.backbone.parameters()).device
 
     def load_trained(self, state: dict[str, torch.Tensor], source: str) -> None:
         """Restore the trained blocks from :meth:`trained_state` (a resume file's copy)."""
@@ -145,7 +152,10 @@ class TrainableBackbone(nn.Module):
         if self.first_trained == 0:
             return crops
         frozen = self.backbone.features[: self.first_trained]
-        return _in_batches(lambda c: frozen(normalise(c)), crops, progress, "frozen blocks")
+        device = self.device
+        return _in_batches(
+            lambda c: frozen(normalise(c).to(device)), crops, progress, "frozen blocks"
+        )
 
     def forward(self, inputs: np.ndarray) -> torch.Tensor:
         """Rows of :meth:`inputs` -> (k, 576) float32 embeddings."""
@@ -153,8 +163,9 @@ class TrainableBackbone(nn.Module):
             z = normalise(inputs)  # (k, 3, h, w)
         else:
             z = torch.from_numpy(np.ascontiguousarray(inputs))  # (k, c, h', w')
-        z = self.backbone.features[self.first_trained :](z)
-        return self.backbone.neck(torch.flatten(F.adaptive_avg_pool2d(z, 1), 1))  # (k, 576)
+        z = self.backbone.features[self.first_trained :](z.to(self.device))
+        pooled = torch.flatten(F.adaptive_avg_pool2d(z, 1), 1)
+        return self.backbone.neck(pooled).cpu()  # (k, 576); gradients flow back to the device
 
     def embed(self, inputs: np.ndarray) -> np.ndarray:
         """Embeddings of many rows of :meth:`inputs` in eval mode, (E, 576) float32."""
