@@ -19,7 +19,7 @@ from polycepta.data.synthetic import SyntheticConfig, write_sequence  # noqa: E4
 from polycepta.io.files import atomic_write  # noqa: E402
 from polycepta.runs.engine import PoolConfig, run_tasks  # noqa: E402
 from polycepta.runs.ledger import LEDGER_NAME  # noqa: E402
-from polycepta.structures import InputError  # noqa: E402
+from polycepta.structures import InputError, PolyceptaError  # noqa: E402
 
 NAMES = ("SYN-A", "SYN-B", "SYN-C", "SYN-D")
 
@@ -71,6 +71,16 @@ def test_a_tasks_error_arrives_as_itself_not_wrapped_by_ray(ray_instance):
     with pytest.raises(InputError) as caught:
         list(run_tasks(Refuses, list(range(6)), PoolConfig(workers=2)))
     assert str(caught.value) == "det.txt:7: bad row"  # the one-line message, no traceback
+
+
+class CannotStart:
+    def __init__(self):
+        raise PolyceptaError("--device cuda: no CUDA GPU here")
+
+
+def test_a_worker_that_cannot_start_says_why(ray_instance):
+    with pytest.raises(PolyceptaError, match="a worker could not start: --device cuda: no CUDA"):
+        list(run_tasks(CannotStart, [1, 2], PoolConfig(workers=2, retries=0)))
 
 
 @pytest.mark.parametrize("cue", ["none", "reid"])

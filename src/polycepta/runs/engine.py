@@ -148,6 +148,10 @@ def _result(ray, ref, index: int, pool: PoolConfig):
         cause = exc.cause
         raise cause if isinstance(cause, BaseException) else PolyceptaError(str(exc)) from None
     except ray.exceptions.RayActorError as exc:
+        if getattr(exc, "_actor_init_failed", False):  # make_worker raised: say what it said
+            lines = [line.strip() for line in str(getattr(exc, "error_msg", exc)).splitlines()]
+            last = next((line for line in reversed(lines) if line), type(exc).__name__)
+            raise PolyceptaError(f"a worker could not start: {last.split(': ', 1)[-1]}") from None
         raise WorkerDied(
             f"task {index + 1}: its worker died {pool.retries + 1} times "
             f"({type(exc).__name__}); not retried again"
