@@ -49,11 +49,12 @@ def _row(name: str, v: dict) -> str:
 
 
 def _gate_words(path: Path) -> str:
-    """The fitted memory gate at agreement 0 and 1, in words (empty for a state-read gate)."""
+    """The fitted memory gate at agreement 0 and 1, in words (empty for a gate that reads the
+    state or the context too)."""
     from polycepta.appearance.checkpoint import load_polycepta
 
     model, _ = load_polycepta(path)
-    if model.gate_from_state:
+    if model.gate_from_state or model.gate_from_context:  # more inputs than the agreement
         return ""
     with torch.no_grad():
         low, high = torch.sigmoid(model.memory_gate(torch.tensor([[0.0], [1.0]]))).flatten()

@@ -83,6 +83,10 @@ def test_a_cue_whose_gate_hardly_moves_says_it_is_a_moving_average():
     with torch.no_grad():
         cell.memory_gate.weight[0, 2] = -3.0  # coverage closes the gate
     assert moving_average_equivalent(AppearanceStateBank(cell, runtime="eager")) is None
+    from polycepta.appearance.checkpoint import load_polycepta
+
+    shipped = AppearanceStateBank(load_polycepta(None)[0], runtime="eager")
+    assert moving_average_equivalent(shipped) == pytest.approx(0.956, abs=0.002)  # 0.033-0.054
     paper = AppearanceStateBank(Polycepta(PolyceptaConfig()), runtime="eager")
     assert moving_average_equivalent(paper) is None  # no memory: the paper's estimate
     readout = AppearanceStateBank(Polycepta(PolyceptaConfig(memory="gated")), read="readout")

@@ -253,8 +253,9 @@ class ReidCue(_EmbedderCue):
         return self._rows.ids()
 
 
-# A memory gate that moves less than this over every agreement and context is a fixed rate.
-_FIXED_GATE_RANGE = 0.02
+# A memory gate that moves less than this over every agreement and context is a fixed rate
+# (the shipped gate of the agreement alone moves 0.021: the 0.95 average's tracks to 0.1 HOTA).
+_FIXED_GATE_RANGE = 0.05
 
 
 def moving_average_equivalent(bank) -> float | None:
