@@ -151,3 +151,11 @@ def test_study_rows_on_two_workers_score_as_the_serial_study(ray_instance, tmp_p
     assert [k for k, _ in figures(parallel)] == ["raw", "reid", "full"]
     assert figures(parallel) == figures(serial)
     assert sorted(parallel.models) == ["full", "reid"]
+
+
+def test_an_address_without_a_ray_head_is_refused_at_once(tmp_path, capsys):
+    argv = ["track", str(tmp_path), "--ray-address", "127.0.0.1:1", "--out", str(tmp_path / "o")]
+    assert main(argv) == 2  # before the inputs are read (tmp_path holds none)
+    err = capsys.readouterr().err.strip()
+    assert "--ray-address 127.0.0.1:1: no Ray head answers there" in err
+    assert len(err.splitlines()) == 1

@@ -63,11 +63,13 @@ def add_pool_args(p: argparse.ArgumentParser, task: str) -> None:
 def pool_from(args: argparse.Namespace):
     """The :class:`~polycepta.runs.engine.PoolConfig` of --workers / --ray-address; a missing
     Ray is a one-line error here, before anything loads."""
-    from polycepta.runs.engine import PoolConfig, require_ray
+    from polycepta.runs.engine import PoolConfig, check_reachable, require_ray
 
     pool = PoolConfig(workers=args.workers, address=args.ray_address)
     if pool.uses_ray:
         require_ray()
+    if pool.address is not None:
+        check_reachable(pool.address)
     return pool
 
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -171,6 +172,8 @@ def _start_ray(ray, pool: PoolConfig) -> bool:
     if pool.address is None:
         cpus = math.ceil(pool.workers * pool.cpus_per_worker)
         options["num_cpus"] = max(os.cpu_count() or 1, cpus)
+    else:
+        check_reachable(pool.address)
     try:
         # "local": a new instance even where a cluster runs here (which --ray-address names).
         ray.init(address=pool.address or "local", **options)
@@ -184,3 +187,21 @@ def _start_ray(ray, pool: PoolConfig) -> bool:
         )
         raise PolyceptaError(f"cannot start or reach {where}: {exc}{hint}") from None
     return True
+
+
+_CONNECT_SECONDS = 10  # a head that does not answer in this long is not there
+
+
+def check_reachable(address: str) -> None:
+    """A one-line error for a ``HOST:PORT`` (or ``ray://HOST:PORT``) nobody listens on: Ray
+    itself keeps retrying for minutes."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit():
+        return  # "auto", or a form Ray resolves itself
+    try:
+        socket.create_connection((host, int(port)), timeout=_CONNECT_SECONDS).close()
+    except OSError as exc:
+        raise PolyceptaError(
+            f"--ray-address {address}: no Ray head answers there ({exc.strerror or exc}); "
+            "start one with `ray start --head` or check the address"
+        ) from None
