@@ -80,11 +80,11 @@ def onnx_cuda_available() -> bool:
 
 
 def add_device_arg(p: argparse.ArgumentParser, what: str) -> None:
-    """``--device`` for a command; ``what`` says what runs there."""
+    """``--device`` for a command; ``what`` says what runs there ("where ... runs")."""
     p.add_argument(
         "--device",
         choices=DEVICES,
         default=DEFAULT_DEVICE,
-        help=f"where {what} runs (default {DEFAULT_DEVICE}; auto: the first GPU when torch "
-        "sees one, else the CPU; cuda is refused where there is no GPU)",
+        help=f"{what} (default {DEFAULT_DEVICE}; auto: the first GPU when torch sees one, "
+        "else the CPU; cuda is refused where there is no GPU)",
     )

@@ -111,7 +111,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "in [0, 1]); for a dataset: a folder, one SEQUENCE.csv per sequence",
     )
     add_common_tracking_args(p)
-    add_device_arg(p, "the backbone embeds the crops (torch, or onnxruntime's CUDA provider)")
+    add_device_arg(
+        p,
+        "where the backbone runs (torch, or onnxruntime with its CUDA provider); the tracker "
+        "stays on the CPU",
+    )
     _add_run_args(p)
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(run=run)

@@ -84,8 +84,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_embedding_args(p)
     add_device_arg(
         p,
-        "the backbone embeds the training crops and, with --finetune-backbone, trains (the "
-        "cell trains on the CPU: a few small operators per step)",
+        "where the backbone embeds the training crops and, with --finetune-backbone, trains "
+        "(the cell trains on the CPU: a few small operators per step)",
     )
     add_market_args(p)
     p.add_argument("--resume", action="store_true", help="continue from OUT.last.pt")

@@ -70,7 +70,7 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--resume", action="store_true", help="continue OUT.resume.pt")
     p.add_argument("--threads", type=int, help="torch threads (default: torch's choice)")
-    add_device_arg(p, "the network trains and validates")
+    add_device_arg(p, "where the network trains and validates")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     add_config_args(p, ReidTrainConfig, skip={"augment"})
     p.set_defaults(run=run)
