@@ -73,7 +73,7 @@ def _tune(root: Path, split: str, grid: list[dict], out: Path, cache_dir) -> lis
     return [json.loads(line) for line in out.read_text().splitlines()]
 
 
-def fold(left: str, work: Path, cache_dir) -> dict:
+def fold(left: str, work: Path, cache_dir, features: str | None = None) -> dict:
     """One left-out sequence: the chosen baseline and S's rows."""
     model = work / f"context_gate_without_{left}.pt"
     if not model.exists():
@@ -81,6 +81,8 @@ def fold(left: str, work: Path, cache_dir) -> dict:
                    "--leave-out", left]  # fmt: skip
         if cache_dir:
             command += ["--cache-dir", str(cache_dir)]
+        if features:
+            command += ["--grid-features", features]
         subprocess.run(command, check=True)
     others = _root(work, f"without_{left}", lambda n: n != left)
     baselines = work / f"baselines_without_{left}.jsonl"
@@ -100,9 +102,10 @@ def main() -> None:
     parser.add_argument("--work", type=Path, required=True)
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--leave-out", nargs="+", default=list(FOLDS))
+    parser.add_argument("--grid-features", help="gate_search.py's --grid-features")
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
-    folds = [fold(left, args.work, args.cache_dir) for left in args.leave_out]
+    folds = [fold(left, args.work, args.cache_dir, args.grid_features) for left in args.leave_out]
     kinds = ["motion only", "best baseline", "reid (default)", "polycepta (shipped)",
              "polycepta, context gate"]  # fmt: skip
     print("| left out | " + " | ".join(kinds) + " |")

@@ -130,7 +130,7 @@ GRID_WEIGHT = (0.0, -3.0, -6.0)
 GRID_FEATURES = ("coverage", "in_front", "1 - motion_iou")
 
 
-def grid(cell, scorer: Scorer) -> tuple[tuple[float, int], list]:
+def grid(cell, scorer: Scorer, features=GRID_FEATURES) -> tuple[tuple[float, int], list]:
     """Every (rate, shared weight) of the grid; ``cell`` is left at the best (HOTA first,
     then fewer switches, as the baselines are chosen); returns its score and every row."""
     rows = []
@@ -138,13 +138,13 @@ def grid(cell, scorer: Scorer) -> tuple[tuple[float, int], list]:
     for bias in GRID_BIAS:
         for weight in GRID_WEIGHT:
             _set(cell, "bias", bias)
-            for name in GRID_FEATURES:
+            for name in features:
                 _set(cell, name, weight)
             rows.append((bias, weight, scorer.score(cell)))
             print(f"  rate bias {bias:+.1f}, weight {weight:+.1f}: {rows[-1][2]}", flush=True)
     bias, weight, best = max(rows, key=lambda r: (r[2][0], -r[2][1]))
     _set(cell, "bias", bias)
-    for name in GRID_FEATURES:
+    for name in features:
         _set(cell, name, weight)
     return best, rows
 
@@ -158,13 +158,19 @@ def main() -> None:
     parser.add_argument("--cache-dir", type=Path)
     parser.add_argument("--passes", type=int, default=1)
     parser.add_argument("--grid", action="store_true", help="the (rate, weight) grid instead")
+    parser.add_argument("--grid-features", default=",".join(GRID_FEATURES),
+                        help="the features sharing the grid's weight, comma-separated")  # fmt: skip
     args = parser.parse_args()
     torch.set_num_threads(1)
     model, meta = load_polycepta(args.model)
     cell = context_cell(model).eval()
     with tempfile.TemporaryDirectory() as tmp:
         scorer = Scorer(args.data, Path(tmp), args.leave_out, args.cache_dir)
-        best, moves = grid(cell, scorer) if args.grid else search(cell, scorer, args.passes)
+        features = tuple(args.grid_features.split(","))
+        if args.grid:
+            best, moves = grid(cell, scorer, features)
+        else:
+            best, moves = search(cell, scorer, args.passes)
     gate = {name: _get(cell, name) for name in NAMES}
     how = "grid" if args.grid else "coordinate"
     fit = {"search": f"{how}, tracking on the training halves", "left_out": args.leave_out,
