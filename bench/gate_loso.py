@@ -1,6 +1,6 @@
 """Tracking with the context gate against the hand-made baselines, one sequence left out.
 
-    python bench/gate_loso.py --work DIR [--cache-dir C] [--leave-out SEQ ...]
+    python bench/gate_loso.py --work DIR [--grid-features F,F] [--cache-dir C] [--leave-out SEQ ...]
 
 For each left-out sequence S (default: MOT16-09, PETS09-S2L1, TUD-Campus, TUD-Stadtmitte):
 the context gate is chosen on the training halves of every other sequence
