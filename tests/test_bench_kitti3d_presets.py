@@ -74,3 +74,30 @@ def test_one_frame_of_losses_sorted_by_cause(kl):
     counts = {k: Counter() for k in counts}
     kl.frame_losses([], labels[:2], detections[:0], np.zeros(0), -1.0, {}, counts)
     assert counts["fn"] == {"no detection at IoU >= 0.5": 2}
+
+
+class FakeRunner:
+    """Scores per sequence that grow with the high cut in 2D+3D and fall with it in 3D only,
+    and fall with the evidence threshold: the round must adopt a stricter cut for 2D+3D only."""
+
+    names = ("a", "b", "c")
+
+    def score(self, config, with_2d, full, per_sequence):
+        slope = 1.0 if with_2d else -1.0
+        value = 50 + slope * config.high_score - 0.1 * config.min_track_evidence
+        scores = {s: {"HOTA": value + i, "MOTA": value} for i, s in enumerate(self.names)}
+        return scores | {"COMBINED": {"HOTA": value, "MOTA": value}}, 0.0
+
+
+def test_mota_round_adopts_a_stricter_cut_where_it_pays(kp):
+    preset = {"settings": {"high_score": 0.0, "new_track_score": 0.0, "min_track_evidence": 15.0}}
+    alone = kp.mota_round(FakeRunner(), preset, False, lambda text: None)
+    fused = kp.mota_round(FakeRunner(), preset, True, lambda text: None)
+    assert alone["pick"] == "current" and alone["changes"] == {}
+    assert fused["adopted"] and fused["pick"] == "high 2 evidence 15"
+    assert fused["changes"] == {
+        "min_track_evidence": 15.0,
+        "high_score": 2.0,
+        "new_track_score": 2.0,
+    }
+    assert fused["table"]["current"]["a"] == pytest.approx(48.5)  # (HOTA + MOTA) / 2
