@@ -27,7 +27,7 @@ DETECTORS = ("pointrcnn", "pvrcnn", "second_iou", "virconv")
 
 
 def test_every_preset_file_builds_a_config():
-    assert set(preset_names()) == {*DETECTORS, GENERIC}
+    assert set(preset_names()) == {*DETECTORS, GENERIC, "none"}
     for name in preset_names():
         preset = load_preset(name)
         config = Tracker3DConfig(**preset.settings)
@@ -81,6 +81,8 @@ def test_preset_printed_and_overridden_by_one_option(tmp_path):
     assert config.high_score == preset["high_score"]  # the rest stays the preset's
     assert notes[0].startswith("preset pvrcnn (") and notes[-1] == "options given: low_score=-2.0"
     assert not any("hint" in n for n in notes)
+    bare, notes = resolved(["root", "--det3d", "pointrcnn", "--preset", "none", "--max-age", "3"])
+    assert bare == Tracker3DConfig(max_age=3) and len(notes) == 2  # no score rule, no hint
 
 
 def test_without_preset_the_score_rule_and_a_hint(tmp_path):
