@@ -17,8 +17,8 @@ from polycepta.embedding.backbone import (
     fuse_batchnorm,
     load_backbone,
     load_imagenet_backbone,
-    make_divisible,
 )
+from polycepta.embedding.mobilenet import make_divisible
 from polycepta.embedding.weights import (
     ENV_ALLOW_DOWNLOAD,
     ENV_WEIGHTS,
