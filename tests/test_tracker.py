@@ -713,3 +713,34 @@ def test_motion_only_decodes_no_frame_of_a_video():
     plain = track_sequence(sequence, Tracker(), progress=False)
     np.testing.assert_array_equal(table.box, plain.box)
     assert table.frame.max() == 6
+
+
+def test_lost_track_reidentified_inside_its_kalman_gate_by_appearance():
+    """Hidden for 4 frames, the person reappears a little behind the prediction (no overlap):
+    the default gate takes it back by appearance; outside the gate, with another look, or with
+    the gate off, a new track starts."""
+    red, green = unit(0), unit(1)
+
+    def run(config, offset, colour):
+        walk = [np.array(box(100.0 + 8.0 * t)) for t in range(6)]
+        back = np.array(box(100.0 + 8.0 * 5 + offset))  # behind its prediction
+        table = {tuple(np.round(b, 3)): red for b in walk}
+        table[tuple(np.round(back, 3))] = colour
+        cue = ReidCue(LookupEmbedder(table), ReidConfig(mode="last"))
+        tracker = Tracker(config, appearance=cue, frame_rate=10.0)
+        image = np.zeros((4, 4, 3), np.uint8)
+        for f in [dets(b) for b in walk] + [dets()] * 4:
+            tracker.update(f, image)
+        from polycepta.boxes import iou_matrix
+        from polycepta.tracking.kalman import xyah_to_xyxy
+
+        predicted = tracker.kalman.predict(tracker._mean, tracker._cov)[0]
+        iou = iou_matrix(xyah_to_xyxy(predicted), back[None])
+        return ids_of(tracker.update(dets(back), image)), iou.max()
+
+    cfg = TrackerConfig(min_crop_width=1, min_crop_height=1)
+    ids, iou = run(cfg, 12.0, red)  # 21 px behind the prediction (x 173, sd 8): d^2 6.8
+    assert iou == 0.0 and ids == [1]  # no overlap, re-identified
+    assert run(cfg, 12.0, green)[0] != [1]  # looks like someone else
+    assert run(replace(cfg, reidentify_chi2=None), 12.0, red)[0] != [1]
+    assert run(replace(cfg, reidentify_chi2=0.5), 12.0, red)[0] != [1]

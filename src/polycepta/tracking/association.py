@@ -80,6 +80,26 @@ def match_confirmed(tracker: Tracker, ctx: FrameContext):
     )
 
 
+def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, motion_valid):
+    """(m, n) gamma_k: False for the pairs of a lost track and a detection that do not overlap
+    but lie inside the track's Kalman gate (squared Mahalanobis distance of the box centre,
+    2 degrees of freedom, at most ``reidentify_chi2``) and look alike (cosine at least
+    ``reidentify_similarity``): those are judged on appearance alone, as a DeepSORT-style
+    re-identification, where the motion gate would forbid them."""
+    cfg = tracker.config
+    mean, cov = tracker.kalman.project(tracker._mean[pool], tracker._cov[pool])
+    centres = ctx.boxes[ctx.high[cand]]
+    centres = (centres[:, :2] + centres[:, 2:]) / 2.0  # (n, 2)
+    diff = centres[None, :, :] - mean[:, None, :2]  # (m, n, 2)
+    inverse = np.linalg.inv(cov[:, :2, :2])  # (m, 2, 2)
+    squared = np.einsum("mni,mij,mnj->mn", diff, inverse, diff)
+    lost = (tracker._state[pool] == LOST)[:, None]
+    admit = lost & (iou <= 0.0) & (squared <= cfg.reidentify_chi2)
+    admit &= sim >= cfg.reidentify_similarity
+    valid = np.broadcast_to(np.asarray(motion_valid, bool).reshape(len(pool), -1), iou.shape)
+    return valid & ~admit
+
+
 def buffered_iou(tracker: Tracker, ctx: FrameContext, pool, cand) -> np.ndarray:
     """(len(pool), len(cand)) IoU of boxes widened by ``b`` of their size on every side
     (C-BIoU, Yang et al. 2023), ``b = iou_buffer + iou_buffer_per_second * seconds since the
@@ -150,6 +170,8 @@ def match_fused(
             track_exists = track_exists & (tracker._state[pool] == LOST)
         if track_exists.any():
             sim = appearance_similarity(track_emb, det_emb)
+    if cfg.reidentify_chi2 is not None and sim is not None and recovering is None:
+        motion_valid = reidentifiable(tracker, ctx, pool, cand, iou, sim, motion_valid)
     weighed = sim
     if sim is not None and tracker.calibration is not None:
         weighed = tracker.calibration.probability(sim)

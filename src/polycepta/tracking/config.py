@@ -221,6 +221,15 @@ class TrackerConfig:
         iou_buffer, iou_buffer_per_second: stage 1 compares boxes widened on every side by
             ``iou_buffer + iou_buffer_per_second * seconds since the track's last box`` of
             their size (buffered IoU, C-BIoU); 0 and 0: plain IoU.
+        reidentify_chi2, reidentify_similarity: a lost track may match a detection it no
+            longer overlaps on appearance alone when the detection's centre lies inside its
+            Kalman gate (squared Mahalanobis distance at most ``reidentify_chi2``, 2 degrees
+            of freedom; 5.99 is the 95 % gate) and their cosine is at least
+            ``reidentify_similarity``. None: never (the motion gate forbids such pairs).
+            Defaults (the 99.9 % gate, cosine 0.8) chosen on the training halves (HOTA 42.5
+            -> 42.9, switches 67 -> 64; chi2 13.8 and 30 with cosine 0.75 and 0.8 tie, the
+            narrowest was taken), held-out halves 44.6 / 44 switches -> 44.6 / 43, full
+            TUD-Stadtmitte 37.4 -> 38.8 (docs/results.md).
     """
 
     high_thresh: float = 0.5
@@ -253,12 +262,20 @@ class TrackerConfig:
     recover_iou: float | None = None
     iou_buffer: float = 0.0
     iou_buffer_per_second: float = 0.0
+    reidentify_chi2: float | None = 13.8
+    reidentify_similarity: float = 0.8
 
     def __post_init__(self) -> None:
         if self.cascade_seconds is not None and not 0.0 <= self.cascade_seconds < math.inf:
             raise PolyceptaError(f"cascade_seconds must be finite, >= 0: {self.cascade_seconds}")
         if not (0.0 <= self.iou_buffer < math.inf and 0.0 <= self.iou_buffer_per_second < math.inf):
             raise PolyceptaError("iou_buffer and iou_buffer_per_second must be finite and >= 0")
+        if self.reidentify_chi2 is not None and not 0.0 < self.reidentify_chi2 < math.inf:
+            raise PolyceptaError(f"reidentify_chi2 must be finite and > 0: {self.reidentify_chi2}")
+        if not -1.0 <= self.reidentify_similarity <= 1.0:
+            raise PolyceptaError(
+                f"reidentify_similarity must be in [-1, 1], got {self.reidentify_similarity}"
+            )
         if self.recover_iou is not None and not 0.0 < self.recover_iou <= 1.0:
             raise PolyceptaError(f"recover_iou must be in (0, 1], got {self.recover_iou}")
         if self.camera_motion not in CMC_METHODS:

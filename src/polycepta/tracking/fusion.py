@@ -41,7 +41,8 @@ class PairEvidence:
         iou: (m, n) IoU of the predicted track box and the detection box.
         similarity: (m, n) cosine of the track's expected appearance and the detection's
             embedding; meaningful only where ``appearance_valid``.
-        motion_valid: (m,) bool, gamma_k: the track's Kalman estimate is usable.
+        motion_valid: (m,) or (m, n) bool, gamma_k: the track's Kalman estimate is usable
+            (for this pair).
         track_has_appearance: (m,) bool, the track has an expected appearance.
         det_has_appearance: (n,) bool, the detection has a usable embedding.
         appearance_age: (m,) seconds since a crop last taught each track's appearance.
@@ -169,7 +170,7 @@ def _min_rule(ev: PairEvidence, config: FusionConfig, reliability) -> np.ndarray
     threshold, raised towards 1 as the pair's reliability falls."""
     cost_k = np.asarray(ev.motion_cost, dtype=np.float64)
     m, n = cost_k.shape
-    gamma_k = np.broadcast_to(np.asarray(ev.motion_valid, bool).reshape(m, 1), (m, n))
+    gamma_k = np.broadcast_to(np.asarray(ev.motion_valid, bool).reshape(m, -1), (m, n))
     valid = ev.appearance_valid & (ev.iou >= config.proximity_iou)
     dist = appearance_distance(np.where(valid, ev.similarity, -1.0))
     if reliability is not None:
