@@ -204,3 +204,20 @@ def test_buffered_iou_widens_both_boxes_by_the_seconds_unchecked():
     # Track 0: buffer 0.6 -> boxes [-6, 16] and [14, 36] in x, [-6, 16] in y: 2 x 22 shared.
     # Track 1: buffer 1.0 -> [-10, 20] and [10, 40]: 10 x 30 of 900 + 900 - 300.
     np.testing.assert_allclose(iou[:, 0], [44 / (2 * 484 - 44), 300 / 1500])
+
+
+@pytest.mark.parametrize("rule", ["paper", "elapsed", "min", "evidence"])
+@pytest.mark.parametrize("shape", [(0, 3), (2, 0), (0, 0)])
+def test_rules_take_empty_matrices(rule, shape):
+    m, n = shape
+    ev = PairEvidence(
+        motion_cost=np.ones(shape),
+        iou=np.zeros(shape),
+        similarity=np.zeros(shape),
+        motion_valid=np.ones(m, bool),
+        track_has_appearance=np.ones(m, bool),
+        det_has_appearance=np.ones(n, bool),
+        appearance_age=np.zeros(m),
+        motion_age=np.full(m, 0.1),
+    )
+    assert fused_cost(ev, FusionConfig(rule=rule)).shape == shape

@@ -24,7 +24,7 @@ from polycepta.tracking.cost import (
     motion_cost_from_iou,
 )
 from polycepta.tracking.frame import STAGE_HIGH, FrameContext, stage_records
-from polycepta.tracking.fusion import PairEvidence, fused_cost
+from polycepta.tracking.fusion import PairEvidence, fused_cost, pair_mask
 from polycepta.tracking.lifecycle import LOST, TENTATIVE
 
 if TYPE_CHECKING:
@@ -96,8 +96,7 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     lost = (tracker._state[pool] == LOST)[:, None]
     admit = lost & (iou <= 0.0) & (squared <= cfg.reidentify_chi2)
     admit &= sim >= cfg.reidentify_similarity
-    valid = np.broadcast_to(np.asarray(motion_valid, bool).reshape(len(pool), -1), iou.shape)
-    return valid & ~admit
+    return pair_mask(motion_valid, *iou.shape) & ~admit
 
 
 def buffered_iou(tracker: Tracker, ctx: FrameContext, pool, cand) -> np.ndarray:

@@ -66,6 +66,12 @@ class PairEvidence:
         return tracks & np.asarray(self.det_has_appearance, bool).reshape(1, -1)
 
 
+def pair_mask(valid, m: int, n: int) -> np.ndarray:
+    """A per-track (m,) or per-pair (m, n) bool mask as (m, n)."""
+    valid = np.asarray(valid, dtype=bool)
+    return np.broadcast_to(valid[:, None] if valid.ndim == 1 else valid, (m, n))
+
+
 def fused_cost(evidence: PairEvidence, config: FusionConfig) -> np.ndarray:
     """The stage-1 cost (m, n) of ``config.rule`` (one of :data:`FUSION_RULES`)."""
     if config.rule == "paper":
@@ -170,7 +176,7 @@ def _min_rule(ev: PairEvidence, config: FusionConfig, reliability) -> np.ndarray
     threshold, raised towards 1 as the pair's reliability falls."""
     cost_k = np.asarray(ev.motion_cost, dtype=np.float64)
     m, n = cost_k.shape
-    gamma_k = np.broadcast_to(np.asarray(ev.motion_valid, bool).reshape(m, -1), (m, n))
+    gamma_k = pair_mask(ev.motion_valid, m, n)
     valid = ev.appearance_valid & (ev.iou >= config.proximity_iou)
     dist = appearance_distance(np.where(valid, ev.similarity, -1.0))
     if reliability is not None:
