@@ -60,4 +60,4 @@ def test_tracker_with_calibration_runs_and_resets():
     assert tracker.calibration.moments()[0, 0] < prior[0, 0]
     tracker.reset()  # a new sequence starts from the prior again
     np.testing.assert_array_equal(tracker.calibration.moments(), prior)
-    assert Tracker(TrackerConfig()).calibration is None
+    assert Tracker(TrackerConfig(reidentify_chi2=None)).calibration is None

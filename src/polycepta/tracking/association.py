@@ -84,8 +84,10 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     """(m, n) gamma_k: False for the pairs of a lost track and a detection that do not overlap
     but lie inside the track's Kalman gate (squared Mahalanobis distance of the box centre,
     2 degrees of freedom, at most ``reidentify_chi2``) and look alike (cosine at least
-    ``reidentify_similarity``): those are judged on appearance alone, as a DeepSORT-style
-    re-identification, where the motion gate would forbid them."""
+    ``reidentify_similarity``, and a posterior of the same person at least
+    ``reidentify_probability`` under this sequence's calibration,
+    :mod:`polycepta.tracking.calibration`): those are judged on appearance alone, as a
+    DeepSORT-style re-identification, where the motion gate would forbid them."""
     cfg = tracker.config
     mean, cov = tracker.kalman.project(tracker._mean[pool], tracker._cov[pool])
     centres = ctx.boxes[ctx.high[cand]]
@@ -96,6 +98,9 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     lost = (tracker._state[pool] == LOST)[:, None]
     admit = lost & (iou <= 0.0) & (squared <= cfg.reidentify_chi2)
     admit &= sim >= cfg.reidentify_similarity
+    # A cosine is worth what this sequence says it is: a backbone whose different people
+    # also score 0.8 (generic ImageNet features) must not re-identify by that floor alone.
+    admit &= tracker.calibration.probability(sim) >= cfg.reidentify_probability
     return pair_mask(motion_valid, *iou.shape) & ~admit
 
 
@@ -173,7 +178,8 @@ def match_fused(
         motion_valid = reidentifiable(tracker, ctx, pool, cand, iou, sim, motion_valid)
     weighed = sim
     if sim is not None and tracker.calibration is not None:
-        weighed = tracker.calibration.probability(sim)
+        if tracker.fusion.calibrate:
+            weighed = tracker.calibration.probability(sim)
         if recovering is None:
             valid = track_exists[:, None] & det_valid[None, :]
             tracker.calibration.observe(sim, iou, valid)

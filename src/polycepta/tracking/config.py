@@ -225,11 +225,15 @@ class TrackerConfig:
             longer overlaps on appearance alone when the detection's centre lies inside its
             Kalman gate (squared Mahalanobis distance at most ``reidentify_chi2``, 2 degrees
             of freedom; 5.99 is the 95 % gate) and their cosine is at least
-            ``reidentify_similarity``. None: never (the motion gate forbids such pairs).
+            ``reidentify_similarity`` and, under the sequence's own calibration of cosines
+            (:mod:`polycepta.tracking.calibration`), the posterior of one person at least
+            ``reidentify_probability``. None: never (the motion gate forbids such pairs).
             Defaults (the 99.9 % gate, cosine 0.8) chosen on the training halves (HOTA 42.5
             -> 42.9, switches 67 -> 64; chi2 13.8 and 30 with cosine 0.75 and 0.8 tie, the
             narrowest was taken), held-out halves 44.6 / 44 switches -> 44.6 / 43, full
-            TUD-Stadtmitte 37.4 -> 38.8 (docs/results.md).
+            TUD-Stadtmitte 37.4 -> 38.8 (docs/results.md). The posterior floor 0.9 leaves those
+            figures as they are (0.99 undoes them) and keeps generic ImageNet features, whose
+            different people also reach 0.8, from re-identifying on the cosine floor alone.
     """
 
     high_thresh: float = 0.5
@@ -264,6 +268,7 @@ class TrackerConfig:
     iou_buffer_per_second: float = 0.0
     reidentify_chi2: float | None = 13.8
     reidentify_similarity: float = 0.8
+    reidentify_probability: float = 0.9
 
     def __post_init__(self) -> None:
         if self.cascade_seconds is not None and not 0.0 <= self.cascade_seconds < math.inf:
@@ -275,6 +280,10 @@ class TrackerConfig:
         if not -1.0 <= self.reidentify_similarity <= 1.0:
             raise PolyceptaError(
                 f"reidentify_similarity must be in [-1, 1], got {self.reidentify_similarity}"
+            )
+        if not 0.0 <= self.reidentify_probability <= 1.0:
+            raise PolyceptaError(
+                f"reidentify_probability must be in [0, 1], got {self.reidentify_probability}"
             )
         if self.recover_iou is not None and not 0.0 < self.recover_iou <= 1.0:
             raise PolyceptaError(f"recover_iou must be in (0, 1], got {self.recover_iou}")

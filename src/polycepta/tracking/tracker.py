@@ -63,7 +63,8 @@ class Tracker:
         if camera_motion is None and self.config.camera_motion != "none":
             camera_motion = SparseFlowMotion()
         self.camera_motion = camera_motion
-        self.calibration = SimilarityCalibration() if self.config.fusion.calibrate else None
+        calibrated = self.config.fusion.calibrate or self.config.reidentify_chi2 is not None
+        self.calibration = SimilarityCalibration() if calibrated else None
         self.kalman = KalmanFilter(self.config.std_weight_position, self.config.std_weight_velocity)
         self.reset(frame_rate)
 
