@@ -58,6 +58,7 @@ def fuse_costs(
     appearance_valid: np.ndarray,
     track_state_exists: np.ndarray,
     config: FusionConfig,
+    alpha: np.ndarray | float | None = None,
 ) -> np.ndarray:
     """The paper's adaptive gated fusion, per (track, detection) pair.
 
@@ -69,6 +70,8 @@ def fuse_costs(
         appearance_valid: (n,) bool, the detection has a valid embedding (crop usable).
         track_state_exists: (m,) bool, the track has an appearance prediction.
         config: alpha, beta_p, beta_k, motion_gate.
+        alpha: the trajectory weight to use instead of ``config.alpha``, a number or an array
+            broadcasting to (m, n) (one weight per track, (m, 1), or per pair).
 
     Returns:
         (m, n) C_fuse = W_k * C~_k + W_p * C~_p with C~_k = min(C_k, beta_k) / beta_k and
@@ -88,7 +91,8 @@ def fuse_costs(
     gamma_p = np.asarray(track_state_exists, dtype=bool).reshape(m, 1) & np.asarray(
         appearance_valid, dtype=bool
     ).reshape(1, n)
-    beta_k, beta_p, alpha = config.beta_k, config.beta_p, config.alpha
+    beta_k, beta_p = config.beta_k, config.beta_p
+    alpha = config.alpha if alpha is None else alpha
 
     cost_k = np.minimum(motion_cost, beta_k) / beta_k
     with np.errstate(invalid="ignore"):

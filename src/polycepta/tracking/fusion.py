@@ -100,9 +100,7 @@ def elapsed_alpha(motion_age: np.ndarray, config: FusionConfig) -> np.ndarray:
 
 
 def _paper(ev: PairEvidence, config: FusionConfig, alpha=None) -> np.ndarray:
-    if alpha is not None:
-        # fuse_costs takes one weight; (m, 1) weights broadcast through its element-wise sum.
-        config = _WeightOverride(config, alpha)
+    """The paper's fusion; ``alpha`` (m, 1) or (m, n): weights per track or pair."""
     return fuse_costs(
         ev.motion_cost,
         ev.similarity,
@@ -110,17 +108,8 @@ def _paper(ev: PairEvidence, config: FusionConfig, alpha=None) -> np.ndarray:
         ev.det_has_appearance,
         ev.track_has_appearance,
         config,
+        alpha=alpha,
     )
-
-
-class _WeightOverride:
-    """A FusionConfig whose ``alpha`` is an (m, 1) array (fuse_costs reads it element-wise)."""
-
-    def __init__(self, config: FusionConfig, alpha: np.ndarray):
-        self._config, self.alpha = config, alpha
-
-    def __getattr__(self, name):
-        return getattr(self._config, name)
 
 
 def appearance_distance(similarity: np.ndarray) -> np.ndarray:
