@@ -59,25 +59,18 @@ def match_confirmed(tracker: Tracker, ctx: FrameContext):
         lost_for = (ctx.now - tracker._last) / tracker.frame_rate
         late = confirmed & (tracker._state == LOST) & (lost_for > tracker.config.cascade_seconds)
         steps = [np.flatnonzero(confirmed & ~late), np.flatnonzero(late)]
-    left, results = everything, []
+    left, results, unmatched = everything, [], []
     for pool in steps:
-        results.append(match_fused(tracker, ctx, pool, left))
-        left = results[-1][3]
+        tracks, pos, missed, left, record = match_fused(tracker, ctx, pool, left)
+        results.append((tracks, pos, record))
+        unmatched.append(missed)
+    unmatched = np.concatenate(unmatched)
     if tracker.config.recover_iou is not None:
-        unmatched = np.concatenate([r[2] for r in results])
-        results = [
-            *((*r[:2], r[2][:0], *r[3:]) for r in results),
-            recover(tracker, ctx, unmatched, left),
-        ]
-        left = results[-1][3]
-    record = tuple(np.concatenate(cols) for cols in zip(*(r[4] for r in results), strict=True))
-    return (
-        np.concatenate([r[0] for r in results]),
-        np.concatenate([r[1] for r in results]),
-        np.concatenate([r[2] for r in results]),
-        left,
-        record,
-    )
+        tracks, pos, unmatched, left, record = recover(tracker, ctx, unmatched, left)
+        results.append((tracks, pos, record))
+    tracks, pos, records = zip(*results, strict=True)
+    record = tuple(np.concatenate(cols) for cols in zip(*records, strict=True))
+    return np.concatenate(tracks), np.concatenate(pos), unmatched, left, record
 
 
 def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, motion_valid):
@@ -89,19 +82,24 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     :mod:`polycepta.tracking.calibration`): those are judged on appearance alone, as a
     DeepSORT-style re-identification, where the motion gate would forbid them."""
     cfg = tracker.config
-    mean, cov = tracker.kalman.project(tracker._mean[pool], tracker._cov[pool])
+    valid = pair_mask(motion_valid, *iou.shape).copy()
+    # Only lost tracks' pairs that do not overlap and look alike are candidates.
+    candidate = (tracker._state[pool] == LOST)[:, None] & (iou <= 0.0)
+    candidate &= sim >= cfg.reidentify_similarity
+    rows = np.flatnonzero(candidate.any(axis=1))
+    if len(rows) == 0:
+        return valid
+    mean, cov = tracker.kalman.project(tracker._mean[pool[rows]], tracker._cov[pool[rows]])
     centres = ctx.boxes[ctx.high[cand]]
     centres = (centres[:, :2] + centres[:, 2:]) / 2.0  # (n, 2)
-    diff = centres[None, :, :] - mean[:, None, :2]  # (m, n, 2)
-    inverse = np.linalg.inv(cov[:, :2, :2])  # (m, 2, 2)
-    squared = np.einsum("mni,mij,mnj->mn", diff, inverse, diff)
-    lost = (tracker._state[pool] == LOST)[:, None]
-    admit = lost & (iou <= 0.0) & (squared <= cfg.reidentify_chi2)
-    admit &= sim >= cfg.reidentify_similarity
+    diff = centres[None, :, :] - mean[:, None, :2]  # (r, n, 2)
+    squared = np.einsum("rni,rij,rnj->rn", diff, np.linalg.inv(cov[:, :2, :2]), diff)
+    admit = candidate[rows] & (squared <= cfg.reidentify_chi2)
     # A cosine is worth what this sequence says it is: a backbone whose different people
     # also score 0.8 (generic ImageNet features) must not re-identify by that floor alone.
-    admit &= tracker.calibration.probability(sim) >= cfg.reidentify_probability
-    return pair_mask(motion_valid, *iou.shape) & ~admit
+    admit &= tracker.calibration.probability(sim[rows]) >= cfg.reidentify_probability
+    valid[rows] &= ~admit
+    return valid
 
 
 def buffered_iou(tracker: Tracker, ctx: FrameContext, pool, cand) -> np.ndarray:

@@ -54,6 +54,9 @@ class AppearanceCue(Protocol):
     """What the tracker asks of an appearance cue."""
 
     needs_image: bool
+    # Whether its updates read the observations' context: the tracker computes the context
+    # (k x n overlaps per frame) only for a cue that does.
+    reads_context: bool
 
     def observe(self, image: np.ndarray | None, det_boxes: np.ndarray):
         """-> det embeddings (n, d) float32, valid (n,) bool."""
@@ -99,6 +102,7 @@ class NoAppearance:
     """Motion only: no embeddings, every detection's appearance is unavailable."""
 
     needs_image = False
+    reads_context = False
 
     def observe(self, image, det_boxes):
         n = len(det_boxes)
@@ -126,6 +130,8 @@ class NoAppearance:
 
 class _EmbedderCue:
     """Shared part of the cues that embed detection crops."""
+
+    reads_context = False
 
     def __init__(self, embedder: Embedder, dim: int = EMBEDDING_DIM):
         self.embedder = embedder
@@ -165,6 +171,10 @@ class ReidCue(_EmbedderCue):
         super().__init__(embedder, dim)
         self.config = config or ReidConfig()
         self.reset()
+
+    @property
+    def reads_context(self) -> bool:
+        return self.config.mode == "adaptive"  # the others weigh every crop alike
 
     def reset(self) -> None:
         self._rows = TrackRows(_INITIAL_CAPACITY)
@@ -291,6 +301,8 @@ class PolyceptaCue(_EmbedderCue):
     tracks are updated (with the features of their observations' context, which a context
     gate reads); lost tracks keep their state (and last prediction) until removed.
     """
+
+    reads_context = True  # its gate may read it; its diagnostics report it
 
     def __init__(self, embedder: Embedder, bank: AppearanceStateBankLike, dim: int = EMBEDDING_DIM):
         super().__init__(embedder, dim)

@@ -79,7 +79,7 @@ def fused_cost(evidence: PairEvidence, config: FusionConfig) -> np.ndarray:
     if config.rule == "elapsed":
         return _paper(evidence, config, alpha=elapsed_alpha(evidence.motion_age, config))
     if config.rule == "min":
-        return _min_rule(evidence, config, reliability=None)
+        return _min_rule(evidence, config)
     if config.rule == "evidence":
         return _evidence(evidence, config)
     raise ValueError(f"unknown fusion rule {config.rule!r}: one of {', '.join(FUSION_RULES)}")
@@ -160,16 +160,14 @@ def _evidence(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
     return _paper(ev, config, alpha=alpha)
 
 
-def _min_rule(ev: PairEvidence, config: FusionConfig, reliability) -> np.ndarray:
+def _min_rule(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
     """``min(C_k, D_p)`` inside the IoU gate; D_p = (1 - cos) / 2 under the appearance
-    threshold, raised towards 1 as the pair's reliability falls."""
+    threshold."""
     cost_k = np.asarray(ev.motion_cost, dtype=np.float64)
     m, n = cost_k.shape
     gamma_k = pair_mask(ev.motion_valid, m, n)
     valid = ev.appearance_valid & (ev.iou >= config.proximity_iou)
     dist = appearance_distance(np.where(valid, ev.similarity, -1.0))
-    if reliability is not None:
-        dist = 1.0 - reliability * (1.0 - dist)
     dist = np.where(valid & (dist <= config.appearance_thresh), dist, 1.0)
     fused = np.where(gamma_k, np.minimum(cost_k, dist), np.where(valid, dist, FORBIDDEN))
     if config.motion_gate:

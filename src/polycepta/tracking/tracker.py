@@ -245,14 +245,20 @@ class Tracker:
         valid = ctx.det_valid[positions]
         if self.config.learn_max_overlap is not None and len(positions):
             valid = valid & ~self._overlapped(ctx, positions, self.config.learn_max_overlap)
-        # What the cue's update may weigh the crop by (score, cover, shape, motion, age).
-        rows, seconds = ctx.high[positions], (ctx.now - self._seen[tracks]) / self.frame_rate
-        context = observation_context(
-            ctx.boxes, ctx.scores, rows, ctx.track_boxes[tracks], seconds, self.config.high_thresh
-        )
+        context = self._observation_context(ctx, tracks, positions)
         self.appearance.on_matched(self._id[tracks], ctx.det_emb[positions], valid, context=context)
         self._seen[tracks[valid]] = ctx.now
         return valid
+
+    def _observation_context(self, ctx: FrameContext, tracks, positions):
+        """What the cue's update may weigh each crop by (score, cover, shape, motion, age),
+        or None for a cue that reads none of it."""
+        if not self.appearance.reads_context:
+            return None
+        rows, seconds = ctx.high[positions], (ctx.now - self._seen[tracks]) / self.frame_rate
+        return observation_context(
+            ctx.boxes, ctx.scores, rows, ctx.track_boxes[tracks], seconds, self.config.high_thresh
+        )
 
     @staticmethod
     def _overlapped(ctx: FrameContext, positions: np.ndarray, max_iou: float) -> np.ndarray:
