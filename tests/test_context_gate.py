@@ -72,7 +72,8 @@ def test_bank_writes_the_context_before_the_step_and_keeps_it():
 
 
 def test_a_cue_whose_gate_hardly_moves_says_it_is_a_moving_average():
-    from polycepta.tracking.cues import PolyceptaCue, moving_average_equivalent
+    from polycepta.appearance.equivalence import moving_average_equivalent
+    from polycepta.tracking.cues import PolyceptaCue
 
     untrained = AppearanceStateBank(Polycepta(PolyceptaConfig(memory="gated")), runtime="eager")
     assert moving_average_equivalent(untrained) == pytest.approx(0.9)  # g = 0.1 everywhere

@@ -107,18 +107,34 @@ def test_last_mode_keeps_the_last_embedding():
     np.testing.assert_array_equal(cue.track_appearance([3])[0][0], _unit(1))
 
 
-def test_gallery_cue_offers_the_member_nearest_to_the_frames_detections():
-    cue, embedder = _cue("gallery")
-    for i in range(3):  # the track was seen as e0, e1, e2
-        (cue.on_new if i == 0 else cue.on_matched)([7], _unit(i)[None])
-    embedder.next = np.array([[0.1, 0.9, 0.0, 0.3]], np.float32)  # resembles e1 most
-    cue.observe(None, np.array([[0, 0, 10, 10]], float))
-    got, exists = cue.track_appearance([7, 8])
-    np.testing.assert_array_equal(got[0], _unit(1))
-    assert exists.tolist() == [True, False]
+def test_gallery_similarity_is_the_nearest_member_pair_by_pair():
+    """DeepSORT's distance: each pair takes its own nearest member, so one track may be
+    compared with e0 for one detection and with e1 for another (by hand: cosines of
+    unit members with a = (0.8, 0.6, 0, 0) and b = (0, 0.6, 0.8, 0))."""
+    cue, _ = _cue("gallery")
+    cue.on_new([7], _unit(0)[None])  # track 7 was seen as e0, e1, e2
+    cue.on_matched([7], _unit(1)[None])
+    cue.on_matched([7], _unit(2)[None])
+    cue.on_new([5], _unit(3)[None])  # track 5 only as e3
+    dets = np.array([[0.8, 0.6, 0, 0], [0, 0.6, 0.8, 0], [0, 0, 0, 0]], np.float32)
+    sim, exists = cue.similarity([7, 5, 8], dets)
+    # a: max(0.8, 0.6, 0) = 0.8 via e0; b: max(0, 0.6, 0.8) = 0.8 via e2; zero row: 0.
+    np.testing.assert_allclose(sim, [[0.8, 0.8, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    assert exists.tolist() == [True, True, False]
+    # A track's single expected embedding (its latest, e2) would give a only 0.
+    assert cue.track_appearance([7])[0][0] @ dets[0] == 0.0
     cue.on_removed([7])
     cue.on_new([9], _unit(3)[None])  # reuses the row: its gallery starts empty
-    np.testing.assert_array_equal(cue.track_appearance([9])[0][0], _unit(3))
+    np.testing.assert_allclose(cue.similarity([9], dets)[0], [[0.0, 0.0, 0.0]])
+
+
+def test_other_modes_compare_with_the_expected_embedding():
+    cue, _ = _cue("ema", momentum=0.5)
+    cue.on_new([1], _unit(0)[None])
+    cue.on_matched([1], _unit(1)[None])  # (e0 + e1) / sqrt 2
+    sim, exists = cue.similarity([1], np.array([[1, 0, 0, 0], [0, 0, 3, 0]], np.float32))
+    np.testing.assert_allclose(sim, [[np.sqrt(0.5), 0.0]], rtol=1e-6)
+    assert exists.tolist() == [True]
 
 
 def test_gallery_forgets_beyond_its_budget():
@@ -126,7 +142,6 @@ def test_gallery_forgets_beyond_its_budget():
     rows = np.array([0])
     for i, fresh in ((0, True), (1, False), (2, False)):
         gallery.append(rows, _unit(i)[None], fresh=np.array([fresh]))
-    # e0 fell out: a detection like e0 is offered the nearer of e1 and e2 that are left.
-    got = gallery.nearest(rows, np.array([[1.0, 0.2, 0.1, 0.0]], np.float32))
-    np.testing.assert_array_equal(got[0], _unit(1))
-    np.testing.assert_array_equal(gallery.latest(rows)[0], _unit(2))
+    # e0 fell out: a detection like e0 finds only e1 and e2 (0.2 / |d|, the larger).
+    det = np.array([[1.0, 0.2, 0.1, 0.0]], np.float32)
+    np.testing.assert_allclose(gallery.similarity(rows, det), [[0.2 / np.linalg.norm(det)]])

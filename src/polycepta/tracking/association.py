@@ -17,12 +17,7 @@ import numpy as np
 
 from polycepta.boxes import iou_matrix
 from polycepta.tracking.assignment import linear_assignment
-from polycepta.tracking.cost import (
-    FORBIDDEN,
-    appearance_similarity,
-    motion_cost,
-    motion_cost_from_iou,
-)
+from polycepta.tracking.cost import FORBIDDEN, motion_cost, motion_cost_from_iou
 from polycepta.tracking.frame import STAGE_HIGH, FrameContext, stage_records
 from polycepta.tracking.fusion import PairEvidence, fused_cost, pair_mask
 from polycepta.tracking.lifecycle import LOST, TENTATIVE
@@ -167,11 +162,12 @@ def match_fused(
     track_exists = np.zeros(len(pool), dtype=bool)
     gaps = now - tracker._seen[pool]  # the age of each track's appearance, in frames
     if len(pool) and det_valid.any():
-        track_emb, track_exists = tracker.appearance.track_appearance(tracker._id[pool], gaps)
+        # The cue gives the (m, n) similarity itself: a gallery compares pair by pair.
+        pair_sim, track_exists = tracker.appearance.similarity(tracker._id[pool], det_emb, gaps)
         if cfg.appearance_lost_only:
             track_exists = track_exists & (tracker._state[pool] == LOST)
         if track_exists.any():
-            sim = appearance_similarity(track_emb, det_emb)
+            sim = pair_sim
     if cfg.reidentify_chi2 is not None and sim is not None and recovering is None:
         motion_valid = reidentifiable(tracker, ctx, pool, cand, iou, sim, motion_valid)
     weighed = sim

@@ -350,7 +350,8 @@ class ReidConfig:
             moving average of its matched embeddings (BoT-SORT's smoothed feature);
             "adaptive" is Deep OC-SORT's average whose momentum rises to 1 as the detection's
             score falls; "gallery" keeps the last matched embeddings (DeepSORT's budget) and
-            compares a detection with the nearest (:mod:`polycepta.tracking.cues`).
+            gives each pair the cosine of the detection with its nearest member
+            (:mod:`polycepta.tracking.gallery`).
         momentum: EMA weight of the old feature: ``f <- momentum * f + (1 - momentum) * new``,
             then L2-normalised (BoT-SORT uses 0.9).
     """

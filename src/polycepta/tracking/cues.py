@@ -1,7 +1,9 @@
 """Appearance cues the tracker can fuse with motion: ``none``, ``reid`` and ``polycepta``.
 
 A cue turns a frame's detections into embeddings once per frame (:meth:`observe`), tells the
-tracker what each track's appearance is expected to be (:meth:`track_appearance`), and is told
+tracker what each track's appearance is expected to be (:meth:`track_appearance`) and how
+alike each track and detection are (:meth:`similarity`, the cosine with that expectation
+unless the cue compares pair by pair, as a gallery does), and is told
 the outcome of association (:meth:`on_matched`, :meth:`on_new`, :meth:`on_removed`), exactly
 as the Kalman filter is for motion. The updates may be given the observations' context
 (:class:`~polycepta.tracking.observation.ObservationContext`: score, coverage, ...).
@@ -19,10 +21,12 @@ from typing import Protocol
 
 import numpy as np
 
+from polycepta.appearance.equivalence import moving_average_equivalent
 from polycepta.embedding.backbone import FEATURE_DIM
 from polycepta.embedding.embedder import Embedder
 from polycepta.structures import PolyceptaError, TrackRows
 from polycepta.tracking.config import ReidConfig, parse_cue
+from polycepta.tracking.cost import appearance_similarity
 from polycepta.tracking.gallery import Gallery
 from polycepta.tracking.observation import ObservationContext, gate_features
 from polycepta.vectors import l2_normalise
@@ -66,6 +70,9 @@ class AppearanceCue(Protocol):
         frames since a crop last taught each track's appearance, the age of its estimate (a
         cue may expect a different appearance after a long absence)."""
 
+    def similarity(self, track_ids: np.ndarray, det_emb: np.ndarray, gaps=None):
+        """-> (m, n) similarity M_p of each track to each detection (n, d), exists (m,)."""
+
     def on_matched(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None, *,
                    context: ObservationContext | None = None) -> None: ...  # fmt: skip
     def on_new(self, track_ids: np.ndarray, det_emb: np.ndarray, valid=None, *,
@@ -84,6 +91,13 @@ CONTEXT_FIELDS = (
     "score", "coverage", "in_front", "height_ratio", "aspect_ratio", "motion_iou",
     "seconds_since_update",
 )  # fmt: skip
+
+
+def expected_similarity(cue: AppearanceCue, track_ids, det_emb, gaps=None):
+    """(m, n) cosine between each track's expected embedding and each detection (n, d), and
+    whether the track has one (m,): the similarity of every cue with one expectation."""
+    track_emb, exists = cue.track_appearance(track_ids, gaps)
+    return appearance_similarity(track_emb, det_emb), exists
 
 
 def _no_diagnostics(track_ids) -> np.ndarray:
@@ -111,6 +125,8 @@ class NoAppearance:
     def track_appearance(self, track_ids, gaps=None):
         m = len(track_ids)
         return np.zeros((m, 0), np.float32), np.zeros(m, dtype=bool)
+
+    similarity = expected_similarity
 
     def on_matched(self, track_ids, det_emb, valid=None, *, context=None) -> None:
         pass
@@ -153,10 +169,12 @@ class _EmbedderCue:
         emb = np.asarray(emb, dtype=np.float32).reshape(n, self.dim)
         return emb, np.asarray(valid, dtype=bool).reshape(n)
 
+    similarity = expected_similarity
+
 
 class ReidCue(_EmbedderCue):
-    """Static ReID-style appearance: a track expects its last embedding, a moving average of
-    them, or (``gallery``) the one of its last embeddings nearest to the frame's detections.
+    """Static ReID-style appearance: a track expects its last embedding or a moving average
+    of them, or (``gallery``) is as alike a detection as the nearest of its last embeddings.
 
     Embeddings live in one (capacity, d) array whose rows a :class:`TrackRows` hands out;
     rows of removed tracks are reused. ``adaptive`` is Deep OC-SORT's dynamic appearance:
@@ -181,13 +199,6 @@ class ReidCue(_EmbedderCue):
         self._store = np.zeros((_INITIAL_CAPACITY, self.dim), np.float32)
         self._has = np.zeros(_INITIAL_CAPACITY, dtype=bool)
         self._gallery = Gallery(self.dim) if self.config.mode == "gallery" else None
-        self._frame_emb = np.zeros((0, self.dim), np.float32)  # this frame's valid detections
-
-    def observe(self, image, det_boxes):
-        emb, valid = super().observe(image, det_boxes)
-        if self._gallery is not None:
-            self._frame_emb = emb[valid]
-        return emb, valid
 
     def _assign(self, track_ids: np.ndarray) -> np.ndarray:
         """Rows for ids, new ones for unknown ids; pads the arrays when the store grew."""
@@ -206,11 +217,21 @@ class ReidCue(_EmbedderCue):
         emb = np.zeros((len(rows), self.dim), np.float32)
         exists = np.zeros(len(rows), dtype=bool)
         exists[known] = self._has[rows[known]]
-        if self._gallery is not None:
-            emb[known] = self._gallery.nearest(rows[known], self._frame_emb)
-        else:
-            emb[known] = self._store[rows[known]]
+        emb[known] = self._store[rows[known]]  # the gallery's latest member in its mode
         return emb, exists
+
+    def similarity(self, track_ids, det_emb, gaps=None):
+        """(m, n), (m,): with a gallery, DeepSORT's per-pair nearest member
+        (:meth:`Gallery.similarity`); otherwise the cosine with the expected embedding."""
+        if self._gallery is None:
+            return expected_similarity(self, track_ids, det_emb, gaps)
+        rows = self._rows.find(_ids(track_ids))
+        known = rows >= 0
+        sim = np.zeros((len(rows), len(det_emb)))
+        sim[known] = self._gallery.similarity(rows[known], det_emb)
+        exists = np.zeros(len(rows), dtype=bool)
+        exists[known] = self._has[rows[known]]
+        return sim, exists
 
     def _momentum(self, valid: np.ndarray, context: ObservationContext | None) -> np.ndarray:
         """(k',) weight of the old feature for the valid observations."""
@@ -261,37 +282,6 @@ class ReidCue(_EmbedderCue):
     def track_ids(self) -> np.ndarray:
         """(m,) int64 ids of the tracks held, sorted."""
         return self._rows.ids()
-
-
-# A memory gate that moves less than this over every agreement and context is a fixed rate
-# (the shipped gate of the agreement alone moves 0.021: the 0.95 average's tracks to 0.1 HOTA).
-_FIXED_GATE_RANGE = 0.05
-
-
-def moving_average_equivalent(bank) -> float | None:
-    """The momentum of the moving average a polycepta cue on ``bank`` amounts to, or None.
-
-    A memory cell read alone (``read="memory"``) whose gate hardly moves (less than
-    _FIXED_GATE_RANGE between agreement 0 and 1, the context clean or any one feature at 1)
-    keeps a fixed share of the old memory: the ``reid`` cue's moving average at that
-    momentum (the shipped gate of the agreement alone: 0.033 to 0.054, docs/results.md)."""
-    import torch
-
-    model = getattr(bank, "model", None)
-    if model is None or not model.use_memory or getattr(bank, "read", None) != "memory":
-        return None
-    if model.gate_from_state:
-        return None
-    width = model.memory_gate.in_features - 1
-    contexts = torch.cat([torch.zeros(1, width), torch.eye(width)])  # clean, each feature at 1
-    inputs = torch.cat(
-        [torch.cat([torch.full((len(contexts), 1), a), contexts], dim=1) for a in (0.0, 1.0)]
-    )
-    with torch.no_grad():
-        gates = torch.sigmoid(model.memory_gate(inputs)).flatten()
-    if float(gates.max() - gates.min()) >= _FIXED_GATE_RANGE:
-        return None
-    return 1.0 - float(gates.mean())
 
 
 class PolyceptaCue(_EmbedderCue):

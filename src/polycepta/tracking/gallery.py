@@ -1,16 +1,17 @@
 """A DeepSORT-style appearance gallery: each track keeps its last ``budget`` embeddings.
 
 DeepSORT (Wojke et al., 2017) compares a detection with the nearest of a track's last 100
-features. The tracker's fusion takes one expected embedding per track, so the gallery gives
-each track the member nearest to any of the frame's detections: for a track's best detection
-that is DeepSORT's nearest distance, and the track's other pairs see the same member (a
-detection it resembles less is compared with that member, not with its own nearest).
+features: the pair's similarity is the largest cosine between the detection and any member
+of the track's gallery, pair by pair (:meth:`Gallery.similarity`), so two detections of one
+track may each be compared with a different member.
 Shapes: k tracks, b = budget, d features, n detections.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from polycepta.vectors import l2_normalise
 
 DEEPSORT_BUDGET = 100  # DeepSORT's nn_budget
 
@@ -45,19 +46,16 @@ class Gallery:
         self._next[rows] = (self._next[rows] + 1) % self.budget
         self._count[rows] = np.minimum(self._count[rows] + 1, self.budget)
 
-    def latest(self, rows: np.ndarray) -> np.ndarray:
-        """(k, d) the last member added to each row."""
-        return self._members[rows, (self._next[rows] - 1) % self.budget]
-
-    def nearest(self, rows: np.ndarray, det_emb: np.ndarray) -> np.ndarray:
-        """(k, d): per row, the member most similar to any of the detections (n, d) (unit
-        rows); the latest member when there are no detections."""
-        if len(rows) == 0 or len(det_emb) == 0:
-            return self.latest(rows)
-        members = self._members[rows]  # (k, b, d)
-        norms = np.linalg.norm(det_emb, axis=1, keepdims=True)
-        det = det_emb / np.maximum(norms, 1e-12)
-        best = (members @ det.T).max(axis=2)  # (k, b)
-        held = np.arange(self.budget)[None, :] < self._count[rows, None]
-        best = np.where(held, best, -np.inf)
-        return members[np.arange(len(rows)), best.argmax(axis=1)]
+    def similarity(self, rows: np.ndarray, det_emb: np.ndarray) -> np.ndarray:
+        """(k, n): per pair, the largest cosine between the detection (n, d) and a member of
+        the row's gallery (DeepSORT's nearest-neighbour distance is 1 minus it); 0 for a row
+        with no member and for an all-zero detection, as :func:`appearance_similarity`."""
+        det = l2_normalise(det_emb)  # float64, as the cosine of the other cues
+        count = self._count[rows]
+        used = int(count.max(initial=0))  # a gallery fills slots 0, 1, ... before it wraps
+        if used == 0 or len(det) == 0:
+            return np.zeros((len(rows), len(det)))
+        cosines = self._members[rows, :used] @ det.T  # (k, used, n)
+        held = np.arange(used)[None, :] < count[:, None]  # (k, used)
+        best = np.where(held[:, :, None], cosines, -np.inf).max(axis=1)
+        return np.where(count[:, None] > 0, best, 0.0)

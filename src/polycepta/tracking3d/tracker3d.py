@@ -29,7 +29,7 @@ import numpy as np
 
 from polycepta.boxes import iou_matrix
 from polycepta.tracking.assignment import linear_assignment
-from polycepta.tracking.cost import FORBIDDEN, appearance_similarity, fuse_costs
+from polycepta.tracking.cost import FORBIDDEN, fuse_costs
 from polycepta.tracking.cues import AppearanceCue, NoAppearance
 from polycepta.tracking3d.association3d import VELOCITY, age_levels, birth_velocity, gate_reach
 from polycepta.tracking3d.boxes import BOX_DIM, FrameView
@@ -191,9 +191,9 @@ class Tracker3D:
             sim = np.zeros_like(cost_k)
             exists = np.zeros(len(rows), bool)
             if len(rows) and any_valid and det_valid[free].any():
-                track_emb, exists = self.appearance.track_appearance(self._id[rows])
+                pair_sim, exists = self.appearance.similarity(self._id[rows], det_emb[free])
                 if exists.any():
-                    sim = appearance_similarity(track_emb, det_emb[free])
+                    sim = pair_sim
             motion_valid = np.ones(len(rows), bool)  # a Kalman estimate always exists here
             fused = fuse_costs(cost_k, sim, motion_valid, det_valid[free], exists, self.fusion)
             found, _, _ = linear_assignment(fused, self.config.match_thresh)
