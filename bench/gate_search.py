@@ -35,7 +35,7 @@ from polycepta.tracking.cues import PolyceptaCue
 from polycepta.tracking.observation import GATE_FEATURES
 from polycepta.tracking.sequence import track_sequence
 from polycepta.tracking.tracker import Tracker
-from polycepta.train.context_fit import context_cell
+from polycepta.train.context_fit import context_cell, set_gate
 from tune_tracker import halves
 
 NAMES = ("bias", "agreement", *GATE_FEATURES)
@@ -76,14 +76,6 @@ class Scorer:
         return round(float(c["HOTA"]), 1), int(c["IDSW"])
 
 
-def _set(cell, name: str, value: float) -> None:
-    with torch.no_grad():
-        if name == "bias":
-            cell.memory_gate.bias.fill_(value)
-        else:
-            cell.memory_gate.weight[0, NAMES.index(name) - 1] = value
-
-
 def _get(cell, name: str) -> float:
     if name == "bias":
         return float(cell.memory_gate.bias.detach())
@@ -109,10 +101,10 @@ def search(cell, scorer: Scorer, passes: int = 1) -> tuple[tuple[float, int], li
                 walked = 0
                 while walked < MAX_WALK:
                     start = _get(cell, name)
-                    _set(cell, name, start + direction * step)
+                    set_gate(cell, name, start + direction * step)
                     got = scorer.score(cell)
                     if merit(got) <= merit(best):
-                        _set(cell, name, start)
+                        set_gate(cell, name, start)
                         break
                     best, walked = got, walked + 1
                     moves.append((name, _get(cell, name), got))
@@ -134,18 +126,18 @@ def grid(cell, scorer: Scorer, features=GRID_FEATURES) -> tuple[tuple[float, int
     """Every (rate, shared weight) of the grid; ``cell`` is left at the best (HOTA first,
     then fewer switches, as the baselines are chosen); returns its score and every row."""
     rows = []
-    _set(cell, "agreement", 0.0)
+    set_gate(cell, "agreement", 0.0)
     for bias in GRID_BIAS:
         for weight in GRID_WEIGHT:
-            _set(cell, "bias", bias)
+            set_gate(cell, "bias", bias)
             for name in features:
-                _set(cell, name, weight)
+                set_gate(cell, name, weight)
             rows.append((bias, weight, scorer.score(cell)))
             print(f"  rate bias {bias:+.1f}, weight {weight:+.1f}: {rows[-1][2]}", flush=True)
     bias, weight, best = max(rows, key=lambda r: (r[2][0], -r[2][1]))
-    _set(cell, "bias", bias)
+    set_gate(cell, "bias", bias)
     for name in features:
-        _set(cell, name, weight)
+        set_gate(cell, name, weight)
     return best, rows
 
 

@@ -71,9 +71,7 @@ def frame_losses(results, labels, det_boxes, det_scores, low_score, length, coun
     results / labels: KITTI rows (split fields) of the frame; det_boxes (n, 4) and
     det_scores (n,): the frame's detections; length: track id -> reported frames."""
     scored = [r for r in labels if r[2] == "Car" and float(r[3]) <= 0 and int(r[4]) <= 2]
-    ignored = _boxes(
-        [r for r in labels if r[2] == "Van" or (r[2] == "Car" and r not in scored)]
-    )
+    ignored = _boxes([r for r in labels if r[2] == "Van" or (r[2] == "Car" and r not in scored)])
     dont_care = _boxes([r for r in labels if r[2] == "DontCare"])
     cars, boxes = _boxes(scored), _boxes(results)
     iou = iou_matrix(cars, boxes) if len(cars) and len(boxes) else np.zeros((len(cars), 0))

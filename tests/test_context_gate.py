@@ -84,6 +84,10 @@ def test_a_cue_whose_gate_hardly_moves_says_it_is_a_moving_average():
     with torch.no_grad():
         cell.memory_gate.weight[0, 2] = -3.0  # coverage closes the gate
     assert moving_average_equivalent(AppearanceStateBank(cell, runtime="eager")) is None
+    from polycepta.train.context_fit import cover_gate_cell
+
+    # 0.047 for a clean crop, 0.0001 for a covered one: a small range, but no fixed rate.
+    assert moving_average_equivalent(AppearanceStateBank(cover_gate_cell(Polycepta()))) is None
     from polycepta.appearance.checkpoint import load_polycepta
 
     shipped = AppearanceStateBank(load_polycepta(None)[0], runtime="eager")

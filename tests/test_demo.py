@@ -23,3 +23,34 @@ def test_cues_that_tracked_alike_are_named(tmp_path):
         files[name] = tmp_path / f"{name}.txt"
         files[name].write_text(text)
     assert same_results(files) == {"polycepta": "reid-last"}
+
+
+class _Scores:
+    """TrackEval's result as cue_table reads it: result sets and their combined scores."""
+
+    def __init__(self, scores: dict[str, tuple[float, float, int]]):
+        self.result_sets = list(scores)
+        self._scores = scores
+
+    def combined(self, name):
+        hota, idf1, idsw = self._scores[name]
+        return {"HOTA": hota, "IDF1": idf1, "IDSW": idsw}
+
+
+def test_the_table_says_which_cue_tracked_as_which():
+    from polycepta.demo import cue_table
+
+    scores = {
+        "none": (50.0, 60.0, 10),
+        "reid-ema": (52.0, 63.0, 7),
+        "reid-ema-0.95": (52.0, 63.0, 7),  # the same file as reid-ema
+        "context-gate": (52.0, 63.0, 7),  # the same scores, other tracks
+    }
+    lines = {
+        line.split()[0]: line
+        for line in cue_table(_Scores(scores), {"reid-ema-0.95": "reid-ema"})[2:]
+    }
+    assert "the very same tracks as reid-ema" in lines["reid-ema-0.95"]
+    assert "the very same tracks" not in lines["context-gate"]
+    assert "HOTA +2.0 (better), 3 identity switches fewer" in lines["context-gate"]
+    assert "the reference" in lines["none"]

@@ -5,11 +5,12 @@ cue -> TrackEval -> a table, a plot and a rendered video. No downloads, no argum
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from polycepta.appearance.checkpoint import read_checkpoint
+from polycepta.appearance.checkpoint import load_polycepta, read_checkpoint, save_checkpoint
 from polycepta.appearance.model import Polycepta
 from polycepta.data.scenes import people_crossing_scenario
 from polycepta.data.sequences import ObjectFilter, half_split
@@ -21,18 +22,24 @@ from polycepta.eval.metrics import evaluate
 from polycepta.eval.report import format_table, write_csv
 from polycepta.io.mot import load_sequence, read_seqinfo, write_results
 from polycepta.tracking.build import AppearanceOptions, PrecomputedEmbedder, build_tracker
-from polycepta.tracking.config import TrackerConfig
+from polycepta.tracking.config import ReidConfig, TrackerConfig
 from polycepta.tracking.sequence import track_sequence
+from polycepta.train.context_fit import COVER_GATE, cover_gate_cell
 from polycepta.train.dataset import DataConfig, load_training_data
 from polycepta.train.loop import TrainConfig, train_polycepta
 
-# Cues compared by the demo: (result-set name, cue, reid mode).
+# The moving average at the context gate's rate for a clean crop: the two differ only where
+# the context closes the gate (a covered crop), so the scene shows what the context does.
+SAME_RATE_MOMENTUM = round(1.0 - 1.0 / (1.0 + math.exp(-COVER_GATE["bias"])), 4)
+# Cues compared by the demo: (result-set name, cue, reid mode, reid momentum).
 CUES = (
-    ("none", "none", "ema"),
-    ("reid-last", "reid", "last"),
-    ("reid-ema", "reid", "ema"),
-    ("reid-adaptive", "reid", "adaptive"),
-    ("polycepta", "polycepta", "ema"),
+    ("none", "none", "ema", ReidConfig.momentum),
+    ("reid-last", "reid", "last", ReidConfig.momentum),
+    ("reid-ema", "reid", "ema", ReidConfig.momentum),
+    ("reid-ema-0.95", "reid", "ema", SAME_RATE_MOMENTUM),
+    ("reid-adaptive", "reid", "adaptive", ReidConfig.momentum),
+    ("polycepta", "polycepta", "ema", ReidConfig.momentum),
+    ("context-gate", "polycepta", "ema", ReidConfig.momentum),
 )
 # The rendered part of the synthetic test sequence (1-based, inclusive): its first five
 # crossings, small enough for a GIF at a width where the ids can be read.
@@ -45,6 +52,10 @@ CUE_WORDS = {
     "reid-adaptive": "appearance: Deep OC-SORT's average, which a low-scoring (occluded) "
     "detection barely moves",
     "polycepta": "appearance: the Polycepta state's predicted appearance",
+    "reid-ema-0.95": f"appearance: the moving average at momentum {SAME_RATE_MOMENTUM}, the "
+    "context gate's rate for a clean crop",
+    "context-gate": "appearance: a memory whose update reads the crop's context, closed on "
+    "a crop another box covers",
 }
 
 
@@ -154,9 +165,12 @@ def _track_cues(config: DemoConfig, test, embedder, cache_dir: Path, model_path:
     # Embed the detections once: every cue's tracker reads the same cached features.
     cached = build_cache(test, embedder, cache_dir, include_det=True, progress=config.progress)
     precomputed = PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
+    models = {"polycepta": model_path, "context-gate": _context_model(model_path)}
     result_dirs, tables = {}, {}
-    for name, cue, mode in CUES:
-        options = AppearanceOptions(cue=cue, reid_mode=mode, model=model_path)
+    for name, cue, mode, momentum in CUES:
+        options = AppearanceOptions(
+            cue=cue, reid_mode=mode, reid_momentum=momentum, model=models.get(name)
+        )
         tracker = build_tracker(
             TrackerConfig(), options, test.info.frame_rate, embedder=precomputed
         )
@@ -164,6 +178,15 @@ def _track_cues(config: DemoConfig, test, embedder, cache_dir: Path, model_path:
         result_dirs[name] = config.out / "results" / name
         write_results(result_dirs[name] / f"{test.info.name}.txt", tables[name])
     return result_dirs, tables
+
+
+def _context_model(model_path: Path) -> Path:
+    """The demo's trained cell with a context gate closed on covered crops
+    (:data:`~polycepta.train.context_fit.COVER_GATE`), written beside it."""
+    model, metadata = load_polycepta(model_path)
+    path = model_path.with_name("context_gate.pt")
+    save_checkpoint(path, cover_gate_cell(model), **{**metadata, "gate": COVER_GATE})
+    return path
 
 
 def same_results(files: dict[str, Path]) -> dict[str, str]:
@@ -248,6 +271,10 @@ def reading_guide(render: bool, synthetic: bool = True) -> list[str]:
             "walks on in its direction: for a pair that turned back that swaps the two identities.",
             "An appearance cue sees the clothes and keeps many of these identities (not all; it",
             "also at times hands the id of someone who just left to a newcomer close by).",
+            "Twice a person walks slowly right in front of another, who stays detected half",
+            "covered: those crops show the person in front. reid-ema-0.95 learns them as any",
+            "crop; context-gate moves its memory at the same rate but hardly at all for a crop",
+            "another box covers, so where the two rows differ, that is the context's doing.",
         ]
     lines += [
         "metrics.png: the scores of each cue as bars (HOTA and IDF1 higher is better, identity",
@@ -277,7 +304,8 @@ def _plot(result, path: Path) -> None:
     fig, axes = plt.subplots(1, 3, figsize=(11, 3.2))
     for ax, metric in zip(axes, ("HOTA", "IDF1", "IDSW"), strict=True):
         values = [result.combined(n)[metric] for n in names]
-        colours = ["#888", "#6a9fd4", "#3a6fb0", "#2a4f80", "#d4553a"][: len(names)]
+        colours = ["#888", "#6a9fd4", "#3a6fb0", "#4a7fc0", "#2a4f80", "#d4553a", "#a0302a"]
+        colours = colours[: len(names)]
         bars = ax.bar(names, values, color=colours)
         ax.bar_label(bars, fmt="%.1f" if metric != "IDSW" else "%d", fontsize=8)
         ax.set_title(metric + (" (lower is better)" if metric == "IDSW" else ""))

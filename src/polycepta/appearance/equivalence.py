@@ -10,13 +10,18 @@ from __future__ import annotations
 # A memory gate that moves less than this over every agreement and context is a fixed rate
 # (the shipped gate of the agreement alone moves 0.021: the 0.95 average's tracks to 0.1 HOTA).
 _FIXED_GATE_RANGE = 0.05
+# ... and whose largest value is less than this many times its smallest: a small rate that a
+# covered crop closes (0.047 -> 0.0001) moves little in absolute terms but is no fixed rate
+# (the shipped gate: 1.6 times).
+_FIXED_GATE_RATIO = 2.0
 
 
 def moving_average_equivalent(bank) -> float | None:
     """The momentum of the moving average a polycepta cue on ``bank`` amounts to, or None.
 
     A memory cell read alone (``read="memory"``) whose gate hardly moves (less than
-    _FIXED_GATE_RANGE between agreement 0 and 1, the context clean or any one feature at 1)
+    _FIXED_GATE_RANGE and _FIXED_GATE_RATIO between agreement 0 and 1, the context clean or
+    any one feature at 1)
     keeps a fixed share of the old memory: the ``reid`` cue's moving average at that
     momentum (the shipped gate of the agreement alone: 0.033 to 0.054, docs/results.md)."""
     import torch
@@ -33,6 +38,7 @@ def moving_average_equivalent(bank) -> float | None:
     )
     with torch.no_grad():
         gates = torch.sigmoid(model.memory_gate(inputs)).flatten()
-    if float(gates.max() - gates.min()) >= _FIXED_GATE_RANGE:
+    low, high = float(gates.min()), float(gates.max())
+    if high - low >= _FIXED_GATE_RANGE or high >= _FIXED_GATE_RATIO * low:
         return None
     return 1.0 - float(gates.mean())

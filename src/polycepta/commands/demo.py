@@ -12,11 +12,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         help="self-contained end-to-end run: synthetic data, training, tracking, evaluation",
         description=(
             "Makes a synthetic training sequence and a test sequence (people in different "
-            "clothes crossing each other at 10 fps, half of the pairs turning back), trains a "
-            "Polycepta model on the first, tracks the "
-            "second with every appearance cue (none, reid-last, reid-ema, reid-adaptive, "
-            "polycepta), scores "
-            "them with TrackEval, and writes metrics.csv, metrics.png and tracks.gif. With "
+            "clothes crossing each other at 10 fps, half of the pairs turning back, and two "
+            "walking one in front of the other), trains a Polycepta model on the first, tracks "
+            "the second with every appearance cue (none, reid-last, reid-ema, reid-ema-0.95, "
+            "reid-adaptive, polycepta, context-gate), scores them with TrackEval, names the "
+            "cues that tracked alike, and writes metrics.csv, metrics.png and tracks.gif. With "
             "--data SEQ it trains on the first half of a real sequence and tracks the second. "
             "Nothing is downloaded: the person-ReID backbone ships with the package."
         ),

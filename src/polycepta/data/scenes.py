@@ -13,7 +13,11 @@ footage, without tuning anything in the tracker:
   Kalman filter's guess is rough and the tracker gives appearance its larger weight;
 - detections lost only on the frames where the pair overlaps, so each person is seen again
   while the two are still close together: the tracker must choose who is who, and only the
-  appearance can tell when they turned back.
+  appearance can tell when they turned back;
+- two occluding crossings: one person walks slowly right in front of another, who stays
+  detected with the lower half of the box covered, so for several frames that person's crops
+  show the one in front: a moving average learns them, an update that reads the crop's
+  coverage need not (issue 25).
 """
 
 from __future__ import annotations
@@ -25,8 +29,8 @@ from polycepta.data.synthetic import SyntheticConfig, crossing_scenario
 
 def people_crossing_scenario(seed: int = 0, name: str | None = None, n_frames: int = 300):
     """12 crossing pairs (one every 2 s) of distinct-looking people at 10 fps, half of them
-    turning back at the meeting point; clean detections (no false positives, 2 % misses,
-    70 % misses on the frame before, of and after a meeting)."""
+    turning back at the meeting point, and 2 occluding crossings; clean detections (no false
+    positives, 2 % misses, 70 % misses on the frame before, of and after a meeting)."""
     config: SyntheticConfig = dataclasses.replace(
         crossing_scenario(seed),
         n_frames=n_frames,
@@ -38,6 +42,7 @@ def people_crossing_scenario(seed: int = 0, name: str | None = None, n_frames: i
         det_noise_std=0.02,
         miss_rate=0.02,
         crossing_window=1,
+        occluding_crossings=2,
         figure="person",
         background_saturation=0.2,
     )

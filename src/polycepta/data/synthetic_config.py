@@ -52,6 +52,9 @@ class SyntheticConfig:
     bounce_prob: float = 0.5  # chance a pair turns back at the meeting point instead of passing
     crossing_miss_rate: float = 0.6  # detection miss chance close to the meeting point
     crossing_window: int = 3  # frames on each side of the meeting point with that miss rate
+    # occluding crossings: pairs where one walks right in front of the other, which stays
+    # detected with its crops half covered (between the scripted crossings)
+    occluding_crossings: int = 0
     # rendering
     figure: str = "block"  # "block": striped rectangles; "person": figures (data/figures.py)
     background_saturation: float = 1.0  # 0: grey like pavement, 1: full random colours
@@ -72,7 +75,16 @@ class SyntheticConfig:
         for name in (*unit, "background_saturation"):
             if not 0 <= getattr(self, name) <= 1:
                 raise ValueError(f"SyntheticConfig.{name} must lie in [0, 1]")
-        if min(self.n_objects, self.crossings, self.enter_rate, self.fp_rate) < 0:
+        if (
+            min(
+                self.n_objects,
+                self.crossings,
+                self.occluding_crossings,
+                self.enter_rate,
+                self.fp_rate,
+            )
+            < 0
+        ):
             raise ValueError("SyntheticConfig counts and rates must be >= 0")
         if not (self.pan_amplitude >= 0 and self.pan_period > 0):
             raise ValueError("SyntheticConfig needs pan_amplitude >= 0 and pan_period > 0")

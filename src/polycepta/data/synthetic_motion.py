@@ -27,6 +27,13 @@ CROSSING_Y_RANGE = (0.35, 0.65)
 CROSSING_SIZE_SPREAD = 0.05
 CROSSING_LANE_STD = 0.03
 POSITION_JITTER_PX = 0.3
+# Occluding crossings: the near walker is this much taller (nearer) than the far one, its box
+# covers this share of the far one's height when they overlap (the far one stays detected:
+# half its box shows, det_min_visibility is 0.35) and both walk at this share of the speed,
+# so the far one's crops show the near one for several frames.
+OCCLUDER_SCALE = 1.1
+OCCLUDED_SHARE = 0.5
+OCCLUDING_SPEED_FACTOR = 0.5
 ENTRY_MIN_SPEED = 0.5  # entering objects move inwards at >= this x their speed
 
 
@@ -43,6 +50,8 @@ class SyntheticObjects:
         masks: K arrays (h_k, w_k) bool, the pixels of the box the object covers (all of them
             for blocks; person figures leave the background showing around them).
         crossing_meet: (K,) int64, 0-based meeting frame of a scripted pair, -1 for the others.
+        occluding_meet: (K,) int64, 0-based frame where the near walker of an occluding
+            crossing stands right in front of the far one (both members), -1 for the others.
     """
 
     box: np.ndarray
@@ -52,6 +61,7 @@ class SyntheticObjects:
     textures: list[np.ndarray]
     crossing_meet: np.ndarray
     masks: list[np.ndarray]
+    occluding_meet: np.ndarray | None = None
 
 
 def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
@@ -60,11 +70,16 @@ def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
     T = config.n_frames
     free = _free_objects(config, rng)
     pairs = _crossing_pairs(config, rng)
-    centre = np.concatenate([free["centre"], pairs["centre"]], axis=1)  # (T, K, 2)
+    # Its own stream: the other objects move as they did before occluding crossings existed.
+    cover = _occluding_pairs(config, stream_rng(config.seed, STREAM_MOTION, 1))
+    groups = (free, pairs, cover)
+    centre = np.concatenate([g["centre"] for g in groups], axis=1)  # (T, K, 2)
     centre[..., 0] -= camera_offset(config)[:, None]  # the world seen from a panning camera
-    size = np.concatenate([free["size"], pairs["size"]])  # (K, 2) w, h
-    born = np.concatenate([free["born"], pairs["born"]])  # (K,)
-    meet = np.concatenate([np.full(len(free["born"]), -1), pairs["meet"]])
+    size = np.concatenate([g["size"] for g in groups])  # (K, 2) w, h
+    born = np.concatenate([g["born"] for g in groups])  # (K,)
+    unscripted, occluding = np.full(len(free["born"]), -1), np.full(len(cover["born"]), -1)
+    meet = np.concatenate([unscripted, pairs["meet"], occluding])
+    covered = np.concatenate([unscripted, np.full(len(pairs["born"]), -1), cover["meet"]])
 
     top_left = np.round(centre - size / 2).astype(np.int64)
     box = np.concatenate([top_left, top_left + size.astype(np.int64)], axis=2)  # (T, K, 4)
@@ -84,13 +99,15 @@ def simulate_objects(config: SyntheticConfig) -> SyntheticObjects:
     first_seen = np.where(alive.any(axis=0), alive.argmax(axis=0), T)
     order = np.lexsort((np.arange(len(born)), first_seen))
     order = order[first_seen[order] < T]
-    box, alive, size, meet = box[:, order], alive[:, order], size[order], meet[order]
+    box, alive, size = box[:, order], alive[:, order], size[order]
+    meet, covered = meet[order], covered[order]
 
-    textures, masks = _appearances(config, size, _partners(meet))
+    partner = np.maximum(_partners(meet), _partners(covered))  # a pair's looks differ
+    textures, masks = _appearances(config, size, partner)
     # Taller objects are nearer; the tiny id term breaks ties deterministically.
     depth = size[:, 1] + 1e-6 * np.arange(len(order))
     visibility = box_visibility(box, alive, depth, config.width, config.height)
-    return SyntheticObjects(box, alive, visibility, depth, textures, meet, masks)
+    return SyntheticObjects(box, alive, visibility, depth, textures, meet, masks, covered)
 
 
 def _appearances(config: SyntheticConfig, size: np.ndarray, partner: np.ndarray):
@@ -205,6 +222,32 @@ def _crossing_pairs(config: SyntheticConfig, rng: np.random.Generator) -> dict[s
     # They exist from frame 0, so each shows up when its path first reaches the image.
     born = np.zeros(2 * n, np.int64)
     return {"centre": centre, "size": size, "born": born, "meet": pair_meet}
+
+
+def _occluding_pairs(config: SyntheticConfig, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Occluding crossings: pairs walking slowly past each other in opposite directions, the
+    near one (2i + 1: taller, lower in the image) in front of the far one (2i) at frame
+    ``meet``, placed half way between scripted crossings; neither turns back."""
+    T, W, H, n = config.n_frames, config.width, config.height, config.occluding_crossings
+    step = config.crossings / max(n, 1)
+    slot = np.round(step * np.arange(n) + step / 2).astype(np.int64)
+    meet = config.first_crossing + config.crossing_interval * slot + config.crossing_interval // 2
+    far = _sizes(config, rng, n)
+    size = np.stack([far, np.round(far * OCCLUDER_SCALE)], axis=1).reshape(2 * n, 2)
+    meet_x = rng.uniform(*CROSSING_X_RANGE, n) * W
+    far_y = rng.uniform(*CROSSING_Y_RANGE, n) * H
+    # The near box's top edge OCCLUDED_SHARE of the far box's height above its bottom edge.
+    near_top = far_y + far[:, 1] * (0.5 - OCCLUDED_SHARE)
+    lane_y = np.stack([far_y, near_top + size[1::2, 1] / 2], axis=1).reshape(-1)
+    speed = _speeds(config, rng, 2 * n) * OCCLUDING_SPEED_FACTOR
+    direction = np.tile([1.0, -1.0], n)
+    dt = np.arange(T)[:, None] - np.repeat(meet, 2)[None, :]  # (T, 2n)
+    centre = np.empty((T, 2 * n, 2))
+    centre[..., 0] = np.repeat(meet_x, 2) + dt * speed * direction
+    centre[..., 1] = lane_y
+    centre += rng.normal(0, POSITION_JITTER_PX, (T, 2 * n, 2))
+    return {"centre": centre, "size": size, "born": np.zeros(2 * n, np.int64),
+            "meet": np.repeat(meet, 2)}  # fmt: skip
 
 
 def _partners(meet: np.ndarray) -> np.ndarray:

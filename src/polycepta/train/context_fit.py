@@ -113,6 +113,35 @@ def context_cell(model: Polycepta) -> Polycepta:
     return cell
 
 
+# A context gate closed on covered crops: the one the training halves chose under the
+# association of 2026-12-21 (``bench/gate_search.py --grid --grid-features coverage,in_front``;
+# with re-identification in the Kalman gate they choose weight 0, docs/results.md). A clean
+# crop moves the memory by sigmoid(-3) = 0.047 (a moving average at 0.953), a crop half
+# covered from in front by 0.0001.
+COVER_GATE = {"bias": -3.0, "agreement": 0.0, "coverage": -6.0, "in_front": -6.0}
+
+
+def set_gate(cell: Polycepta, name: str, value: float) -> None:
+    """Set one number of a context cell's gate: "bias", "agreement" or a GATE_FEATURES name."""
+    from polycepta.tracking.observation import GATE_FEATURES
+
+    with torch.no_grad():
+        if name == "bias":
+            cell.memory_gate.bias.fill_(value)
+        else:
+            cell.memory_gate.weight[0, ("agreement", *GATE_FEATURES).index(name)] = value
+
+
+def cover_gate_cell(model: Polycepta, gate: dict[str, float] = COVER_GATE) -> Polycepta:
+    """A context cell around ``model``'s paper cell with ``gate``'s numbers (the others 0)."""
+    cell = context_cell(model)
+    with torch.no_grad():
+        cell.memory_gate.weight.zero_()
+    for name, value in gate.items():
+        set_gate(cell, name, value)
+    return cell.eval()
+
+
 def gate_table(cell: Polycepta) -> dict[str, float]:
     """The fitted gate's weights by input name, and its bias."""
     from polycepta.tracking.observation import GATE_FEATURES
