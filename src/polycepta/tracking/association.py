@@ -186,8 +186,18 @@ def match_fused(
         det_has_appearance=det_valid,
         appearance_age=gaps / tracker.frame_rate,
         motion_age=(now - tracker._last[pool]) / tracker.frame_rate,
+        det_score=scores[high],
     )
-    fused = fused_cost(evidence, tracker.fusion)
+    if tracker.pair_log is not None and recovering is None:
+        tracker.pair_log(
+            now,
+            tracker._id[pool],
+            tracker._observed[pool],
+            tracker._last[pool],
+            ctx.boxes[high],
+            evidence,
+        )
+    fused = fused_cost(evidence, tracker.fusion, tracker.pair_scorer)
     fused = class_mask(tracker, fused, pool, high, cls)
     matches, u_pool, u_high = linear_assignment(fused, cfg.match_thresh_high)
     if sim is not None:

@@ -24,8 +24,9 @@ _FRAME_COUNT_DECIMALS = 6
 OUTPUT_BOXES = ("kalman", "detection")
 CMC_METHODS = ("none", "sparse")
 # Stage-1 association rules (polycepta.tracking.fusion): the paper's weighted fusion,
-# BoT-SORT's gated minimum, and ours (the minimum with each pair's appearance weighed).
-FUSION_RULES = ("paper", "elapsed", "min", "evidence")
+# BoT-SORT's gated minimum, and ours (the minimum with each pair's appearance weighed, and a
+# logistic regression over each pair's evidence, fitted on the training halves).
+FUSION_RULES = ("paper", "elapsed", "min", "evidence", "learned")
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,8 @@ class FusionConfig:
         calibrate: every rule sees each cosine as the probability that the pair is one
             person, from this sequence's own cosines so far
             (:mod:`polycepta.tracking.calibration`), instead of the cosine itself.
+        pair_scorer: ``learned``: the scorer file (:mod:`polycepta.tracking.pair_scorer`);
+            None: the one shipped in ``polycepta/models/pair_scorer.json``.
     """
 
     alpha: float = 0.3
@@ -86,6 +89,7 @@ class FusionConfig:
     margin: float = 0.1
     age_seconds: float = 2.0
     calibrate: bool = False
+    pair_scorer: str | None = None
 
     def __post_init__(self) -> None:
         if self.rule not in FUSION_RULES:

@@ -20,6 +20,9 @@ pairs at or below ``match_thresh_high``. Rules (``FusionConfig.rule``):
   (:func:`pair_reliability`): how clearly its similarity stands above the other candidates
   of its row and column (an appearance that fits two detections equally well says nothing
   about which is which) and how long ago the track's appearance was taught, in seconds.
+- ``learned`` (ours): ``1 - p`` with ``p`` the probability that the pair is one person, from a
+  logistic regression over the pair's evidence (:mod:`polycepta.tracking.pair_scorer`) fitted
+  on the pairs the tracker met on the training halves; the motion gate as ``paper``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ import numpy as np
 
 from polycepta.tracking.config import FUSION_RULES, FusionConfig
 from polycepta.tracking.cost import FORBIDDEN, fuse_costs
+from polycepta.tracking.pair_scorer import PairInputs, PairScorer
 
 
 @dataclass(frozen=True)
@@ -48,6 +52,7 @@ class PairEvidence:
         appearance_age: (m,) seconds since a crop last taught each track's appearance.
         motion_age: (m,) seconds since each track's box was last measured (one frame
             interval for a track matched in the previous frame).
+        det_score: (n,) detection scores in [0, 1] (``learned``), or None (all 1).
     """
 
     motion_cost: np.ndarray
@@ -58,6 +63,7 @@ class PairEvidence:
     det_has_appearance: np.ndarray
     appearance_age: np.ndarray
     motion_age: np.ndarray
+    det_score: np.ndarray | None = None
 
     @property
     def appearance_valid(self) -> np.ndarray:
@@ -72,8 +78,11 @@ def pair_mask(valid, m: int, n: int) -> np.ndarray:
     return np.broadcast_to(valid[:, None] if valid.ndim == 1 else valid, (m, n))
 
 
-def fused_cost(evidence: PairEvidence, config: FusionConfig) -> np.ndarray:
-    """The stage-1 cost (m, n) of ``config.rule`` (one of :data:`FUSION_RULES`)."""
+def fused_cost(
+    evidence: PairEvidence, config: FusionConfig, scorer: PairScorer | None = None
+) -> np.ndarray:
+    """The stage-1 cost (m, n) of ``config.rule`` (one of :data:`FUSION_RULES`); ``scorer``
+    serves the ``learned`` rule."""
     if config.rule == "paper":
         return _paper(evidence, config)
     if config.rule == "elapsed":
@@ -82,6 +91,10 @@ def fused_cost(evidence: PairEvidence, config: FusionConfig) -> np.ndarray:
         return _min_rule(evidence, config)
     if config.rule == "evidence":
         return _evidence(evidence, config)
+    if config.rule == "learned":
+        if scorer is None:
+            raise ValueError("the learned rule needs a pair scorer")
+        return _learned(evidence, config, scorer)
     raise ValueError(f"unknown fusion rule {config.rule!r}: one of {', '.join(FUSION_RULES)}")
 
 
@@ -173,3 +186,28 @@ def _min_rule(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
     if config.motion_gate:
         fused = np.where(gamma_k & (ev.iou <= 0.0), FORBIDDEN, fused)
     return fused
+
+
+def pair_inputs(ev: PairEvidence) -> PairInputs:
+    """The scorer's view of the evidence."""
+    m, n = ev.iou.shape
+    score = np.ones(n) if ev.det_score is None else np.asarray(ev.det_score, dtype=np.float64)
+    return PairInputs(
+        iou=ev.iou,
+        similarity=ev.similarity,
+        appearance_valid=ev.appearance_valid,
+        motion_seconds=np.asarray(ev.motion_age, dtype=np.float64).reshape(m),
+        appearance_seconds=np.asarray(ev.appearance_age, dtype=np.float64).reshape(m),
+        score=score,
+    )
+
+
+def _learned(ev: PairEvidence, config: FusionConfig, scorer: PairScorer) -> np.ndarray:
+    """``1 - p`` per pair; a pair whose track has a motion estimate and whose boxes do not
+    overlap stays forbidden (``motion_gate``), as in the paper's rule."""
+    m, n = ev.iou.shape
+    cost = 1.0 - scorer.probability(pair_inputs(ev))
+    if config.motion_gate:
+        gamma_k = pair_mask(ev.motion_valid, m, n)
+        cost = np.where(gamma_k & (ev.iou <= 0.0), FORBIDDEN, cost)
+    return cost

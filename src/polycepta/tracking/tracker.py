@@ -31,6 +31,7 @@ from polycepta.tracking.frame import (
 from polycepta.tracking.kalman import KalmanFilter, xyah_to_xyxy, xyxy_to_xyah
 from polycepta.tracking.lifecycle import LOST, TENTATIVE, TRACKED
 from polycepta.tracking.observation import observation_context
+from polycepta.tracking.pair_scorer import load_pair_scorer
 
 # Output columns of Tracker.update (the class column only when the input has one).
 COL_BOX = slice(0, 4)
@@ -66,6 +67,12 @@ class Tracker:
         calibrated = self.config.fusion.calibrate or self.config.reidentify_chi2 is not None
         self.calibration = SimilarityCalibration() if calibrated else None
         self.kalman = KalmanFilter(self.config.std_weight_position, self.config.std_weight_velocity)
+        learned = self.config.fusion.rule == "learned"
+        self.pair_scorer = load_pair_scorer(self.config.fusion.pair_scorer) if learned else None
+        # Called with (frame, track ids (m,), their last observed boxes (m, 4), the frames of
+        # those boxes (m,), detection boxes (n, 4), PairEvidence) at every stage-1 match, to
+        # collect the pairs a pair scorer learns from (bench/pair_scorer.py); None: off.
+        self.pair_log = None
         self.reset(frame_rate)
 
     def reset(self, frame_rate: float | None = None) -> None:
