@@ -184,8 +184,12 @@ def test_bank_keeps_the_memory_and_reports_its_gate():
     first = rng.normal(size=(2, 576)).astype(np.float32)
     bank.update(np.array([7, 9]), first)
     np.testing.assert_allclose(bank.last_memory_gate(np.array([7, 9])), 1.0)  # empty memory
-    bank.update(np.array([9]), rng.normal(size=(1, 576)).astype(np.float32))
+    np.testing.assert_array_equal(bank.last_agreement(np.array([7, 9])), 0.0)
+    second = first[1] * 2.0 + first[0]  # cos with the memory (first[1]'s direction), by hand
+    bank.update(np.array([9]), second[None])
     assert bank.last_memory_gate(np.array([9]))[0] == pytest.approx(0.1, abs=1e-6)
+    want = second @ first[1] / np.linalg.norm(second) / np.linalg.norm(first[1])
+    assert bank.last_agreement(np.array([9]))[0] == pytest.approx(want, abs=1e-6)
     assert bank.states(np.array([7])).shape == (1, 600)
     unit = first[0] / np.linalg.norm(first[0])
     np.testing.assert_allclose(bank.states(np.array([7]))[0, 24:], unit, atol=1e-6)

@@ -102,6 +102,9 @@ class FakeBank:
     def last_memory_gate(self, track_ids):
         return np.full(len(track_ids), np.nan)  # no memory, as the paper's cell
 
+    def last_agreement(self, track_ids):
+        return np.full(len(track_ids), np.nan)
+
     def __contains__(self, track_id):
         return int(track_id) in self.pred
 
@@ -405,10 +408,10 @@ def test_polycepta_cue_follows_the_track_life_cycle():
         tracker.update(dets(box(100)), image)
     assert set(bank.pred) == set(tracker.track_ids.tolist()) == {1}
     diagnostics = cue.diagnostics(np.array([1]))
-    np.testing.assert_array_equal(diagnostics[:, :2], [[0.25, np.nan]])
+    np.testing.assert_array_equal(diagnostics[:, :3], [[0.25, np.nan, np.nan]])
     # The context of its last update: score 0.9, alone in the frame, the box where the Kalman
     # filter expects it (a still box), one frame (1/30 s) after the previous update.
-    np.testing.assert_allclose(diagnostics[0, 2:], [0.9, 0, 0, 1, 1, 1, 1 / 30], atol=1e-6)
+    np.testing.assert_allclose(diagnostics[0, 3:], [0.9, 0, 0, 1, 1, 1, 1 / 30], atol=1e-6)
     tracker.reset()
     assert len(bank) == 0
 

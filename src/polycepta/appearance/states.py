@@ -114,6 +114,7 @@ class AppearanceStateBank:
         self._has_estimate = np.zeros(capacity, dtype=bool)
         self._gate = np.full(capacity, np.nan)  # mean U of the last update, for diagnostics
         self._memory_gate = np.full(capacity, np.nan)  # memory gate g of the last update
+        self._agreement = np.full(capacity, np.nan)  # cos(X_t, M_{t-1}) the gate read then
 
     def __len__(self) -> int:
         return len(self._rows)
@@ -149,6 +150,7 @@ class AppearanceStateBank:
             self._has_estimate = np.concatenate([self._has_estimate, np.zeros(extra, bool)])
             self._gate = np.concatenate([self._gate, np.full(extra, np.nan)])
             self._memory_gate = np.concatenate([self._memory_gate, np.full(extra, np.nan)])
+            self._agreement = np.concatenate([self._agreement, np.full(extra, np.nan)])
 
     def add(self, track_ids: np.ndarray) -> None:
         """Start tracks (k,) at the zero state; an id already held is an error."""
@@ -162,6 +164,7 @@ class AppearanceStateBank:
         self._has_estimate[rows] = False
         self._gate[rows] = np.nan
         self._memory_gate[rows] = np.nan
+        self._agreement[rows] = np.nan
 
     @property
     def reads_context(self) -> bool:
@@ -192,6 +195,7 @@ class AppearanceStateBank:
         self._gate[rows] = u[:, :d_s].mean(axis=-1)
         if u.shape[1] > d_s:
             self._memory_gate[rows] = u[:, d_s]
+            self._agreement[rows] = _cosine(x, state[:, self._memory_columns])
 
     def predict(
         self, track_ids: np.ndarray, gaps: np.ndarray | None = None
@@ -233,6 +237,11 @@ class AppearanceStateBank:
         always for the paper's cell, which has no memory)."""
         return self._memory_gate[self._held_rows(track_ids)].copy()
 
+    def last_agreement(self, track_ids: np.ndarray) -> np.ndarray:
+        """The agreement cos(X_t, M_{t-1}) the memory gate read at each track's last update,
+        (k,) float64 (0 for an empty memory, as the cell's; NaN as for last_memory_gate)."""
+        return self._agreement[self._held_rows(track_ids)].copy()
+
     def remove(self, track_ids: np.ndarray) -> None:
         """Drop tracks (k,); ids not held are ignored (a removed track may already be gone)."""
         self._has_estimate[self._rows.release(track_ids)] = False
@@ -240,3 +249,12 @@ class AppearanceStateBank:
     def reset(self) -> None:
         """Forget every track (the compiled step is kept)."""
         self._clear()
+
+
+def _cosine(x: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """(k,) cos of rows (k, d) as the cell's gate reads it (norms floored at 1e-12)."""
+    x, m = x.astype(np.float64), m.astype(np.float64)
+    norms = np.maximum(np.linalg.norm(x, axis=1), 1e-12) * np.maximum(
+        np.linalg.norm(m, axis=1), 1e-12
+    )
+    return (x * m).sum(axis=1) / norms

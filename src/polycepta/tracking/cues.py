@@ -50,6 +50,7 @@ class AppearanceStateBankLike(Protocol):
     def last_update_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
 
     def last_memory_gate(self, track_ids: np.ndarray) -> np.ndarray: ...
+    def last_agreement(self, track_ids: np.ndarray) -> np.ndarray: ...
     def __contains__(self, track_id: int) -> bool: ...
     def holds(self, track_ids: np.ndarray) -> np.ndarray: ...
 
@@ -81,12 +82,13 @@ class AppearanceCue(Protocol):
     def reset(self) -> None: ...
 
     def diagnostics(self, track_ids: np.ndarray) -> np.ndarray:
-        """-> (m, 2 + len(CONTEXT_FIELDS)) float: per track, the mean update gate U and the
-        memory gate g of its last update, then the context that update was given, NaN where
-        there is none."""
+        """-> (m, GATE_COLUMNS + len(CONTEXT_FIELDS)) float: per track, the mean update gate
+        U, the memory gate g and the agreement cos(X_t, M_{t-1}) it read at its last update,
+        then the context that update was given, NaN where there is none."""
 
 
-# The context columns of a cue's diagnostics, after the two gates.
+# A cue's diagnostics: the two gates and the agreement, then the context columns.
+GATE_COLUMNS = 3
 CONTEXT_FIELDS = (
     "score", "coverage", "in_front", "height_ratio", "aspect_ratio", "motion_iou",
     "seconds_since_update",
@@ -101,7 +103,7 @@ def expected_similarity(cue: AppearanceCue, track_ids, det_emb, gaps=None):
 
 
 def _no_diagnostics(track_ids) -> np.ndarray:
-    return np.full((len(track_ids), 2 + len(CONTEXT_FIELDS)), np.nan)
+    return np.full((len(track_ids), GATE_COLUMNS + len(CONTEXT_FIELDS)), np.nan)
 
 
 def _ids(track_ids) -> np.ndarray:
@@ -359,9 +361,10 @@ class PolyceptaCue(_EmbedderCue):
         if present.any():
             out[present, 0] = self.bank.last_update_gate(ids[present])
             out[present, 1] = self.bank.last_memory_gate(ids[present])
+            out[present, 2] = self.bank.last_agreement(ids[present])
         for row, i in enumerate(ids.tolist()):
             if i in self._context:
-                out[row, 2:] = self._context[i]
+                out[row, GATE_COLUMNS:] = self._context[i]
         return out
 
 

@@ -29,6 +29,7 @@ DIAGNOSTIC_COLUMNS = (
     "fused_cost",
     "mean_gate",
     "memory_gate",
+    "memory_agreement",
     *(f"context_{name}" for name in CONTEXT_FIELDS),
 )
 
@@ -38,17 +39,18 @@ class MatchDiagnostics:
 
     ``mean_gate`` is the appearance cue's mean update gate U of the update made with that very
     match, ``memory_gate`` the gate g with which its appearance memory took the crop in (ours;
-    NaN when the match did not update the appearance, or the cue has no such gate), and the
-    ``context_*`` columns the observation's context that update was given (what set the gate;
-    :class:`~polycepta.tracking.observation.ObservationContext`).
+    NaN when the match did not update the appearance, or the cue has no such gate),
+    ``memory_agreement`` the cosine of the crop with the memory that the gate read, and the
+    ``context_*`` columns the observation's context that update was given (the rest of what
+    set the gate; :class:`~polycepta.tracking.observation.ObservationContext`).
     """
 
     def __init__(self) -> None:
         self._rows: list[np.ndarray] = []
 
     def add(self, frame: int, association: Association, gates: np.ndarray) -> None:
-        """gates: (k, 2 + len(CONTEXT_FIELDS)) the cue's diagnostics per match of
-        ``association`` (mean update gate, memory gate, context)."""
+        """gates: (k, cues.GATE_COLUMNS + len(CONTEXT_FIELDS)) the cue's diagnostics per match of
+        ``association`` (mean update gate, memory gate, agreement, context)."""
         k = len(association.track_id)
         gate = np.where(association.appearance_updated[:, None], gates, np.nan)
         self._rows.append(
