@@ -112,7 +112,10 @@ def collect(folders, point: dict, scorer: PointScorer) -> dict[str, tuple]:
     """sequence name -> (features (N, F), labels (N,), groups (N, 2) frame and track id)."""
     config, options = config_of(point)
     raws = [load_sequence(f, with_gt=True, score_rule=None) for f in folders]
-    pres = scorer.embedders_for(options) if options.cue != "none" else [None] * len(raws)
+    if options.cue == "none":
+        pres = [None] * len(raws)
+    else:
+        pres = scorer.embedders_for(options, point.get("onnx_reid"))
     out = {}
     for raw, pre in zip(raws, pres, strict=True):
         rule = point.get("score_rule", "auto")
@@ -122,8 +125,8 @@ def collect(folders, point: dict, scorer: PointScorer) -> dict[str, tuple]:
         collector = PairCollector(seq.gt)
         tracker.pair_log = collector
         track_sequence(seq, tracker, progress=False)
-        out[seq.info.name] = collector.arrays()
-        _x, y, _ = out[seq.info.name]
+        out[seq.info.name] = (*collector.arrays(), np.array([seq.info.frame_rate]))
+        y = out[seq.info.name][1]
         print(f"  {seq.info.name}: {len(y)} pairs, {int(y.sum())} positive", flush=True)
     return out
 
@@ -156,17 +159,21 @@ def fit(features: np.ndarray, labels: np.ndarray, provenance: str) -> PairScorer
     )
 
 
+PARTS = ("x", "y", "g", "fps")  # features, labels, (frame, track id), frame rate (1,)
+
+
 def save_pairs(path: Path, pairs: dict[str, tuple]) -> None:
-    arrays = {}
-    for name, (x, y, g) in pairs.items():
-        arrays[f"{name}/x"], arrays[f"{name}/y"], arrays[f"{name}/g"] = x, y, g
+    arrays = {
+        f"{name}/{part}": a for name, v in pairs.items() for part, a in zip(PARTS, v, strict=True)
+    }
     np.savez_compressed(path, **arrays)
 
 
 def load_pairs(path: Path) -> dict[str, tuple]:
+    """sequence -> (features (N, F), labels (N,), groups (N, 2), frame rate (1,))."""
     data = np.load(path)
     names = sorted({k.rsplit("/", 1)[0] for k in data.files})
-    return {n: (data[f"{n}/x"], data[f"{n}/y"], data[f"{n}/g"]) for n in names}
+    return {n: tuple(data[f"{n}/{part}"] for part in PARTS) for n in names}
 
 
 def fit_on(pairs: dict[str, tuple], leave_out: set[str], provenance: str) -> PairScorer:
@@ -233,7 +240,10 @@ def run_loso(args, folders, scorer: PointScorer, pairs: dict) -> None:
             others = [(f, s) for f, s in scorer.sequences if s.info.name != name]
             more = collect([f for f, _ in others], learned_point(args.point, path), scorer)
             merged = {
-                k: tuple(np.concatenate(ab) for ab in zip(pairs[k], more[k], strict=True))
+                k: (
+                    *(np.concatenate(ab) for ab in zip(pairs[k][:3], more[k][:3], strict=True)),
+                    more[k][3],
+                )
                 for k in more
             }
             fitted = fit_on(merged, set(), f"loso without {name}, two rounds")

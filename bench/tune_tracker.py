@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from onnx_reid import OnnxReidEmbedder
 from paths import data_root
 from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.commands.common import add_pool_args, pool_from
@@ -107,6 +108,7 @@ def camera_affines(seq, store: Path, cache: dict) -> np.ndarray:
 def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     point = dict(point)
     point.pop("score_rule", None)
+    point.pop("onnx_reid", None)  # PointScorer.embedders_for reads it
     cue = point.pop("cue", "none")
     model = point.pop("model", None)
     reid_model = point.pop("reid_model", None)
@@ -180,12 +182,18 @@ class PointScorer:
         self.precomputed: dict[str, list[PrecomputedEmbedder]] = {}
         self.affines: dict[str, np.ndarray] = {}
 
-    def embedders_for(self, options: AppearanceOptions) -> list[PrecomputedEmbedder]:
+    def embedders_for(
+        self, options: AppearanceOptions, onnx_reid: str | None = None
+    ) -> list[PrecomputedEmbedder]:
         """Each half's detection embeddings by the backbone the cue runs (a Polycepta model
         trained with --finetune-backbone brings its own), computed once through the cache."""
         key = f"polycepta:{options.model}" if options.cue == "polycepta" else ""
+        key = f"onnx:{onnx_reid}" if onnx_reid else key
         if key not in self.precomputed:
-            embedder = build_embedder(dataclasses.replace(options, weights=self.weights))
+            if onnx_reid:
+                embedder = OnnxReidEmbedder(Path(onnx_reid))
+            else:
+                embedder = build_embedder(dataclasses.replace(options, weights=self.weights))
             self.precomputed[key] = []
             for _folder, seq in self.sequences:
                 cached = build_cache(
@@ -201,7 +209,10 @@ class PointScorer:
         with tempfile.TemporaryDirectory() as tmp:
             config, options = config_of(point)
             result_dir = Path(tmp) / "p"
-            pres = self.embedders_for(options) if options.cue != "none" else [None] * len(sequences)
+            if options.cue == "none":
+                pres = [None] * len(sequences)
+            else:
+                pres = self.embedders_for(options, point.get("onnx_reid"))
             for (_folder, raw), pre in zip(sequences, pres, strict=True):
                 rule = point.get("score_rule", "auto")
                 rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)
