@@ -106,3 +106,39 @@ def test_the_context_gate_keeps_a_covered_crop_out_where_a_moving_average_does_n
     # Three or more covered crops at rate 0.047 turn the average towards e1; the memory not.
     assert moving @ front > 0.1 and memory @ front < 0.01
     assert memory @ look > moving @ look
+
+
+@pytest.mark.slow
+def test_on_the_demo_scene_the_gate_differs_from_the_average_by_its_context(tmp_path):
+    """The demo's two rows: without its context weights the gate tracks the demo scene
+    exactly as the moving average at its rate (its memory is not renormalised, the average
+    is, but no match changes); with them it does not."""
+    from polycepta.data.synthetic import write_sequence
+    from polycepta.embedding.cache import build_cache
+    from polycepta.embedding.embedder import make_embedder
+    from polycepta.io.mot import load_sequence
+    from polycepta.tracking.build import PrecomputedEmbedder
+    from polycepta.tracking.sequence import track_sequence
+    from polycepta.tracking.tracker import Tracker
+
+    folder = write_sequence(tmp_path, people_crossing_scenario(2, "SYN-TEST", 300))
+    seq = load_sequence(folder, with_gt=False)
+    embedder = make_embedder("auto", None, threads=1)
+    cached = build_cache(seq, embedder, tmp_path / "cache", include_det=True, progress=False)
+    pre = PrecomputedEmbedder(cached.det, embedder.crop, embedder.fingerprint)
+    cues = {
+        "average": ReidCue(pre, ReidConfig(mode="ema", momentum=SAME_RATE_MOMENTUM)),
+        "flat": PolyceptaCue(
+            pre, AppearanceStateBank(cover_gate_cell(Polycepta(), {"bias": -3.0}))
+        ),
+        "cover": PolyceptaCue(pre, AppearanceStateBank(cover_gate_cell(Polycepta()))),
+    }
+    tracks = {}
+    for name, cue in cues.items():
+        table = track_sequence(seq, Tracker(TrackerConfig(), cue, FPS), progress=False)
+        tracks[name] = np.column_stack([table.frame, table.track_id, table.box])
+    np.testing.assert_array_equal(tracks["flat"], tracks["average"])
+    assert (
+        tracks["cover"].shape != tracks["average"].shape
+        or (tracks["cover"] != tracks["average"]).any()
+    )

@@ -273,8 +273,8 @@ def reading_guide(render: bool, synthetic: bool = True) -> list[str]:
             "also at times hands the id of someone who just left to a newcomer close by).",
             "Twice a person walks slowly right in front of another, who stays detected half",
             "covered: those crops show the person in front. reid-ema-0.95 learns them as any",
-            "crop; context-gate moves its memory at the same rate but hardly at all for a crop",
-            "another box covers, so where the two rows differ, that is the context's doing.",
+            "crop; context-gate takes a clean crop in at the same rate, but a crop another box",
+            "covers hardly at all (with that rule off it tracks this scene as reid-ema-0.95).",
         ]
     lines += [
         "metrics.png: the scores of each cue as bars (HOTA and IDF1 higher is better, identity",
