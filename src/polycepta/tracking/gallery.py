@@ -50,7 +50,7 @@ class Gallery:
         """(k, n): per pair, the largest cosine between the detection (n, d) and a member of
         the row's gallery (DeepSORT's nearest-neighbour distance is 1 minus it); 0 for a row
         with no member and for an all-zero detection, as :func:`appearance_similarity`."""
-        det = l2_normalise(det_emb)  # float64, as the cosine of the other cues
+        det = l2_normalise(det_emb, np.float32)  # the members' type: no float64 copy of them
         count = self._count[rows]
         used = int(count.max(initial=0))  # a gallery fills slots 0, 1, ... before it wraps
         if used == 0 or len(det) == 0:
@@ -58,4 +58,4 @@ class Gallery:
         cosines = self._members[rows, :used] @ det.T  # (k, used, n)
         held = np.arange(used)[None, :] < count[:, None]  # (k, used)
         best = np.where(held[:, :, None], cosines, -np.inf).max(axis=1)
-        return np.where(count[:, None] > 0, best, 0.0)
+        return np.where(count[:, None] > 0, best, 0.0).astype(np.float64)
