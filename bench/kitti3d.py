@@ -132,6 +132,13 @@ class Runner:
         return result.combined("r"), frames / seconds
 
 
+def training_sequences(root: Path) -> list[str]:
+    """The ten training sequences outside val (every choice is made on them only)."""
+    gt = root / "gt"
+    val = read_seqmap(gt / "evaluate_tracking.seqmap.val")
+    return [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
+
+
 def grid_points() -> dict[str, dict]:
     """Label ("smooth | dist 2 | high 2 | low -2.5") -> config changes, over all of GRID."""
     points = {}
@@ -296,7 +303,7 @@ def main() -> None:
                 reused[name] = entry["train_trials"]["grid"]
     gt = args.root / "gt"
     val = list(read_seqmap(gt / "evaluate_tracking.seqmap.val"))
-    train = [n for n in read_seqmap(gt / "evaluate_tracking.seqmap.training") if n not in val]
+    train = training_sequences(args.root)
     print(f"tuning sequences: {' '.join(train)}\nval sequences: {' '.join(val)}", flush=True)
     summary: dict = {
         "date": time.strftime("%Y-%m-%d"),

@@ -4,6 +4,7 @@ whole-sequence ghost-track removal."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -137,6 +138,29 @@ def test_evidence_hand_computed_and_ghosts_removed():
     assert remove_ghosts(outputs, off) is outputs
 
 
+def test_missed_frames_inside_a_track_cost_evidence():
+    # Track 1 matched in frames 0-4 (no gap); track 2 matched in 0 and 4 only (3 misses);
+    # track 3 matched in 0 and 4, kept by a 2D box in frame 2 (2 misses); track 4 matched in
+    # frame 1 only, then only kept by 2D boxes (no frame between 3D matches). Scores are
+    # below high_score, so every 3D match adds 1.
+    config = Tracker3DConfig(high_score=5.0, evidence_per_missed_frame=0.5)
+    frames = [
+        [(1, 0, 0), (2, 0, 1), (3, 0, 2)],
+        [(1, 0, 0), (4, 0, 1)],
+        [(1, 0, 0), (3, -1, -1), (4, -1, -1)],
+        [(1, 0, 0), (4, -1, -1)],
+        [(1, 0, 0), (2, 0, 1), (3, 0, 2)],
+    ]
+    outputs = outputs_of([[(i, 1.0, d) for i, d, _ in f] for f in frames])
+    for out, frame in zip(outputs, frames, strict=True):
+        kept_2d = np.array([k == -1 for _, _, k in frame])
+        out.box2d[kept_2d] = [10.0, 10.0, 50.0, 40.0]
+    assert track_evidence(outputs, config) == {1: 5.0, 2: 0.5, 3: 1.0, 4: 1.0}
+    assert track_evidence(outputs, replace(config, evidence_per_missed_frame=0.0))[2] == 2.0
+    kept = remove_ghosts(outputs, replace(config, min_track_evidence=1.0))
+    assert [o.track_id.tolist() for o in kept] == [[1, 3], [1, 4], [1, 3, 4], [1, 4], [1, 3]]
+
+
 def test_ghost_removal_keeps_a_real_car_from_its_first_frame():
     # A car seen for 6 frames and a one-frame false detection: with min_hits 1 both are
     # reported at once; the removal drops the false one after the sequence.
@@ -209,3 +233,35 @@ def test_generic_preset_drops_a_four_frame_sequence_as_ghosts(tmp_path, capsys):
     assert main([*argv, "--quiet"]) == 0
     assert (tmp_path / "o" / "data" / "0000.txt").read_text() == ""
     assert "min_track_evidence=15" in capsys.readouterr().out
+
+
+def test_tracks_the_camera_hardly_confirms_are_removed():
+    from polycepta.tracking3d.boxes import FrameView
+    from polycepta.tracking3d.config3d import Fusion2DConfig
+    from polycepta.tracking3d.ghosts import confirmed_fraction
+    from test_tracker3d import P2, SIZE
+
+    # Three cars seen in 3D for 5 frames; the camera confirms car 1 in every frame, car 2 in
+    # frame 0 only (1 of 5), car 3 never. The tracker passes the flags on per output row.
+    view = FrameView(np.eye(4), P2, SIZE)
+    box = np.array([car(-6.0, 20.0), car(0.0, 25.0), car(6.0, 30.0)])
+    box2d, valid = view.to_image(box)
+    share = Fusion2DConfig(min_confirmed_fraction=0.25)
+    config = Tracker3DConfig(min_hits=1, fusion2d=share)
+    tracker, outputs = Tracker3D(config), []
+    for t in range(5):
+        flags = np.array([True, t == 0, False])
+        outputs.append(tracker.update(Frame3D(box, np.full(3, 5.0), view, box2d, valid, flags)))
+    assert outputs[0].confirmed.tolist() == [True, True, False]
+    assert outputs[1].confirmed.tolist() == [True, False, False]
+    assert confirmed_fraction(outputs) == {1: 1.0, 2: 0.2, 3: 0.0}
+    kept = remove_ghosts(outputs, config)
+    assert [o.track_id.tolist() for o in kept] == [[1]] * 5
+    assert kept[0].confirmed.tolist() == [True]
+    low = replace(config, fusion2d=Fusion2DConfig(min_confirmed_fraction=0.2))
+    assert [o.track_id.tolist() for o in remove_ghosts(outputs, low)] == [[1, 2]] * 5
+    # without 2D detections nothing is known about the camera: the rule removes nothing
+    blind = [Output3D(o.track_id, o.boxes, o.score, o.det_index, o.box2d) for o in outputs]
+    assert [o.track_id.tolist() for o in remove_ghosts(blind, config)] == [[1, 2, 3]] * 5
+    with pytest.raises(Exception, match="min_confirmed_fraction"):
+        Fusion2DConfig(min_confirmed_fraction=1.5)

@@ -44,6 +44,11 @@ class Fusion2DConfig:
             the confirming 2D detection's box instead of its projected 3D box: the camera
             detector draws the image box more exactly than a projected LiDAR box, whose depth
             error shifts it (KITTI scores the 2D box at IoU 0.5).
+        min_confirmed_fraction: ghost-track removal with the camera (after the sequence,
+            like ``min_track_evidence``): a track is reported only if a 2D detection
+            confirmed its matched 3D detection in at least this fraction of its 3D-matched
+            frames (0: off). On KITTI training the camera saw nearly every true car's boxes
+            and hardly any of the long false tracks' (docs/kitti3d.md).
     """
 
     match_iou: float = 0.5
@@ -54,11 +59,14 @@ class Fusion2DConfig:
     keep_alive_iou: float = 0.5
     output_kept: bool = True
     output_confirming_box: bool = False
+    min_confirmed_fraction: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("match_iou", "min_score_2d", "keep_alive_iou"):
+        for name in ("match_iou", "min_score_2d", "keep_alive_iou", "min_confirmed_fraction"):
             if math.isnan(getattr(self, name)):
                 raise PolyceptaError(f"fusion2d {name}: not a number (NaN)")
+        if not 0 <= self.min_confirmed_fraction <= 1:
+            raise PolyceptaError("fusion2d min_confirmed_fraction must be in [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -135,6 +143,8 @@ class Tracker3DConfig:
         evidence_per_logit: each frame a 3D detection matched the track adds
             ``1 + evidence_per_logit * max(score - high_score, 0)`` to its evidence (0:
             evidence = matched frames).
+        evidence_per_missed_frame: each frame between a track's first and last 3D match
+            that no 3D detection matched takes this off its evidence (0: gaps cost nothing).
         measurement_std_per_logit: a detection scoring ``d`` logits below ``high_score`` is
             trusted less in the Kalman update: its measurement standard deviations are
             multiplied by ``1 + measurement_std_per_logit * d`` (0: every detection alike).
@@ -179,6 +189,7 @@ class Tracker3DConfig:
     output_min_confidence: float = float("-inf")
     min_track_evidence: float = 0.0
     evidence_per_logit: float = 0.25
+    evidence_per_missed_frame: float = 0.0
     measurement_std_per_logit: float = 0.0
     init_position_std: float = 1.0
     init_yaw_std: float = 0.5
@@ -227,8 +238,13 @@ class Tracker3DConfig:
             raise PolyceptaError("min_hits must be >= 1, max_age and tentative_max_age >= 0")
         if self.max_age_per_hit < 0 or self.coast_output_frames < 0:
             raise PolyceptaError("max_age_per_hit and coast_output_frames must be >= 0")
-        if min(self.min_track_evidence, self.evidence_per_logit) < 0:
-            raise PolyceptaError("min_track_evidence and evidence_per_logit must be >= 0")
+        if (
+            min(self.min_track_evidence, self.evidence_per_logit, self.evidence_per_missed_frame)
+            < 0
+        ):
+            raise PolyceptaError(
+                "min_track_evidence, evidence_per_logit and evidence_per_missed_frame must be >= 0"
+            )
         if not 0 <= self.confidence_momentum < 1 or self.measurement_std_per_logit < 0:
             raise PolyceptaError(
                 "confidence_momentum must be in [0, 1) and measurement_std_per_logit >= 0"

@@ -79,7 +79,9 @@ class Output3D:
         last matched detection. det_index: (k,) row of the matched 3D detection, -1 when only
         a 2D detection kept the track or it coasts (predicted box). box2d: (k, 4) that 2D
         detection's box, or the 2D box that confirmed the matched 3D detection
-        (``fusion2d.output_confirming_box``), NaN otherwise.
+        (``fusion2d.output_confirming_box``), NaN otherwise. confirmed: (k,) bool, a 2D
+        detection confirmed the matched 3D one (False where none matched), or None when no
+        2D detections were fused.
     """
 
     track_id: np.ndarray
@@ -87,6 +89,7 @@ class Output3D:
     score: np.ndarray
     det_index: np.ndarray
     box2d: np.ndarray
+    confirmed: np.ndarray | None = None
 
 
 def _gated(cost: np.ndarray, beta_k: float) -> np.ndarray:
@@ -323,7 +326,7 @@ class Tracker3D:
         self.appearance.on_new(self._id[n_old:], det_emb[new], det_valid[new])
         born = np.full((len(new), 4), np.nan) if confirm_box is None else confirm_box[high[new]]
         kept = np.concatenate([kept, born])
-        return self._output(boxes, kept, now)
+        return self._output(boxes, kept, now, frame.confirmed)
 
     def _measurement_scale(self, scores: np.ndarray) -> np.ndarray | None:
         """Measurement std factor per matched detection: 1 at or above ``high_score``, larger
@@ -372,10 +375,10 @@ class Tracker3D:
         for name in self._ARRAYS:
             setattr(self, name, getattr(self, name)[~removed])
 
-    def _output(self, boxes: np.ndarray, kept: np.ndarray, now: int) -> Output3D:
+    def _output(self, boxes, kept, now: int, confirmed=None) -> Output3D:
         """Confirmed, confident tracks matched now by a 3D detection, kept by a 2D one (when
         ``fusion2d.output_kept``) or coasting through a short gap; kept (m, 4) holds the
-        keeping 2D boxes (NaN: none)."""
+        keeping 2D boxes (NaN: none), confirmed the frame's (n,) flags or None."""
         c = self.config
         by_3d = self._last == now
         by_2d = ~np.isnan(kept[:, 0]) & c.fusion2d.output_kept
@@ -386,11 +389,13 @@ class Tracker3D:
         shown = np.flatnonzero(reported & (by_3d | by_2d | coasting))
         shown = shown[np.argsort(self._id[shown], kind="stable")]
         det = np.where(by_3d[shown], self._det[shown], -1)
+        out_boxes = states_to_boxes(self._mean[shown])
         if self.config.output_box == "detection":
-            out_boxes = states_to_boxes(self._mean[shown])
             out_boxes[det >= 0] = boxes[det[det >= 0]]
-        else:
-            out_boxes = states_to_boxes(self._mean[shown])
+        camera = None
+        if confirmed is not None:
+            camera = np.zeros(len(det), bool)
+            camera[det >= 0] = np.asarray(confirmed, bool)[det[det >= 0]]
         return Output3D(
-            self._id[shown].copy(), out_boxes, self._score[shown].copy(), det, kept[shown]
+            self._id[shown].copy(), out_boxes, self._score[shown].copy(), det, kept[shown], camera
         )
