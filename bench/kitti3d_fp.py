@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import tempfile
 from collections import Counter
 from pathlib import Path
 
@@ -29,11 +30,12 @@ import kitti3d as kb
 from kitti3d_losses import _boxes, _frames
 from paths import data_root
 from polycepta.boxes import iou_matrix
+from polycepta.eval.metrics import evaluate
 from polycepta.io.kitti3d import kitti_image_size, read_detections_2d
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking3d.config3d import Fusion2DConfig, Tracker3DConfig
 from polycepta.tracking3d.presets import load_preset
-from polycepta.tracking3d.sequence3d import load_sequence3d, run_sequence
+from polycepta.tracking3d.sequence3d import load_sequence3d, run_sequence, write_lines
 from polycepta.tracking3d.tracker3d import Tracker3D
 
 MATCH, MIN_HEIGHT, IGNORE_IOA = 0.5, 25.0, 0.5
@@ -149,6 +151,7 @@ def sequence_boxes(lines: list[str], label_lines: list[str], size, det2d) -> lis
     return out
 
 
+SCORES = ("HOTA", "DetA", "AssA", "MOTA", "FP", "FN", "IDSW")
 CATEGORIES = ("depth", "height", "border", "length", "under", "dontcare_ioa", "camera", "seq")
 
 
@@ -165,17 +168,23 @@ def config_of(detector: str, det2d: bool, settings: dict) -> Tracker3DConfig:
 
 
 def training_boxes(root: Path, detector: str, config: Tracker3DConfig, det2d: bool):
-    """Every kept result box of the ten training sequences (see :func:`sequence_boxes`)."""
+    """Every kept result box of the ten training sequences (see :func:`sequence_boxes`) and
+    TrackEval's combined scores of the run."""
     rrc = root / "det2d" / "rrc" / "Car"
-    boxes = []
-    for name in kb.training_sequences(root):
-        seq = load_sequence3d(root, root / "det" / detector, name, det2d=rrc if det2d else None)
-        lines, _, _ = run_sequence(seq, Tracker3D(config))
-        labels = (root / "gt" / "label_02" / f"{name}.txt").read_text().splitlines()
-        camera = read_detections_2d(rrc / f"{name}.txt")
-        found = sequence_boxes(lines, labels, kitti_image_size(name), camera)
-        boxes += [dict(d, seq=name) for d in found]
-    return boxes
+    boxes, names = [], kb.training_sequences(root)
+    with tempfile.TemporaryDirectory() as folder:
+        for name in names:
+            det = rrc if det2d else None
+            seq = load_sequence3d(root, root / "det" / detector, name, det2d=det)
+            lines, _, _ = run_sequence(seq, Tracker3D(config))
+            write_lines(Path(folder) / f"{name}.txt", lines)
+            labels = (root / "gt" / "label_02" / f"{name}.txt").read_text().splitlines()
+            camera = read_detections_2d(rrc / f"{name}.txt")
+            found = sequence_boxes(lines, labels, kitti_image_size(name), camera)
+            boxes += [dict(d, seq=name) for d in found]
+        gt = [root / "gt" / "label_02" / f"{n}.txt" for n in names]
+        result = evaluate(gt, {"r": Path(folder)}, kitti=True, metrics=("HOTA", "CLEAR"))
+    return boxes, result.combined("r")
 
 
 def main() -> None:
@@ -192,16 +201,19 @@ def main() -> None:
     )
     parser.add_argument("--out", type=Path, help="write every kept box of the first setting")
     args = parser.parse_args()
-    columns = []
+    columns, scores = [], []
     for text in args.settings or ["{}"]:
         config = config_of(args.detector, args.det2d, json.loads(text))
-        boxes = training_boxes(args.root, args.detector, config, args.det2d)
+        boxes, score = training_boxes(args.root, args.detector, config, args.det2d)
         if args.out and not columns:
             args.out.write_text(json.dumps(boxes))
         columns.append([d for d in boxes if d["fp"]])
+        scores.append(score)
     print(f"| category | {' | '.join(args.settings or ['preset'])} |")
     print("|---|" + "---|" * len(columns))
-    print(f"| false positives | {' | '.join(str(len(c)) for c in columns)} |")
+    for key in SCORES:
+        print(f"| TrackEval {key} | {' | '.join(f'{s[key]:.2f}' for s in scores)} |")
+    print(f"| false positives (this replay) | {' | '.join(str(len(c)) for c in columns)} |")
     for key in CATEGORIES:
         counts = [Counter(d[key] for d in c) for c in columns]
         for value in sorted(set().union(*counts)):

@@ -12,10 +12,12 @@ adopted only when the leave-one-sequence-out check gains):
 1. 3D only: ``evidence_per_missed_frame`` (:data:`PENALTIES`) with the preset's evidence
    threshold and with it lowered (:data:`EVIDENCE_FACTORS`; the penalty lowers every track's
    evidence). A pick goes into the preset's ``settings``.
-2. 2D+3D, from the preset's 2D+3D setting with the 3D pick: ``fusion2d.min_confirmed_fraction``
+2. 3D only: ``max_track_length`` (:data:`LENGTHS`; trucks and trailers boxed as cars); a pick
+   goes into ``settings``.
+3. 2D+3D, from the preset's 2D+3D setting with the 3D picks: ``fusion2d.min_confirmed_fraction``
    (:data:`CAMERA_SHARES`), each also without the gap penalty (a pick that drops the penalty
    goes into ``with_det2d``).
-3. 2D+3D: the score cut of the MOTA round undone in steps (:data:`HIGH_STEPS`): with the
+4. 2D+3D: the score cut of the MOTA round undone in steps (:data:`HIGH_STEPS`): with the
    camera removing the ghosts, a lower LiDAR cut may pay again.
 
 Writes ``OUT/summary.json``; picks go into the preset files by hand.
@@ -39,6 +41,7 @@ PENALTIES = (0.5, 1.0, 2.0, 3.0)  # evidence taken off per missed frame (a match
 EVIDENCE_FACTORS = (1.0, 0.75)  # of the preset's min_track_evidence
 CAMERA_SHARES = (0.1, 0.2, 0.3, 0.5)  # of a track's 3D-matched frames confirmed by RRC
 HIGH_STEPS = (-0.5, -1.0, -2.0)  # logits from the 2D+3D setting's high / new-track cut
+LENGTHS = (4.8, 5.0, 5.5, 6.0)  # metres; 90 % of the true cars' boxes are under 4.4 m
 
 
 def preset_config(detector: str, with_2d: bool, changes: dict) -> Tracker3DConfig:
@@ -77,6 +80,10 @@ def camera_options(config: Tracker3DConfig) -> dict[str, dict]:
     return options
 
 
+def length_options(config: Tracker3DConfig) -> dict[str, dict]:
+    return {"current": {}} | {f"length {v:g}": {"max_track_length": v} for v in LENGTHS}
+
+
 def high_options(config: Tracker3DConfig) -> dict[str, dict]:
     options = {"current": {}}
     for step in HIGH_STEPS:
@@ -110,17 +117,20 @@ def one_round(runner, config: Tracker3DConfig, options: dict, with_2d: bool, log
 
 
 def detector_rounds(runner, detector: str, log) -> dict:
-    """The three rounds of one detector -> {"3d", "camera", "high": records}."""
+    """The four rounds of one detector -> {"3d", "length", "camera", "high": records}."""
     log("3D only: gap penalty")
     start = preset_config(detector, False, {})
     gap = one_round(runner, start, gap_options(start), False, log)
-    fused = preset_config(detector, True, {"settings": gap["changes"]})
+    log("3D only: track length")
+    start = _apply(start, gap["changes"])
+    length = one_round(runner, start, length_options(start), False, log)
+    fused = preset_config(detector, True, {"settings": gap["changes"] | length["changes"]})
     log("2D+3D: camera share")
     camera = one_round(runner, fused, camera_options(fused), True, log)
     fused = _apply(fused, camera["changes"])
     log("2D+3D: score cut")
     high = one_round(runner, fused, high_options(fused), True, log)
-    return {"3d": gap, "camera": camera, "high": high}
+    return {"3d": gap, "length": length, "camera": camera, "high": high}
 
 
 def main() -> None:

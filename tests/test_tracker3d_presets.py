@@ -265,3 +265,18 @@ def test_tracks_the_camera_hardly_confirms_are_removed():
     assert [o.track_id.tolist() for o in remove_ghosts(blind, config)] == [[1, 2, 3]] * 5
     with pytest.raises(Exception, match="min_confirmed_fraction"):
         Fusion2DConfig(min_confirmed_fraction=1.5)
+
+
+def test_tracks_longer_than_a_car_are_removed():
+    # mean box lengths: track 1 4 m (a car), track 2 6 m (a truck), track 3 (4.8 + 5.4) / 2
+    # = 5.1 m; evidence is not asked for (min_track_evidence 0)
+    outputs = outputs_of([[(1, 5.0, 0), (2, 5.0, 1), (3, 5.0, 2)], [(1, 5.0, 0), (3, 5.0, 1)]])
+    for out, lengths in zip(outputs, ([4.0, 6.0, 4.8], [4.0, 5.4]), strict=True):
+        out.boxes[:, 3] = lengths
+    kept = remove_ghosts(outputs, Tracker3DConfig(max_track_length=5.0))
+    assert [o.track_id.tolist() for o in kept] == [[1], [1]]
+    kept = remove_ghosts(outputs, Tracker3DConfig(max_track_length=5.2))
+    assert [o.track_id.tolist() for o in kept] == [[1, 3], [1, 3]]
+    assert remove_ghosts(outputs, Tracker3DConfig()) is outputs
+    with pytest.raises(Exception, match="max_track_length"):
+        Tracker3DConfig(max_track_length=0.0)

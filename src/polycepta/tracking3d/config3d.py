@@ -143,6 +143,9 @@ class Tracker3DConfig:
         evidence_per_logit: each frame a 3D detection matched the track adds
             ``1 + evidence_per_logit * max(score - high_score, 0)`` to its evidence (0:
             evidence = matched frames).
+        max_track_length: whole-sequence removal of tracks whose reported boxes are longer
+            than this on average (metres; inf: off): KITTI's "Car" excludes trucks, buses
+            and trailers, which LiDAR detectors trained on cars still box now and then.
         evidence_per_missed_frame: each frame between a track's first and last 3D match
             that no 3D detection matched takes this off its evidence (0: gaps cost nothing).
         measurement_std_per_logit: a detection scoring ``d`` logits below ``high_score`` is
@@ -190,6 +193,7 @@ class Tracker3DConfig:
     min_track_evidence: float = 0.0
     evidence_per_logit: float = 0.25
     evidence_per_missed_frame: float = 0.0
+    max_track_length: float = math.inf
     measurement_std_per_logit: float = 0.0
     init_position_std: float = 1.0
     init_yaw_std: float = 0.5
@@ -224,6 +228,8 @@ class Tracker3DConfig:
             raise PolyceptaError(
                 f"low_score ({self.low_score}) must not exceed high_score ({self.high_score})"
             )
+        if not self.max_track_length > 0:
+            raise PolyceptaError("max_track_length must be > 0 (inf: off)")
         if self.dist_gate <= 0 or not 0 <= self.iou_min < 1:
             raise PolyceptaError("dist_gate must be > 0 and iou_min in [0, 1)")
         metres = (self.dist_gate_per_miss, self.dist_gate_per_speed, self.rematch_dist_gate)
