@@ -115,7 +115,7 @@ def collect(folders, point: dict, scorer: PointScorer) -> dict[str, tuple]:
     if options.cue == "none":
         pres = [None] * len(raws)
     else:
-        pres = scorer.embedders_for(options, point.get("onnx_reid"))
+        pres = scorer.embedders_for(options)
     out = {}
     for raw, pre in zip(raws, pres, strict=True):
         rule = point.get("score_rule", "auto")

@@ -22,7 +22,6 @@ from pathlib import Path
 
 import numpy as np
 
-from onnx_reid import OnnxReidEmbedder
 from paths import data_root
 from polycepta.appearance.reading import DEFAULT_READ
 from polycepta.commands.common import add_pool_args, pool_from
@@ -108,10 +107,10 @@ def camera_affines(seq, store: Path, cache: dict) -> np.ndarray:
 def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
     point = dict(point)
     point.pop("score_rule", None)
-    point.pop("onnx_reid", None)  # PointScorer.embedders_for reads it
     cue = point.pop("cue", "none")
     model = point.pop("model", None)
     reid_model = point.pop("reid_model", None)
+    reid_onnx = point.pop("reid_onnx", None)
     read = point.pop("polycepta_read", DEFAULT_READ)
     momentum = point.pop("reid_momentum", ReidConfig.momentum)
     fusion = {k: point.pop(k) for k in list(point) if k in FUSION_FIELDS}
@@ -120,6 +119,7 @@ def config_of(point: dict) -> tuple[TrackerConfig, AppearanceOptions]:
         cue=cue,  # every spelling AppearanceOptions takes: none, reid-last, reid-ema, ...
         model=Path(model) if model else None,
         reid_model=Path(reid_model) if reid_model else None,
+        reid_onnx=Path(reid_onnx) if reid_onnx else None,
         polycepta_read=read,
         reid_momentum=momentum,
     )
@@ -182,18 +182,13 @@ class PointScorer:
         self.precomputed: dict[str, list[PrecomputedEmbedder]] = {}
         self.affines: dict[str, np.ndarray] = {}
 
-    def embedders_for(
-        self, options: AppearanceOptions, onnx_reid: str | None = None
-    ) -> list[PrecomputedEmbedder]:
+    def embedders_for(self, options: AppearanceOptions) -> list[PrecomputedEmbedder]:
         """Each half's detection embeddings by the backbone the cue runs (a Polycepta model
         trained with --finetune-backbone brings its own), computed once through the cache."""
         key = f"polycepta:{options.model}" if options.cue == "polycepta" else ""
-        key = f"onnx:{onnx_reid}" if onnx_reid else key
+        key = f"onnx:{options.reid_onnx}" if options.reid_onnx else key
         if key not in self.precomputed:
-            if onnx_reid:
-                embedder = OnnxReidEmbedder(Path(onnx_reid))
-            else:
-                embedder = build_embedder(dataclasses.replace(options, weights=self.weights))
+            embedder = build_embedder(dataclasses.replace(options, weights=self.weights))
             self.precomputed[key] = []
             for _folder, seq in self.sequences:
                 cached = build_cache(
@@ -212,7 +207,7 @@ class PointScorer:
             if options.cue == "none":
                 pres = [None] * len(sequences)
             else:
-                pres = self.embedders_for(options, point.get("onnx_reid"))
+                pres = self.embedders_for(options)
             for (_folder, raw), pre in zip(sequences, pres, strict=True):
                 rule = point.get("score_rule", "auto")
                 rule = auto_score_rule(raw.det.score) if rule == "auto" else ScoreRule(**rule)

@@ -10,7 +10,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from conftest import import_bench, weights_path
+from conftest import import_bench
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.config import FusionConfig, TrackerConfig
 from polycepta.tracking.cost import FORBIDDEN
@@ -190,18 +190,3 @@ def test_decisions_are_sorted_into_their_categories(errors):
         "took_other": 1,  # track 4: person 5 has no detection, took person 9's
     }
 
-
-def test_a_peer_reid_model_embeds_crops_as_unit_vectors():
-    """bench/onnx_reid.py runs the peers' OSNet inside our tracker (comparisons only)."""
-    osnet = weights_path().parent / "osnet_x0_25_msmt17.onnx"
-    if not osnet.is_file():
-        pytest.skip(f"{osnet} not found (../shared/weights)")
-    onnx_reid = next(import_bench("onnx_reid"))
-    embedder = onnx_reid.OnnxReidEmbedder(osnet)
-    image = np.random.default_rng(0).integers(0, 255, (120, 160, 3), dtype=np.uint8)
-    boxes = np.array([[10.0, 10.0, 50.0, 100.0], [10.0, 10.0, 50.0, 100.0], [90, 5, 150, 110]])
-    emb, valid = embedder(image, boxes)
-    assert emb.shape == (3, 512) and valid.all()
-    np.testing.assert_allclose(np.linalg.norm(emb, axis=1), 1.0, rtol=1e-5)
-    np.testing.assert_allclose(emb[0] @ emb[1], 1.0, rtol=1e-5)
-    assert emb[0] @ emb[2] < 0.999
