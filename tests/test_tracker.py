@@ -747,3 +747,54 @@ def test_lost_track_reidentified_inside_its_kalman_gate_by_appearance():
     assert run(cfg, 12.0, green)[0] != [1]  # looks like someone else
     assert run(replace(cfg, reidentify_chi2=None), 12.0, red)[0] != [1]
     assert run(replace(cfg, reidentify_chi2=0.5), 12.0, red)[0] != [1]
+
+
+def test_a_box_repeated_in_other_frames_gets_its_own_frames_embedding():
+    """Detectors on a pixel grid give the very same box in many frames (most of MOT16-09's
+    DPM boxes): the embedding cache must give each frame's crop, not the last frame's with
+    those coordinates, or every sweep tracks another tracker than the live one."""
+    from polycepta.embedding.cache import EmbeddingTable
+    from polycepta.tracking.build import PrecomputedEmbedder
+
+    still = box(100)  # a person standing still: one box, three frames
+    frames = np.array([1, 2, 3])
+    rng = np.random.default_rng(5)
+    table_emb = rng.standard_normal((3, 576)).astype(np.float32)
+    table = EmbeddingTable(
+        frame=frames,
+        track_id=np.full(3, -1),
+        box=np.array([still] * 3),
+        visibility=np.ones(3),
+        embedding=table_emb,
+        valid=np.ones(3, bool),
+    )
+    config = TrackerConfig(embed_when_clear=True)
+    cue = make_cue("reid", PrecomputedEmbedder(table, None, "t"))
+    tracker = Tracker(config, appearance=cue)
+    for f in frames:
+        tracker.update(dets(still))
+    unit = table_emb / np.linalg.norm(table_emb, axis=1, keepdims=True)
+    expected = unit[0]
+    for x in unit[1:]:  # the default moving average, frame by frame
+        expected = 0.9 * expected + 0.1 * x
+        expected /= np.linalg.norm(expected)
+    np.testing.assert_allclose(cue.track_appearance(np.array([1]))[0][0], expected, atol=1e-6)
+    # track_sequence passes the sequence's own frame numbers (here starting at 11).
+    det = BoxTable(
+        frame=frames + 10,
+        track_id=np.full(3, -1),
+        box=np.array([still] * 3),
+        score=np.full(3, 0.9),
+        cls=np.full(3, -1),
+        visibility=np.ones(3),
+    )
+    info = SequenceInfo(name="still", frame_rate=30.0, length=13, width=640, height=480)
+    shifted = replace(table, frame=frames + 10)
+    cue = make_cue("reid", PrecomputedEmbedder(shifted, None, "t"))
+    track_sequence(
+        Sequence(info=info, root=Path("."), det=det),
+        Tracker(config, appearance=cue),
+        frames=range(11, 14),
+        progress=False,
+    )
+    np.testing.assert_allclose(cue.track_appearance(np.array([1]))[0][0], expected, atol=1e-6)

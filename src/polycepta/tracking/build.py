@@ -95,23 +95,37 @@ class HeadEmbedder:
 
 class PrecomputedEmbedder:
     """Embeddings of a sequence's detections computed beforehand (the embedding cache):
-    boxes are looked up by their exact coordinates, so parameter sweeps never re-run the
-    backbone. Only valid for the detections of the sequence the table was built from."""
+    boxes are looked up by their frame and exact coordinates, so parameter sweeps never re-run
+    the backbone. Only valid for the detections of the sequence the table was built from.
+
+    The frame is part of the key: detectors with integer or grid-aligned boxes (DPM on
+    MOT16-09, ACF on the TUD sequences) give the very same box in many frames (4,978 of
+    MOT16-09's 5,976 detections share their coordinates with another frame's), each with its
+    own crop."""
 
     needs_image = False
+    keyed_by_frame = True  # the cue passes the frame number to :meth:`lookup`
 
     def __init__(self, table: EmbeddingTable, crop: CropConfig, fingerprint: str):
         self.dim = table.embedding.shape[1]
         self.crop, self.fingerprint = crop, fingerprint
-        self._rows = {box.tobytes(): i for i, box in enumerate(np.asarray(table.box, np.float64))}
+        boxes = np.asarray(table.box, np.float64)
+        frames = np.asarray(table.frame, np.int64)
+        self._rows = {
+            (int(f), b.tobytes()): i for i, (f, b) in enumerate(zip(frames, boxes, strict=True))
+        }
         self._table = table
 
-    def __call__(self, image, boxes):
+    def lookup(self, frame: int, boxes) -> tuple[np.ndarray, np.ndarray]:
+        """frame number, boxes (n, 4) -> their embeddings (n, d) and validity (n,)."""
         boxes = np.asarray(boxes, dtype=np.float64)
+        keys = ((int(frame), b.tobytes()) for b in boxes)
         try:
-            rows = np.fromiter((self._rows[b.tobytes()] for b in boxes), np.int64, len(boxes))
+            rows = np.fromiter((self._rows[k] for k in keys), np.int64, len(boxes))
         except KeyError:
-            raise PolyceptaError("a box is not among the precomputed detections") from None
+            raise PolyceptaError(
+                f"a box of frame {frame} is not among the precomputed detections"
+            ) from None
         return self._table.embedding[rows], self._table.valid[rows]
 
 

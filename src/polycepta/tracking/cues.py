@@ -63,8 +63,9 @@ class AppearanceCue(Protocol):
     # (k x n overlaps per frame) only for a cue that does.
     reads_context: bool
 
-    def observe(self, image: np.ndarray | None, det_boxes: np.ndarray):
-        """-> det embeddings (n, d) float32, valid (n,) bool."""
+    def observe(self, image: np.ndarray | None, det_boxes: np.ndarray, frame_index=None):
+        """-> det embeddings (n, d) float32, valid (n,) bool; ``frame_index``: the
+        sequence's frame number, which an embedder that looks embeddings up needs."""
 
     def track_appearance(self, track_ids: np.ndarray, gaps: np.ndarray | None = None):
         """-> expected track embeddings (m, d) float32, exists (m,) bool; ``gaps`` (m,):
@@ -120,7 +121,7 @@ class NoAppearance:
     needs_image = False
     reads_context = False
 
-    def observe(self, image, det_boxes):
+    def observe(self, image, det_boxes, frame_index=None):
         n = len(det_boxes)
         return np.zeros((n, 0), np.float32), np.zeros(n, dtype=bool)
 
@@ -160,14 +161,20 @@ class _EmbedderCue:
         # A precomputed embedder (cached embeddings of every detection) needs no pixels.
         return getattr(self.embedder, "needs_image", True)
 
-    def observe(self, image, det_boxes):
-        """image (H, W, 3) uint8 RGB, det_boxes (n, 4) -> emb (n, d) float32, valid (n,)."""
+    def observe(self, image, det_boxes, frame_index=None):
+        """image (H, W, 3) uint8 RGB, det_boxes (n, 4) -> emb (n, d) float32, valid (n,);
+        an embedder that looks embeddings up by frame (``keyed_by_frame``) is given
+        ``frame_index`` instead of the image."""
         n = len(det_boxes)
         if n == 0:
             return np.zeros((0, self.dim), np.float32), np.zeros(0, dtype=bool)
         if image is None and self.needs_image:
             raise PolyceptaError("this appearance cue needs the frame image; none was given")
-        emb, valid = self.embedder(image, np.asarray(det_boxes, dtype=np.float64))
+        boxes = np.asarray(det_boxes, dtype=np.float64)
+        if getattr(self.embedder, "keyed_by_frame", False):
+            emb, valid = self.embedder.lookup(frame_index, boxes)
+        else:
+            emb, valid = self.embedder(image, boxes)
         emb = np.asarray(emb, dtype=np.float32).reshape(n, self.dim)
         return emb, np.asarray(valid, dtype=bool).reshape(n)
 

@@ -174,7 +174,7 @@ def track_sequence(
         dets = det.detections(frame)
         if image is None and needs_image and (len(dets) or tracker.needs_every_image):
             image = _read_frame(info, frame, decode_reduce)
-        out = tracker.update(dets, image if needs_image else None, scale)
+        out = tracker.update(dets, image if needs_image else None, scale, frame_index=frame)
         if diagnostics is not None:
             assoc = tracker.last_association
             diagnostics.add(frame, assoc, tracker.appearance.diagnostics(assoc.track_id))

@@ -126,24 +126,33 @@ class Tracker:
         return self._state.copy()
 
     def update(
-        self, detections: np.ndarray, frame: np.ndarray | None = None, frame_scale: float = 1.0
+        self,
+        detections: np.ndarray,
+        frame: np.ndarray | None = None,
+        frame_scale: float = 1.0,
+        frame_index: int | None = None,
     ) -> np.ndarray:
         """Advance one frame, on rows: :meth:`step` for callers that hold arrays.
 
         Args:
             detections: (n, 5) x1, y1, x2, y2, score or (n, 6) with a class column (see
                 :class:`~polycepta.tracking.frame.FrameDetections`).
-            frame, frame_scale: as for :meth:`step`.
+            frame, frame_scale, frame_index: as for :meth:`step`.
 
         Returns:
             (k, 7) ``x1, y1, x2, y2, track_id, score, det_index`` or, when the input has a class
             column, (k, 8) ``x1, y1, x2, y2, track_id, score, class, det_index``
             (:meth:`FrameTracks.rows`).
         """
-        return self.step(FrameDetections.from_rows(detections), frame, frame_scale).rows()
+        detections = FrameDetections.from_rows(detections)
+        return self.step(detections, frame, frame_scale, frame_index).rows()
 
     def step(
-        self, detections: FrameDetections, frame: np.ndarray | None = None, frame_scale: float = 1.0
+        self,
+        detections: FrameDetections,
+        frame: np.ndarray | None = None,
+        frame_scale: float = 1.0,
+        frame_index: int | None = None,
     ) -> FrameTracks:
         """Advance one frame.
 
@@ -152,13 +161,16 @@ class Tracker:
             frame: (H, W, 3) uint8 RGB image, needed only when the appearance cue embeds crops.
             frame_scale: the frame's size over the size the boxes are given in (0.5 for a frame
                 decoded at half size); crops are cut at the boxes times this.
+            frame_index: the sequence's frame number, for an embedder that looks up
+                embeddings computed beforehand (the embedding cache); None: the count of
+                frames since the last reset (1 for the first), right for a sequence fed whole.
 
         Returns:
             The confirmed tracks matched in this frame, sorted by track id, with integer ids
             and detection indices (:class:`~polycepta.tracking.frame.FrameTracks`).
         """
         cfg = self.config
-        ctx, low = self._prepare(detections, frame, frame_scale)
+        ctx, low = self._prepare(detections, frame, frame_scale, frame_index)
         high = ctx.high
         t1, pos1, rest, high_left, rec1 = match_confirmed(self, ctx)
         tracked_rest = rest[self._state[rest] == TRACKED]
@@ -195,7 +207,7 @@ class Tracker:
         )
         return self._output(ctx.boxes, detections.classes is not None, ctx.now)
 
-    def _prepare(self, detections: FrameDetections, frame, frame_scale):
+    def _prepare(self, detections: FrameDetections, frame, frame_scale, frame_index=None):
         """Predict every track and embed the high-score detections: the frame's context and
         the low-score detections (l,)."""
         cfg = self.config
@@ -219,7 +231,8 @@ class Tracker:
         # Only high-score detections are embedded: low-score ones are mostly occluded, and
         # ByteTrack-family trackers with ReID (BoT-SORT) do not update features from them.
         iou_high = iou_matrix(track_boxes, boxes[high])  # (m, h): stage 1 and _observe
-        det_emb, det_valid = self._observe(frame, frame_scale, iou_high, boxes[high], now)
+        index = now if frame_index is None else frame_index
+        det_emb, det_valid = self._observe(frame, frame_scale, iou_high, boxes[high], now, index)
         size = boxes[high, 2:] - boxes[high, :2]
         det_valid = det_valid & (size[:, 0] >= cfg.min_crop_width)
         det_valid &= size[:, 1] >= cfg.min_crop_height
@@ -325,7 +338,7 @@ class Tracker:
         ):
             setattr(self, name, getattr(self, name)[keep])
 
-    def _observe(self, frame, frame_scale, iou_high, det_boxes, now):
+    def _observe(self, frame, frame_scale, iou_high, det_boxes, now, frame_index):
         """Embeddings (n, d) and validity (n,) of the high detections: all of them, or with
         ``embed_when_clear`` off only those whose match motion alone does not settle."""
         cfg = self.config
@@ -337,8 +350,8 @@ class Tracker:
         # embedding cache tracks exactly as the live pipeline does.
         frame, scale = (frame, frame_scale) if self.appearance.needs_image else (None, 1.0)
         if embed.all():
-            return self.appearance.observe(frame, det_boxes * scale)
-        emb, valid = self.appearance.observe(frame, det_boxes[embed] * scale)
+            return self.appearance.observe(frame, det_boxes * scale, frame_index)
+        emb, valid = self.appearance.observe(frame, det_boxes[embed] * scale, frame_index)
         det_emb = np.zeros((len(det_boxes), emb.shape[1]), np.float32)
         det_valid = np.zeros(len(det_boxes), dtype=bool)
         det_emb[embed], det_valid[embed] = emb, valid
