@@ -180,6 +180,28 @@ def test_buffer_seconds_scale_with_frame_rate():
     assert Tracker(TrackerConfig(buffer_seconds=2.0), frame_rate=14.5).max_age == 29
     assert TrackerConfig(buffer_seconds=0.1).max_age_frames(30) == 3
     assert TrackerConfig(max_age=5).max_age_frames(30) == 5
+    # With an appearance cue a lost track is kept for the appearance buffer (3 s default).
+    assert TrackerConfig().max_age_frames(25, appearance=True) == 75
+    assert TrackerConfig(appearance_buffer_seconds=None).max_age_frames(25, appearance=True) == 25
+    assert TrackerConfig(max_age=5).max_age_frames(25, appearance=True) == 5
+
+
+def test_a_tracker_that_recognises_people_keeps_lost_tracks_longer():
+    """Motion only forgets a lost track after buffer_seconds (1 s); with a ReID cue the track
+    waits appearance_buffer_seconds (3 s) for re-identification to find it."""
+
+    def embedder(image, boxes):  # every crop looks the same: appearance never decides
+        return np.ones((len(boxes), 576), np.float32), np.ones(len(boxes), bool)
+
+    for cue, kept in ((None, 10), (make_cue("reid", embedder), 30)):
+        tracker = Tracker(TrackerConfig(), appearance=cue, frame_rate=10.0)
+        image = np.zeros((240, 320, 3), np.uint8)
+        tracker.update(dets(box(100)), image)
+        for _ in range(kept):
+            tracker.update(dets(), image)
+        assert len(tracker) == 1  # still lost, after `kept` frames unseen
+        tracker.update(dets(), image)
+        assert len(tracker) == 0
 
 
 def test_tentative_tracks_need_min_hits_and_die_on_a_miss():
@@ -771,7 +793,7 @@ def test_a_box_repeated_in_other_frames_gets_its_own_frames_embedding():
     config = TrackerConfig(embed_when_clear=True)
     cue = make_cue("reid", PrecomputedEmbedder(table, None, "t"))
     tracker = Tracker(config, appearance=cue)
-    for f in frames:
+    for _ in frames:
         tracker.update(dets(still))
     unit = table_emb / np.linalg.norm(table_emb, axis=1, keepdims=True)
     expected = unit[0]

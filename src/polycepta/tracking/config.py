@@ -181,6 +181,12 @@ class TrackerConfig:
             None derives it from ``buffer_seconds``.
         buffer_seconds: lost-track buffer in seconds, used when ``max_age`` is None:
             ``ceil(buffer_seconds * frame_rate)`` frames (ByteTrack: 30 frames at 30 fps).
+        appearance_buffer_seconds: the buffer when the tracker has an appearance cue, or None
+            for ``buffer_seconds``: a lost track that appearance can still re-identify is worth
+            keeping longer than one only motion could find again. Chosen on the training
+            halves (docs/results.md, 2026-12-24): 3 s gives 43.0 HOTA against 42.3 at 1 s
+            (held-out 45.0 against 44.5), while motion only loses with a longer buffer (39.2
+            at 3 s against 39.5).
         motion_valid_frames: a lost track's Kalman estimate counts as a valid motion cue
             (gamma_k = 1) for this many frames after its last match; after that it can only be
             matched by appearance. Tracks that are not lost always have a valid estimate.
@@ -251,6 +257,7 @@ class TrackerConfig:
     confirm_on_first_frame: bool = True
     max_age: int | None = None
     buffer_seconds: float = 1.0
+    appearance_buffer_seconds: float | None = 3.0
     motion_valid_frames: int | None = None
     std_weight_position: float = 1.0 / 20
     std_weight_velocity: float = 1.0 / 160
@@ -318,11 +325,15 @@ class TrackerConfig:
                 f"output_box must be one of {', '.join(OUTPUT_BOXES)}, got {self.output_box!r}"
             )
 
-    def max_age_frames(self, frame_rate: float) -> int:
-        """Frames a lost track is kept: ``max_age`` or ``ceil(buffer_seconds * frame_rate)``."""
+    def max_age_frames(self, frame_rate: float, appearance: bool = False) -> int:
+        """Frames a lost track is kept: ``max_age``, or the buffer in seconds (the appearance
+        buffer for a tracker with an appearance cue) times the frame rate, rounded up."""
         if self.max_age is not None:
             return self.max_age
-        return math.ceil(round(self.buffer_seconds * frame_rate, _FRAME_COUNT_DECIMALS))
+        seconds = self.buffer_seconds
+        if appearance and self.appearance_buffer_seconds is not None:
+            seconds = self.appearance_buffer_seconds
+        return math.ceil(round(seconds * frame_rate, _FRAME_COUNT_DECIMALS))
 
 
 REID_MODES = ("last", "ema", "adaptive", "gallery")

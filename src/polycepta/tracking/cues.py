@@ -62,6 +62,9 @@ class AppearanceCue(Protocol):
     # Whether its updates read the observations' context: the tracker computes the context
     # (k x n overlaps per frame) only for a cue that does.
     reads_context: bool
+    # Whether it can tell a track again by its look (every cue but motion only): the tracker
+    # then keeps lost tracks for TrackerConfig.appearance_buffer_seconds.
+    recognises: bool
 
     def observe(self, image: np.ndarray | None, det_boxes: np.ndarray, frame_index=None):
         """-> det embeddings (n, d) float32, valid (n,) bool; ``frame_index``: the
@@ -120,6 +123,7 @@ class NoAppearance:
 
     needs_image = False
     reads_context = False
+    recognises = False
 
     def observe(self, image, det_boxes, frame_index=None):
         n = len(det_boxes)
@@ -151,6 +155,7 @@ class _EmbedderCue:
     """Shared part of the cues that embed detection crops."""
 
     reads_context = False
+    recognises = True
 
     def __init__(self, embedder: Embedder, dim: int = EMBEDDING_DIM):
         self.embedder = embedder

@@ -79,7 +79,7 @@ class Tracker:
         """Forget every track (and the appearance cue's states); ids start again at 1."""
         if frame_rate is not None:
             self.frame_rate = float(frame_rate)
-        self.max_age = self.config.max_age_frames(self.frame_rate)
+        self.max_age = self.config.max_age_frames(self.frame_rate, self.appearance.recognises)
         self.fusion = self.config.fusion.at_frame_rate(self.frame_rate)
         self.frame_count = 0
         self._next_id = 1
