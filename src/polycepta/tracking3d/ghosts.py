@@ -152,15 +152,17 @@ def remove_ghosts(outputs: list[Output3D], config: Tracker3DConfig) -> list[Outp
     if longest < math.inf:
         count = np.maximum(np.bincount(rows.index, minlength=u), 1)
         good &= np.bincount(rows.index, weights=rows.length, minlength=u) / count <= longest
-    masks = np.split(good[rows.index], np.cumsum([len(o.track_id) for o in outputs])[:-1])
+    keep = good[rows.index]
+    losing = np.zeros(len(outputs), bool)  # frames that lose a row (the others stay as they are)
+    losing[rows.frame[~keep]] = True
+    ends = np.cumsum(rows.counts).tolist()
     return [
-        Output3D(
-            o.track_id[m],
-            o.boxes[m],
-            o.score[m],
-            o.det_index[m],
-            o.box2d[m],
-            None if o.confirmed is None else o.confirmed[m],
-        )
-        for o, m in zip(outputs, masks, strict=True)
+        _rows_of(o, keep[end - len(o.track_id) : end]) if lose else o
+        for o, end, lose in zip(outputs, ends, losing.tolist(), strict=True)
     ]
+
+
+def _rows_of(o: Output3D, m: np.ndarray) -> Output3D:
+    """The rows ``m`` (k,) bool of one frame's output (a frame losing none is kept as is)."""
+    confirmed = None if o.confirmed is None else o.confirmed[m]
+    return Output3D(o.track_id[m], o.boxes[m], o.score[m], o.det_index[m], o.box2d[m], confirmed)
