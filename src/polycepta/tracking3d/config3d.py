@@ -147,7 +147,9 @@ class Tracker3DConfig:
             than this on average (metres; inf: off): KITTI's "Car" excludes trucks, buses
             and trailers, which LiDAR detectors trained on cars still box now and then.
         evidence_per_missed_frame: each frame between a track's first and last 3D match
-            that no 3D detection matched takes this off its evidence (0: gaps cost nothing).
+            in which no 3D detection matched it and no 2D box kept it takes this off its
+            evidence (0: gaps cost nothing): a track the detector keeps losing is more
+            likely a false one.
         measurement_std_per_logit: a detection scoring ``d`` logits below ``high_score`` is
             trusted less in the Kalman update: its measurement standard deviations are
             multiplied by ``1 + measurement_std_per_logit * d`` (0: every detection alike).
