@@ -129,7 +129,10 @@ def describe(row, labels, length: Counter, size, camera: np.ndarray) -> dict[str
         "dontcare": "DontCare IoA > 0" if care_ioa > 0 else "no DontCare overlap",
         "dontcare_ioa": f"DontCare IoA {min(int(care_ioa * 5), 4) / 5:.1f}+",
         "camera": "an RRC box at IoU >= 0.5" if seen else "no RRC box",
-        "row": " ".join(row[:2] + row[6:10] + row[13:16] + row[17:]),
+        "frame": int(row[0]),
+        "track": int(row[1]),
+        "box_length": float(row[12]),
+        "score": float(row[17]),
     }
 
 

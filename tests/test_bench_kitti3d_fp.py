@@ -87,3 +87,34 @@ def test_ghost_round_reads_the_presets_2d_settings(kg):
     preset = load_preset("pvrcnn")
     assert fused.high_score == preset.with_det2d.get("high_score", preset.settings["high_score"])
     assert alone.high_score == preset.settings["high_score"]
+
+
+@pytest.fixture(scope="module")
+def kt():
+    yield from import_bench("kitti3d_fp_tracks")
+
+
+def test_fp_tracks_cells_count_places_in_the_track(kt):
+    def box(seq, track, frame, fp, score=1.0, height="0-40 px"):
+        return {
+            "seq": seq,
+            "track": track,
+            "frame": frame,
+            "fp": fp,
+            "score": score,
+            "height": height,
+        }
+
+    # track ("a", 1): frames 5, 3, 9 given out of order; ("b", 1) is another sequence's track
+    boxes = [
+        box("a", 1, 5, True),
+        box("a", 1, 3, False),
+        box("a", 1, 9, False, score=7.0),
+        box("b", 1, 0, True, height="> 100 px"),
+    ]
+    tracks = kt.tracks_of(boxes)
+    assert [b["frame"] for b in tracks[("a", 1)]] == [3, 5, 9]
+    count = kt.cells(tracks)
+    assert count[("1st", "0-40 px", False)] == 1 and count[("1st", "> 100 px", True)] == 1
+    assert count[("2nd-3rd", "0-40 px", True)] == 1 and count[("2nd-3rd", "score > 6", False)] == 1
+    assert count[("1st", "score <= 3", False)] == 1 and count[("1st", "score <= 3", True)] == 1
