@@ -16,6 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import hashlib
 import json
 import tempfile
 from pathlib import Path
@@ -82,13 +83,15 @@ def camera_affines(seq, store: Path, cache: dict) -> np.ndarray:
     as ``track`` measures it (decoded at the same reduction), kept in ``store`` (never beside
     the data, which may be shared)."""
     info = seq.info
-    path = store / f"{info.name}-{info.length}.npy"
+    motion = SparseFlowMotion()
+    # The estimate's settings in the name: affines of other settings are never reused.
+    settings = hashlib.sha1(repr(motion.config).encode()).hexdigest()[:10]
+    path = store / f"{info.name}-{info.length}-{settings}.npy"
     if info.name not in cache:
         if path.is_file():
             cache[info.name] = np.load(path)
         else:
             reduce = auto_decode_reduce(info.height)
-            motion = SparseFlowMotion()
             cache[info.name] = np.stack(
                 [
                     motion.estimate(

@@ -131,8 +131,32 @@ def test_precomputed_motion_replays_and_resets():
 
 
 def test_tracker_with_compensation_needs_every_image():
-    assert Tracker(TrackerConfig(camera_motion="sparse")).needs_every_image
-    assert not Tracker(TrackerConfig()).needs_image
+    assert Tracker(TrackerConfig()).needs_every_image  # on by default
+    assert not Tracker(TrackerConfig(camera_motion="none")).needs_image
+
+
+def test_followed_corners_recover_a_steady_pan():
+    """Corners followed from frame to frame (no fresh detection while half remain) measure
+    every step of a 3 px a frame pan as re-detecting them does."""
+    image = textured(300, 420)
+    frames = [image[30:270, 60 - 3 * t : 380 - 3 * t] for t in range(12)]  # content moves right
+    for follow in (0.5, None):
+        motion = SparseFlowMotion(CameraMotionConfig(follow=follow))
+        shifts = np.array([motion.estimate(f)[:, 2] for f in frames])[1:]
+        np.testing.assert_allclose(shifts, np.tile([3.0, 0.0], (11, 1)), atol=0.2)
+
+
+def test_the_default_flow_follows_fast_pans_and_no_faster():
+    """9-pixel windows on a pyramid of 2 levels above the 320-px frame follow up to about
+    4 * (1 + 2 + 4) = 28 reduced pixels a frame (the moving MOT16 cuts: at most 7.2); beyond
+    that the frame counts as not moved, never as a wrong shift."""
+    image = textured(300, 400)
+    before = image[30:270, 40:360]
+    for dx, expected in ((24, 24.0), (40, 0.0)):
+        motion = SparseFlowMotion()
+        motion.estimate(before)
+        shift = motion.estimate(image[30 - 6 : 270 - 6, 40 - dx : 360 - dx])[:, 2]
+        np.testing.assert_allclose(shift, [expected, 6.0 if expected else 0.0], atol=0.2)
 
 
 def test_bad_camera_motion_settings_are_refused():
@@ -140,6 +164,10 @@ def test_bad_camera_motion_settings_are_refused():
         TrackerConfig(camera_motion="ecc2")
     with pytest.raises(PolyceptaError, match="quality"):
         CameraMotionConfig(quality=1.5)
+    with pytest.raises(PolyceptaError, match="window"):
+        CameraMotionConfig(window=2)
+    with pytest.raises(PolyceptaError, match="follow"):
+        CameraMotionConfig(follow=0.0)
 
 
 def test_a_static_cameras_wander_counts_as_no_motion():

@@ -43,6 +43,25 @@ class CameraMotionConfig:
             shift at most 0.56 px on TUD-Campus, 0.32 on TUD-Stadtmitte, 2.25 on 1080p
             MOT16-09: 0.07-0.10 % of the diagonal; a moving cut such as MOT16-10 moves a
             median 10.8 px a frame), and on short sequences even that flips associations.
+        window: the optical flow's window (pixels a side, ``calcOpticalFlowPyrLK``'s
+            ``winSize``); its cost grows with the window's area, and it dominated the
+            estimate at OpenCV's default 21.
+        levels: pyramid levels above the reduced frame (``maxLevel``): the flow follows
+            about ``window // 2 * (2 ** (levels + 1) - 1)`` reduced pixels a frame (28 at 9 and 2,
+            170 px of a 1080p frame; MOT16-10 moves a median 10.8).
+            9 and 2 against OpenCV's 21 and 3 (bench/camera_motion_cost.py,
+            bench/camera_motion_tracks.py, docs/results.md 2026-12-24): the flow 0.4 ms
+            instead of 1.7-4 ms per frame, the synthetic pan missed by a median 0.08 px (at
+            most 1.0) instead of 0.14 (1.0), the moving cuts tracked within 0.1 HOTA, no
+            static sequence moved (OpenCV's defaults moved one frame of MOT16-09).
+        iterations: at most this many Lucas-Kanade steps per point and level.
+        follow: the corners that agree with the frame's motion (RANSAC inliers) are followed
+            into the next frame while at least this fraction of ``max_corners`` remain; fewer,
+            and corners are found afresh outside the detections (None: afresh every frame).
+            Finding them cost as much as the flow at 9 and 2; at 0.5 the estimate took
+            half the time, the moving cuts tracked as well or better (motion only 38.0 ->
+            38.3 HOTA), and no static sequence moved (at 0.3 MOT16-09 moved in 42 frames:
+            too few corners left to tell a still camera).
     """
 
     width: int = 320
@@ -50,6 +69,10 @@ class CameraMotionConfig:
     quality: float = 0.001
     min_inliers: int = 12
     min_shift: float = 0.0015
+    window: int = 9
+    levels: int = 2
+    iterations: int = 30
+    follow: float | None = 0.5
 
     def __post_init__(self) -> None:
         if self.width < 32 or self.max_corners < 4 or self.min_inliers < 3:
@@ -60,6 +83,10 @@ class CameraMotionConfig:
             raise PolyceptaError(f"camera motion min_shift must be in [0, 1), got {self.min_shift}")
         if not 0.0 < self.quality < 1.0:
             raise PolyceptaError(f"camera motion quality must be in (0, 1), got {self.quality}")
+        if self.follow is not None and not 0.0 < self.follow <= 1.0:
+            raise PolyceptaError(f"camera motion follow: in (0, 1] or None, not {self.follow}")
+        if self.window < 3 or self.levels < 0 or self.iterations < 1:
+            raise PolyceptaError("camera motion: need window >= 3, levels >= 0 and iterations >= 1")
 
 
 class CameraMotion(Protocol):
@@ -94,8 +121,9 @@ class SparseFlowMotion:
     ) -> np.ndarray:
         """image (H, W, 3) uint8 RGB (the frame at ``frame_scale`` of the boxes' size) ->
         affine (2, 3) from the previous frame to this one, in box pixels; identity for the
-        first frame, a missing image, or too few consistent features. Features are taken
-        outside ``boxes`` (n, 4, box pixels), on the background."""
+        first frame, a missing image, or too few consistent features. Corners are found
+        outside ``boxes`` (n, 4, box pixels), on the background, and followed from frame to
+        frame while enough of them agree (``CameraMotionConfig.follow``)."""
         import cv2
 
         if image is None:
@@ -106,9 +134,9 @@ class SparseFlowMotion:
         if reduce > 1.0:
             size = (round(grey.shape[1] / reduce), round(grey.shape[0] / reduce))
             grey = cv2.resize(grey, size, interpolation=cv2.INTER_AREA)
-        affine = IDENTITY.copy()
+        affine, followed = IDENTITY.copy(), None
         if self._previous is not None and self._points is not None and len(self._points) >= 4:
-            found = self._affine(self._previous, grey, self._points)
+            found, followed = self._affine(self._previous, grey, self._points)
             if found is not None:
                 affine = found
                 # Reduced pixels -> box pixels: the linear part is unchanged, the shift grows.
@@ -117,6 +145,9 @@ class SparseFlowMotion:
                 if largest_shift(affine, size) <= self.config.min_shift * np.hypot(*size):
                     affine = IDENTITY.copy()
         self._previous = grey
+        if self._enough(followed):
+            self._points = followed  # the background's corners, followed into this frame
+            return affine
         self._points = cv2.goodFeaturesToTrack(
             grey,
             self.config.max_corners,
@@ -127,19 +158,39 @@ class SparseFlowMotion:
         )
         return affine
 
-    def _affine(self, previous, grey, points) -> np.ndarray | None:
+    def _enough(self, followed: np.ndarray | None) -> bool:
+        """Whether the corners followed into this frame (q, 1, 2) serve the next one."""
+        keep = self.config.follow
+        return (
+            keep is not None
+            and followed is not None
+            and len(followed) >= keep * self.config.max_corners
+        )
+
+    def _affine(self, previous, grey, points) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """-> (affine (2, 3) in reduced pixels or None, the RANSAC inliers' positions in
+        ``grey`` (q, 1, 2) float32 or None)."""
         import cv2
 
-        moved, status, _ = cv2.calcOpticalFlowPyrLK(previous, grey, points, None)
+        cfg = self.config
+        moved, status, _ = cv2.calcOpticalFlowPyrLK(
+            previous,
+            grey,
+            points,
+            None,
+            winSize=(cfg.window, cfg.window),
+            maxLevel=cfg.levels,
+            criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.iterations, 0.01),
+        )
         ok = status.reshape(-1) == 1
         if ok.sum() < self.config.min_inliers:
-            return None
+            return None, None
         affine, inliers = cv2.estimateAffinePartial2D(
             points[ok], moved[ok], method=cv2.RANSAC, ransacReprojThreshold=1.0
         )
         if affine is None or inliers is None or inliers.sum() < self.config.min_inliers:
-            return None
-        return affine.astype(np.float64)
+            return None, None
+        return affine.astype(np.float64), moved[ok][inliers.reshape(-1) == 1]
 
 
 def largest_shift(affine: np.ndarray, size: np.ndarray) -> float:
@@ -192,8 +243,8 @@ def warp_states(
     similarity's scale ``sqrt(|det R|)``; the aspect ratio is unchanged by a similarity.
     The covariance is carried through the same linear map ``T P T^T``.
     """
-    if len(mean) == 0:
-        return mean, cov
+    if len(mean) == 0 or np.array_equal(affine, IDENTITY):
+        return mean, cov  # a still camera (most frames of a static one): nothing to move
     rot = affine[:, :2]
     scale = float(np.sqrt(abs(np.linalg.det(rot))))
     linear = np.eye(8)
