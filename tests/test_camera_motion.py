@@ -131,8 +131,8 @@ def test_precomputed_motion_replays_and_resets():
 
 
 def test_tracker_with_compensation_needs_every_image():
-    assert Tracker(TrackerConfig()).needs_every_image  # on by default
-    assert not Tracker(TrackerConfig(camera_motion="none")).needs_image
+    assert Tracker(TrackerConfig(camera_motion="sparse")).needs_every_image
+    assert not Tracker(TrackerConfig()).needs_image
 
 
 def test_followed_corners_recover_a_steady_pan():

@@ -177,12 +177,7 @@ def test_tiny_and_outside_boxes(synthetic_sequence, det_lines, clean, tmp_path, 
 
     tiny = [f"{f},-1,{300 + 0.5 * f},200,1,1,0.99" for f in range(1, 31)]
     det.write_text(_text(tiny))
-    # Camera motion off: with the scene's people undetected, their corners would be taken
-    # for the background's.
-    still = tmp_path / "still.json"
-    still.write_text('{"camera_motion": "none"}')
-    options = ("--det", det, "--tracker-config", still)
-    code, _, err = run_cli(track_none(synthetic_sequence, out, *options), capsys)
+    code, _, err = run_cli(track_none(synthetic_sequence, out, "--det", det), capsys)
     assert code == 0 and err == ""
     result = read_results(out)
     assert set(result.track_id.tolist()) == {1} and len(result) == 30
@@ -332,13 +327,8 @@ def test_damaged_image_with_an_appearance_cue(
     # A missing image is found before any tracking, by the folder check against seqinfo.ini.
     where = image.parent if case == "missing" else image
     assert_one_line_error(code, err, where, None, IMAGE_CASES[case])
-    # Motion only, camera motion (the default) reads every image and meets the same damage;
-    # without it the images are never read.
+    # Without an appearance cue the images are never read.
     code, _, err = run_cli(track_none(seq, out), capsys)
-    assert_one_line_error(code, err, where, None, IMAGE_CASES[case])
-    still = tmp_path / "still.json"
-    still.write_text('{"camera_motion": "none"}')
-    code, _, err = run_cli(track_none(seq, out, "--tracker-config", still), capsys)
     assert code == 0 and err == ""
 
 

@@ -734,23 +734,10 @@ def test_motion_only_decodes_no_frame_of_a_video():
         yield  # a generator
 
     sequence = _tiny_sequence()
-    still = TrackerConfig(camera_motion="none")  # camera motion would decode every frame
-    table = track_sequence(sequence, Tracker(still), progress=False, frame_source=never_decoded())
-    plain = track_sequence(sequence, Tracker(still), progress=False)
+    table = track_sequence(sequence, Tracker(), progress=False, frame_source=never_decoded())
+    plain = track_sequence(sequence, Tracker(), progress=False)
     np.testing.assert_array_equal(table.box, plain.box)
     assert table.frame.max() == 6
-
-
-def test_camera_motion_without_images_tracks_as_without_it():
-    """The default compensates camera motion, which needs frames: a sequence without an image
-    folder is tracked all the same, every frame counted as not moved."""
-    sequence = _tiny_sequence()
-    assert sequence.info.image_dir is None and Tracker().needs_every_image
-    on = track_sequence(sequence, Tracker(), progress=False)
-    off = track_sequence(sequence, Tracker(TrackerConfig(camera_motion="none")), progress=False)
-    np.testing.assert_array_equal(on.box, off.box)
-    np.testing.assert_array_equal(on.track_id, off.track_id)
-    assert len(on) == 12
 
 
 def test_lost_track_reidentified_inside_its_kalman_gate_by_appearance():

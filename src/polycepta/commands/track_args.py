@@ -24,9 +24,8 @@ def _add_cue_args(p: argparse.ArgumentParser) -> None:
         "(default reid = reid-ema: each track keeps a moving average of the person-ReID "
         "embeddings of its crops, from the backbone shipped with the package; it tracked best "
         "on the training halves. reid-last: the track's last embedding instead. polycepta: a "
-        "learned per-track appearance state and memory. none: motion and overlap only; its "
-        "frames are still decoded for camera-motion compensation, none at all with a "
-        '--tracker-config file of {"camera_motion": "none"})',
+        "learned per-track appearance state and memory. none: motion and overlap only, no "
+        "image decoded)",
     )
     p.add_argument(
         "--reid-momentum",

@@ -75,8 +75,6 @@ def track_input(
     log(f"{seq.info.name}: {len(results)} boxes, {tracks} tracks -> {plan.results}")
     if factory.options.cue != "none":
         log(f"  {fusion_line(tracker)}")
-    if tracker.needs_every_image and item.video is None and seq.info.image_dir is None:
-        log("  camera motion: not compensated (no image folder)")
     if plan.render is not None:
         _render(item, results, plan.render, options)
         log(f"  rendered -> {plan.render}")

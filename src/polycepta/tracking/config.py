@@ -220,11 +220,11 @@ class TrackerConfig:
         camera_motion: camera-motion compensation before association, one of
             ``CMC_METHODS``: "none", or "sparse" (the frame-to-frame similarity from sparse
             optical flow applied to every track's Kalman state,
-            :mod:`polycepta.tracking.camera_motion`); it needs every frame's image (a
-            sequence without images is tracked without it). On by default: training halves
-            42.9 = 42.9 HOTA (motion only 39.5 -> 39.7), held-out 44.6 -> 44.8, the moving
-            MOT16 cuts 37.5 -> 38.6, every static sequence tracked exactly as without it,
-            for about 1 ms a frame (docs/results.md, 2026-12-24).
+            :mod:`polycepta.tracking.camera_motion`); it needs every frame's image. Off by
+            default: it tracks every static sequence exactly as without it and lifts the
+            moving MOT16 cuts (37.5 -> 38.6 HOTA), but the whole `track MOT16-09` command
+            with it takes 13 % more CPU (its estimate 0.6 ms a frame on its own), over the
+            10 % a default may cost (docs/results.md, 2026-12-24).
         cascade_seconds: stage 1 first matches the tracked tracks and those lost for at most
             this many seconds, then the longer-lost ones to the high detections left
             (DeepSORT's matching cascade, in two steps); None: all together (ByteTrack).
@@ -276,7 +276,7 @@ class TrackerConfig:
     apart_iou: float = 0.1
     refresh_frames: int = 10
     learn_max_overlap: float | None = None
-    camera_motion: str = "sparse"
+    camera_motion: str = "none"
     cascade_seconds: float | None = None
     recover_iou: float | None = None
     iou_buffer: float = 0.0

@@ -120,9 +120,7 @@ def track_sequence(
     """Run ``tracker`` over a sequence's detections, frame by frame, from a fresh state.
 
     The tracker is reset with the sequence's frame rate first. Images are read only when the
-    tracker's appearance cue or camera motion needs them; a sequence without images is
-    tracked without camera motion (an appearance cue refuses it). Detections are passed with
-    their class column.
+    tracker's appearance cue needs them. Detections are passed with their class column.
 
     Args:
         sequence: with ``det`` set.
@@ -154,14 +152,11 @@ def track_sequence(
         decode_reduce = auto_decode_reduce(info.height)
     needs_image = tracker.needs_image
     if needs_image and frame_source is None and info.image_dir is None:
-        if tracker.appearance.needs_image:
-            raise InputError(
-                sequence.root, "no image folder (imDir of seqinfo.ini), and the appearance cue "
-                "needs the frames"
-            )  # fmt: skip
-        # Camera motion without frames: every frame counts as not moved (the tracker's
-        # estimate is reset by a missing image), as tracking without it.
-        needs_image = False
+        raise InputError(
+            sequence.root,
+            "no image folder (imDir of seqinfo.ini), and the appearance cue or camera-motion "
+            "compensation needs the frames",
+        )
     if needs_image and frame_source is None:
         from polycepta.io.frames import check_images
 
