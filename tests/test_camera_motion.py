@@ -148,8 +148,8 @@ def test_followed_corners_recover_a_steady_pan():
 
 def test_the_default_flow_follows_fast_pans_and_no_faster():
     """9-pixel windows on a pyramid of 2 levels above the 320-px frame follow up to about
-    4 * (1 + 2 + 4) = 28 reduced pixels a frame (the moving MOT16 cuts: at most 7.2); beyond
-    that the frame counts as not moved, never as a wrong shift."""
+    4 * (1 + 2 + 4) = 28 reduced pixels a frame (the moving MOT16 cuts: at most 7.2); at 40
+    too few corners agree, and the frame counts as not moved rather than wrongly shifted."""
     image = textured(300, 400)
     before = image[30:270, 40:360]
     for dx, expected in ((24, 24.0), (40, 0.0)):
