@@ -21,6 +21,11 @@ adopted only when the leave-one-sequence-out check gains):
    camera removing the ghosts, a lower LiDAR cut may pay again.
 
 Writes ``OUT/summary.json``; picks go into the preset files by hand.
+
+``--generic``: the unknown-detector preset (score cuts from each detector's own training
+scores, :func:`polycepta.tracking3d.presets.score_rule`) with and without the rules all four
+detector rounds adopted (:data:`GENERIC_3D`, :data:`GENERIC_2D`), by the same rule over all
+(detector, sequence) columns, as ``bench/kitti3d_rule.py`` chose the quantiles.
 """
 
 from __future__ import annotations
@@ -29,6 +34,8 @@ import argparse
 import dataclasses
 import json
 from pathlib import Path
+
+import numpy as np
 
 import kitti3d as kb
 import kitti3d_options as ko
@@ -42,6 +49,18 @@ EVIDENCE_FACTORS = (1.0, 0.75)  # of the preset's min_track_evidence
 CAMERA_SHARES = (0.1, 0.2, 0.3, 0.5)  # of a track's 3D-matched frames confirmed by RRC
 HIGH_STEPS = (-0.5, -1.0, -2.0)  # logits from the 2D+3D setting's high / new-track cut
 LENGTHS = (4.8, 5.0, 5.5, 6.0)  # metres; 90 % of the true cars' boxes are under 4.4 m
+# For the generic preset: what every detector's round adopted, at the value most adopted
+# (gap 2 / evidence 11.25: three of four; camera share 0.1 without the gap: two of four, and
+# the lowest share any adopted; the length rule only two of four, so left out).
+GENERIC_3D = {
+    "gap 2 evidence 11.25": {"evidence_per_missed_frame": 2.0, "min_track_evidence": 11.25}
+}
+GENERIC_2D = {
+    "gap 2 evidence 11.25, camera 0.1 no gap": {
+        "min_track_evidence": 11.25,
+        "fusion2d": {"min_confirmed_fraction": 0.1},
+    }
+}
 
 
 def preset_config(detector: str, with_2d: bool, changes: dict) -> Tracker3DConfig:
@@ -133,12 +152,56 @@ def detector_rounds(runner, detector: str, log) -> dict:
     return {"3d": gap, "length": length, "camera": camera, "high": high}
 
 
+def generic_round(root: Path, out: Path, log) -> dict:
+    """The generic preset's check over the four detectors -> {"3d", "2d": records}."""
+    from polycepta.io.kitti3d import read_detections_3d
+    from polycepta.tracking3d.presets import GENERIC, score_rule
+
+    names = kb.training_sequences(root)
+    preset = load_preset(GENERIC)
+    records = {}
+    for with_2d, options in ((False, GENERIC_3D), (True, GENERIC_2D)):
+        table: dict[str, dict[str, float]] = {}
+        for detector in DETECTORS:
+            runner = kb.Runner(root, detector, names, out / f"generic-{detector}")
+            folder = root / "det" / detector
+            scores = [read_detections_3d(folder / f"{n}.txt").score for n in names]
+            config = dataclasses.replace(
+                Tracker3DConfig(),
+                **preset.settings | score_rule(np.concatenate(scores)),
+                fusion2d=Fusion2DConfig(**(preset.fusion2d if with_2d else {})),
+            )
+            for label, change in ({"current": {}} | options).items():
+                scored = mixed_score(runner, _apply(config, change), with_2d)
+                table.setdefault(label, {}).update(
+                    {f"{detector} {q}": v for q, v in scored.items() if q != "COMBINED"}
+                )
+                log(
+                    f"{'2D+3D' if with_2d else '3D'} {detector} {label}: (HOTA + MOTA) / 2 "
+                    f"{scored['COMBINED']:.2f}"
+                )
+        columns = list(table["current"])
+        record = ko.choose(table, columns)
+        log(
+            f"  {'2D+3D' if with_2d else '3D'}: pick {record['pick']}, held-out "
+            f"{record['held_out_gain']:+.2f}, {'adopted' if record['adopted'] else 'kept'}"
+        )
+        records["2d" if with_2d else "3d"] = record | {"table": table}
+    return records
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--root", type=Path, default=data_root() / "KITTI-tracking")
     parser.add_argument("--out", type=Path, default=Path("runs/k3g"))
     parser.add_argument("--detectors", nargs="+", default=list(DETECTORS))
+    parser.add_argument("--generic", action="store_true", help="the generic preset's check")
     args = parser.parse_args()
+    if args.generic:
+        summary = generic_round(args.root, args.out, lambda t: print(t, flush=True))
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / "generic.json").write_text(json.dumps(summary, indent=1, default=str))
+        return
     names = kb.training_sequences(args.root)
     summary = {}
     for detector in args.detectors:

@@ -118,3 +118,18 @@ def test_fp_tracks_cells_count_places_in_the_track(kt):
     assert count[("1st", "0-40 px", False)] == 1 and count[("1st", "> 100 px", True)] == 1
     assert count[("2nd-3rd", "0-40 px", True)] == 1 and count[("2nd-3rd", "score > 6", False)] == 1
     assert count[("1st", "score <= 3", False)] == 1 and count[("1st", "score <= 3", True)] == 1
+
+
+def test_generic_round_options_are_what_the_generic_preset_now_holds(kg):
+    # the check and the shipped file must agree: gap 2 / evidence 11.25 in 3D, the camera
+    # share 0.1 without the gap with --det2d
+    generic = load_preset("generic")
+    (change_3d,) = kg.GENERIC_3D.values()
+    (change_2d,) = kg.GENERIC_2D.values()
+    assert {k: generic.settings[k] for k in change_3d} == change_3d
+    assert (
+        generic.fusion2d["min_confirmed_fraction"]
+        == change_2d["fusion2d"]["min_confirmed_fraction"]
+    )
+    assert generic.with_det2d == {"evidence_per_missed_frame": 0.0}
+    assert kg._apply(Tracker3DConfig(), change_2d).fusion2d.min_confirmed_fraction == 0.1

@@ -227,12 +227,12 @@ def test_with_det2d_settings_apply_only_when_2d_detections_are_fused(tmp_path, m
 
 def test_generic_preset_drops_a_four_frame_sequence_as_ghosts(tmp_path, capsys):
     # the same two cars as test_track3d_command_writes_kitti_results: 4 matched frames each,
-    # evidence about 4 < the generic preset's 15, so nothing is written
+    # evidence about 4 < the generic preset's 11.25, so nothing is written
     root = write_kitti_root(tmp_path / "kitti")
     argv = ["track3d", str(root), "--det3d", str(root / "det"), "--out", str(tmp_path / "o")]
     assert main([*argv, "--quiet"]) == 0
     assert (tmp_path / "o" / "data" / "0000.txt").read_text() == ""
-    assert "min_track_evidence=15" in capsys.readouterr().out
+    assert "min_track_evidence=11.25" in capsys.readouterr().out
 
 
 def test_tracks_the_camera_hardly_confirms_are_removed():
