@@ -189,4 +189,3 @@ def test_decisions_are_sorted_into_their_categories(errors):
         "refused_cost": 1,  # track 3
         "took_other": 1,  # track 4: person 5 has no detection, took person 9's
     }
-

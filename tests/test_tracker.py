@@ -771,6 +771,33 @@ def test_lost_track_reidentified_inside_its_kalman_gate_by_appearance():
     assert run(replace(cfg, reidentify_chi2=0.5), 12.0, red)[0] != [1]
 
 
+def test_no_reidentification_of_a_look_alike_when_another_detection_looks_more_alike():
+    """The returning detection, inside the lost track's gate, resembles it (cosine 0.9), but
+    a detection far away resembles it more (0.98): an ambiguous look-alike is not
+    re-identified (with the far one alike only at 0.5, it is)."""
+
+    def blend(a):  # a unit vector at cosine `a` from unit(0)
+        return (a * unit(0) + np.sqrt(1 - a * a) * unit(1)).astype(np.float32)
+
+    def run(far_cosine):
+        walk = [np.array(box(100.0 + 8.0 * t)) for t in range(6)]
+        back = np.array(box(100.0 + 8.0 * 5 + 12.0))  # behind its prediction, no overlap
+        far = np.array(box(560.0, cy=400.0))  # far outside the gate
+        table = {tuple(np.round(b, 3)): unit(0) for b in walk}
+        table[tuple(np.round(back, 3))] = blend(0.9)
+        table[tuple(np.round(far, 3))] = blend(far_cosine)
+        cue = ReidCue(LookupEmbedder(table), ReidConfig(mode="last"))
+        config = TrackerConfig(min_crop_width=1, min_crop_height=1)
+        tracker = Tracker(config, appearance=cue, frame_rate=10.0)
+        image = np.zeros((4, 4, 3), np.uint8)
+        for f in [dets(b) for b in walk] + [dets()] * 4:
+            tracker.update(f, image)
+        return ids_of(tracker.update(dets(back, far), image))
+
+    assert run(far_cosine=0.5) == [1]
+    assert run(far_cosine=0.98) == []  # two new, tentative tracks
+
+
 def test_a_box_repeated_in_other_frames_gets_its_own_frames_embedding():
     """Detectors on a pixel grid give the very same box in many frames (most of MOT16-09's
     DPM boxes): the embedding cache must give each frame's crop, not the last frame's with

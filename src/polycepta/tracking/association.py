@@ -74,8 +74,9 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     2 degrees of freedom, at most ``reidentify_chi2``) and look alike (cosine at least
     ``reidentify_similarity``, and a posterior of the same person at least
     ``reidentify_probability`` under this sequence's calibration,
-    :mod:`polycepta.tracking.calibration`): those are judged on appearance alone, as a
-    DeepSORT-style re-identification, where the motion gate would forbid them."""
+    :mod:`polycepta.tracking.calibration`, and no other pair of its row or column more alike):
+    those are judged on appearance alone, as a DeepSORT-style re-identification, where the
+    motion gate would forbid them."""
     cfg = tracker.config
     valid = pair_mask(motion_valid, *iou.shape).copy()
     # Only lost tracks' pairs that do not overlap and look alike are candidates.
@@ -93,6 +94,10 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     # A cosine is worth what this sequence says it is: a backbone whose different people
     # also score 0.8 (generic ImageNet features) must not re-identify by that floor alone.
     admit &= tracker.calibration.probability(sim[rows]) >= cfg.reidentify_probability
+    # Unambiguous only: a look-alike that another track resembles more, or that resembles
+    # the track less than another detection does, is no re-identification.
+    admit &= sim[rows] >= sim.max(axis=0)[None, :]
+    admit &= sim[rows] >= sim[rows].max(axis=1, keepdims=True)
     valid[rows] &= ~admit
     return valid
 

@@ -241,7 +241,12 @@ class TrackerConfig:
             of freedom; 5.99 is the 95 % gate) and their cosine is at least
             ``reidentify_similarity`` and, under the sequence's own calibration of cosines
             (:mod:`polycepta.tracking.calibration`), the posterior of one person at least
-            ``reidentify_probability``. None: never (the motion gate forbids such pairs).
+            ``reidentify_probability``, and the pair is the most alike of its row and of
+            its column (no other track looks more like the detection, no other detection
+            more like the track). None: never (the motion gate forbids such pairs). With
+            lost tracks kept 3 s (``appearance_buffer_seconds``), a posterior of 0.9 let a
+            synthetic crossing's track take a look-alike (cosine 0.91) 1.3 s later; 0.97 and
+            the mutual-best rule stop it and track the shared halves exactly as 0.9 did.
             Defaults (the 99.9 % gate, cosine 0.8) chosen on the training halves (HOTA 42.5
             -> 42.9, switches 67 -> 64; chi2 13.8 and 30 with cosine 0.75 and 0.8 tie, the
             narrowest was taken), held-out halves 44.6 / 44 switches -> 44.6 / 43, full
@@ -283,7 +288,7 @@ class TrackerConfig:
     iou_buffer_per_second: float = 0.0
     reidentify_chi2: float | None = 13.8
     reidentify_similarity: float = 0.8
-    reidentify_probability: float = 0.9
+    reidentify_probability: float = 0.97
 
     def __post_init__(self) -> None:
         if self.cascade_seconds is not None and not 0.0 <= self.cascade_seconds < math.inf:
