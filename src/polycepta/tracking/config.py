@@ -223,7 +223,7 @@ class TrackerConfig:
             :mod:`polycepta.tracking.camera_motion`); it needs every frame's image. Off by
             default: it tracks every static sequence exactly as without it and lifts the
             moving MOT16 cuts (37.5 -> 38.6 HOTA), but the whole `track MOT16-09` command
-            with it takes 13 % more CPU (its estimate 0.6 ms a frame on its own), over the
+            with it takes 13-17 % more CPU (its estimate 0.6 ms a frame on its own), over the
             10 % a default may cost (docs/results.md, 2026-12-24).
         cascade_seconds: stage 1 first matches the tracked tracks and those lost for at most
             this many seconds, then the longer-lost ones to the high detections left
