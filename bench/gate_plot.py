@@ -71,7 +71,7 @@ def plot(runs: dict[str, dict[str, np.ndarray]], title: str, path: Path) -> None
     axes[1].legend(fontsize=7, markerscale=3, loc="lower right")
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=80)  # a small PNG for the docs
     plt.close(fig)
 
 

@@ -115,9 +115,9 @@ def context_cell(model: Polycepta) -> Polycepta:
 
 # A context gate closed on covered crops: the one the training halves chose under the
 # association of 2026-12-21 (``bench/gate_search.py --grid --grid-features coverage,in_front``;
-# today they choose the same weight at the rate 0.12, docs/results.md). A clean crop moves the
-# memory by sigmoid(-3) = 0.047 (a moving average at 0.953), a crop half covered from in
-# front by 0.0001.
+# their choice has moved with the tracker's defaults since, docs/results.md). A clean crop
+# moves the memory by sigmoid(-3) = 0.047 (a moving average at 0.953), a crop half covered
+# from in front by 0.0001.
 COVER_GATE = {"bias": -3.0, "agreement": 0.0, "coverage": -6.0, "in_front": -6.0}
 
 
