@@ -91,13 +91,13 @@ def reidentifiable(tracker: Tracker, ctx: FrameContext, pool, cand, iou, sim, mo
     diff = centres[None, :, :] - mean[:, None, :2]  # (r, n, 2)
     squared = np.einsum("rni,rij,rnj->rn", diff, np.linalg.inv(cov[:, :2, :2]), diff)
     admit = candidate[rows] & (squared <= cfg.reidentify_chi2)
+    alike = sim[rows]  # (r, n)
     # A cosine is worth what this sequence says it is: a backbone whose different people
     # also score 0.8 (generic ImageNet features) must not re-identify by that floor alone.
-    admit &= tracker.calibration.probability(sim[rows]) >= cfg.reidentify_probability
+    admit &= tracker.calibration.probability(alike) >= cfg.reidentify_probability
     # Unambiguous only: a look-alike that another track resembles more, or that resembles
     # the track less than another detection does, is no re-identification.
-    admit &= sim[rows] >= sim.max(axis=0)[None, :]
-    admit &= sim[rows] >= sim[rows].max(axis=1, keepdims=True)
+    admit &= (alike >= sim.max(axis=0)) & (alike >= alike.max(axis=1, keepdims=True))
     valid[rows] &= ~admit
     return valid
 

@@ -247,12 +247,11 @@ class TrackerConfig:
             lost tracks kept 3 s (``appearance_buffer_seconds``), a posterior of 0.9 let a
             synthetic crossing's track take a look-alike (cosine 0.91) 1.3 s later; 0.97 and
             the mutual-best rule stop it and track the shared halves exactly as 0.9 did.
-            Defaults (the 99.9 % gate, cosine 0.8) chosen on the training halves (HOTA 42.5
-            -> 42.9, switches 67 -> 64; chi2 13.8 and 30 with cosine 0.75 and 0.8 tie, the
-            narrowest was taken), held-out halves 44.6 / 44 switches -> 44.6 / 43, full
-            TUD-Stadtmitte 37.4 -> 38.8 (docs/results.md). The posterior floor 0.9 leaves those
-            figures as they are (0.99 undoes them) and keeps generic ImageNet features, whose
-            different people also reach 0.8, from re-identifying on the cosine floor alone.
+            Defaults (the 99.9 % gate, cosine 0.8) chosen on the training halves; re-measured
+            after the embedding-cache fix (docs/results.md, 2026-12-24, 1 s buffer): HOTA 42.0
+            -> 42.3 there, held-out 44.4 -> 44.5, full TUD-Stadtmitte 37.5 -> 38.2. The
+            posterior floor keeps generic ImageNet features, whose different people also
+            reach 0.8, from re-identifying on the cosine floor alone.
     """
 
     high_thresh: float = 0.5

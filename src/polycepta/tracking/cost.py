@@ -109,6 +109,20 @@ def fuse_costs(
     return fused
 
 
+def margin_over_rivals(sim: np.ndarray) -> np.ndarray:
+    """(m, n): each entry minus the largest other entry of its row (+inf where it has none);
+    entries that take no part are -inf (their own margins are meaningless)."""
+    m, n = sim.shape
+    if n < 2:
+        return np.full((m, n), np.inf)
+    top2 = -np.partition(-sim, 1, axis=1)[:, :2]  # (m, 2): best, second best of each row
+    is_best = sim >= top2[:, :1]
+    rival = np.where(is_best, top2[:, 1:2], top2[:, :1])
+    with np.errstate(invalid="ignore"):
+        margin = sim - rival
+    return np.where(np.isneginf(rival), np.inf, margin)
+
+
 def clear_by_motion(
     iou: np.ndarray, stale: np.ndarray, clear_iou: float, apart_iou: float
 ) -> np.ndarray:

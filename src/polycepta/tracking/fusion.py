@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from polycepta.tracking.config import FUSION_RULES, FusionConfig
-from polycepta.tracking.cost import FORBIDDEN, fuse_costs
+from polycepta.tracking.cost import FORBIDDEN, fuse_costs, margin_over_rivals
 from polycepta.tracking.pair_scorer import PairInputs, PairScorer
 
 
@@ -141,7 +141,7 @@ def pair_reliability(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
     m, n = ev.iou.shape
     inside = ev.appearance_valid & (ev.iou > 0.0)
     sim = np.where(inside, ev.similarity, -np.inf)
-    margin = np.minimum(_margin_over_rivals(sim), _margin_over_rivals(sim.T).T)
+    margin = np.minimum(margin_over_rivals(sim), margin_over_rivals(sim.T).T)
     if config.margin > 0:
         margin_weight = np.clip(margin / config.margin, 0.0, 1.0)
     else:
@@ -149,19 +149,6 @@ def pair_reliability(ev: PairEvidence, config: FusionConfig) -> np.ndarray:
     age = np.asarray(ev.appearance_age, dtype=np.float64).reshape(m, 1)
     freshness = np.exp(-np.maximum(age, 0.0) / config.age_seconds)
     return np.where(inside, margin_weight * freshness, 0.0)
-
-
-def _margin_over_rivals(sim: np.ndarray) -> np.ndarray:
-    """(m, n): each entry minus the largest other entry of its row (+inf where it has none)."""
-    m, n = sim.shape
-    if n < 2:
-        return np.full((m, n), np.inf)
-    top2 = -np.partition(-sim, 1, axis=1)[:, :2]  # (m, 2): best, second best of each row
-    is_best = sim >= top2[:, :1]
-    rival = np.where(is_best, top2[:, 1:2], top2[:, :1])
-    with np.errstate(invalid="ignore"):
-        margin = sim - rival
-    return np.where(np.isneginf(rival), np.inf, margin)
 
 
 def _evidence(ev: PairEvidence, config: FusionConfig) -> np.ndarray:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from polycepta.structures import PolyceptaError
+from polycepta.tracking.cost import margin_over_rivals
 
 # Seconds are floored before the log so that a zero age stays finite; 1 ms is far below one
 # frame interval at any frame rate we meet.
@@ -69,17 +70,8 @@ class PairInputs:
 def rival_margin(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """(m, n): each valid entry minus the largest other valid entry of its row, clipped to
     [-1, 1]; 1 where the row has no other valid entry (no rival), 0 where invalid."""
-    m, n = values.shape
-    if n == 0:
-        return np.zeros((m, n))
-    filled = np.where(valid, values, -np.inf)
-    if n == 1:
-        return np.where(valid, 1.0, 0.0)
-    top2 = -np.partition(-filled, 1, axis=1)[:, :2]  # (m, 2): best and second best
-    rival = np.where(filled >= top2[:, :1], top2[:, 1:2], top2[:, :1])
-    with np.errstate(invalid="ignore"):
-        margin = np.where(np.isneginf(rival), 1.0, np.clip(filled - rival, -1.0, 1.0))
-    return np.where(valid, margin, 0.0)
+    margin = margin_over_rivals(np.where(valid, values, -np.inf))
+    return np.where(valid, np.clip(margin, -1.0, 1.0), 0.0)
 
 
 def pair_features(inputs: PairInputs) -> np.ndarray:
