@@ -27,7 +27,8 @@ from polycepta.embedding.crops import CropConfig
 from polycepta.embedding.embedder import Embedder, make_embedder
 from polycepta.structures import PolyceptaError
 from polycepta.tracking.config import ReidConfig, TrackerConfig, parse_cue
-from polycepta.tracking.cues import AppearanceCue, make_cue
+from polycepta.tracking.cue_protocol import AppearanceCue
+from polycepta.tracking.cues import make_cue
 from polycepta.tracking.tracker import Tracker
 
 

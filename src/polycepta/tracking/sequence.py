@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from polycepta.structures import BoxTable, InputError, PolyceptaError, Sequence, SequenceInfo
-from polycepta.tracking.cues import CONTEXT_FIELDS
+from polycepta.tracking.cue_protocol import CONTEXT_FIELDS
 from polycepta.tracking.tracker import (
     COL_BOX,
     COL_CLASS,
@@ -49,8 +49,9 @@ class MatchDiagnostics:
         self._rows: list[np.ndarray] = []
 
     def add(self, frame: int, association: Association, gates: np.ndarray) -> None:
-        """gates: (k, cues.GATE_COLUMNS + len(CONTEXT_FIELDS)) the cue's diagnostics per match of
-        ``association`` (mean update gate, memory gate, agreement, context)."""
+        """gates: (k, GATE_COLUMNS + len(CONTEXT_FIELDS)) of :mod:`.cue_protocol`, the cue's
+        diagnostics per match of ``association`` (mean update gate, memory gate, agreement,
+        context)."""
         k = len(association.track_id)
         gate = np.where(association.appearance_updated[:, None], gates, np.nan)
         self._rows.append(

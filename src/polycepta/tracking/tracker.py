@@ -19,7 +19,8 @@ from polycepta.tracking.calibration import SimilarityCalibration
 from polycepta.tracking.camera_motion import CameraMotion, SparseFlowMotion, warp_states
 from polycepta.tracking.config import TrackerConfig
 from polycepta.tracking.cost import clear_by_motion, iou_matrix
-from polycepta.tracking.cues import AppearanceCue, NoAppearance
+from polycepta.tracking.cue_protocol import AppearanceCue
+from polycepta.tracking.cues import NoAppearance
 from polycepta.tracking.frame import (
     STAGE_LOW,
     STAGE_UNCONFIRMED,

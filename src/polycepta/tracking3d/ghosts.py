@@ -20,7 +20,7 @@ import numpy as np
 
 from polycepta.tracking3d.boxes import L
 from polycepta.tracking3d.config3d import Tracker3DConfig
-from polycepta.tracking3d.tracker3d import Output3D
+from polycepta.tracking3d.frame3d import Output3D
 
 
 class SequenceRows:

@@ -31,8 +31,9 @@ from polycepta.io.kitti3d import (
 from polycepta.tracking.assignment import linear_assignment
 from polycepta.tracking3d.boxes import FrameView, observation_angle, project_to_image
 from polycepta.tracking3d.config3d import Tracker3DConfig
+from polycepta.tracking3d.frame3d import Frame3D
 from polycepta.tracking3d.ghosts import remove_ghosts
-from polycepta.tracking3d.tracker3d import Frame3D, Tracker3D
+from polycepta.tracking3d.tracker3d import Tracker3D
 
 RESULT_TYPE = "Car"
 
